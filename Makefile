@@ -1,0 +1,15 @@
+# The two commands of the README: `make run` (the main job) and `make test`.
+# Each creates .venv and installs what it needs on first use (scripts/setup.sh).
+.PHONY: run test setup setup-dev
+
+setup:
+	bash scripts/setup.sh
+
+setup-dev:
+	bash scripts/setup.sh dev
+
+run: setup
+	.venv/bin/hubopt footprint --out out
+
+test: setup-dev
+	.venv/bin/python -m pytest -q -p no:cacheprovider

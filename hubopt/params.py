@@ -1,0 +1,199 @@
+"""Process and move parameters: frozen, documented, validated, saved and loaded as TOML.
+
+Units throughout hubopt: mm, s, N, MPa, micrometres (um) of removal depth, r/min for the spindle, rad for
+angles.  Every field carries its unit and its valid range in the field's metadata; creation checks every value
+and raises :class:`ValueError` (an :class:`~hubopt.errors.InputError`) that names the field, the value and the
+valid range.
+
+In a TOML file a value is either a plain number in the field's unit or a string ``"<number> <unit>"``; the
+unit must be the field's own or one that converts to it (``"0.5 m"`` for a field in mm).  An unknown key or a
+wrong unit is refused.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from .errors import InputError
+
+T = TypeVar("T")
+
+# Conversions to each of hubopt's units: {our unit: {other unit: factor to ours}}.
+_CONVERSIONS: dict[str, dict[str, float]] = {
+    "mm": {"mm": 1.0, "m": 1000.0, "cm": 10.0, "um": 1e-3},
+    "um": {"um": 1.0, "mm": 1000.0, "m": 1e6},
+    "MPa": {"MPa": 1.0, "kPa": 1e-3, "Pa": 1e-6, "N/mm^2": 1.0, "GPa": 1e3},
+    "N": {"N": 1.0, "kN": 1000.0},
+    "rad": {"rad": 1.0, "deg": math.pi / 180.0},
+    "r/min": {"r/min": 1.0, "rpm": 1.0, "r/s": 60.0},
+    "mm/s": {"mm/s": 1.0, "m/s": 1000.0, "mm/min": 1.0 / 60.0, "m/min": 1000.0 / 60.0},
+    "mm/s^2": {"mm/s^2": 1.0, "m/s^2": 1000.0},
+    "s": {"s": 1.0, "ms": 1e-3, "min": 60.0},
+    "1": {"1": 1.0, "": 1.0},
+    "um/(MPa*mm)": {"um/(MPa*mm)": 1.0},
+}
+
+
+def spec(default: Any, unit: str, doc: str, lo: float | None = None, hi: float | None = None,
+         lo_open: bool = True, hi_open: bool = True) -> Any:
+    """A dataclass field with its unit, documentation and valid range (open or closed ends)."""
+    return field(default=default, metadata=dict(unit=unit, doc=doc, lo=lo, hi=hi,
+                                                lo_open=lo_open, hi_open=hi_open))
+
+
+def _range_text(md: dict) -> str:
+    lo, hi = md["lo"], md["hi"]
+    left = "-inf" if lo is None else f"{lo:g}"
+    right = "inf" if hi is None else f"{hi:g}"
+    lb = "(" if (lo is None or md["lo_open"]) else "["
+    rb = ")" if (hi is None or md["hi_open"]) else "]"
+    return f"{lb}{left}, {right}{rb}"
+
+
+def check_fields(obj: Any) -> None:
+    """Check every field of a dataclass made with :func:`spec` against its range; raise InputError."""
+    name = type(obj).__name__
+    for f in dataclasses.fields(obj):
+        md = f.metadata
+        if "unit" not in md:
+            continue
+        value = getattr(obj, f.name)
+        values = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise InputError(f"{name}.{f.name} = {v!r}: expected a number in {md['unit']}")
+            if math.isnan(v):
+                raise InputError(f"{name}.{f.name} = nan [{md['unit']}]: valid range {_range_text(md)}")
+            lo, hi = md["lo"], md["hi"]
+            bad_lo = lo is not None and (v <= lo if md["lo_open"] else v < lo)
+            bad_hi = hi is not None and (v >= hi if md["hi_open"] else v > hi)
+            if bad_lo or bad_hi or math.isinf(v):
+                raise InputError(f"{name}.{f.name} = {v!r} [{md['unit']}] is outside the valid range "
+                                 f"{_range_text(md)}")
+
+
+def _parse_value(cls_name: str, f: dataclasses.Field, raw: Any) -> Any:
+    unit = f.metadata["unit"]
+    if isinstance(raw, list):
+        return tuple(_parse_value(cls_name, f, r) for r in raw)
+    if isinstance(raw, str):
+        parts = raw.strip().split(maxsplit=1)
+        try:
+            number = float(parts[0])
+        except (ValueError, IndexError):
+            raise InputError(f"{cls_name}.{f.name} = {raw!r}: expected a number or '<number> {unit}'") from None
+        given = parts[1].strip() if len(parts) > 1 else unit
+        factors = _CONVERSIONS.get(unit, {unit: 1.0})
+        if given not in factors:
+            raise InputError(f"{cls_name}.{f.name} = {raw!r}: unit {given!r} does not convert to {unit}; "
+                             f"use one of {sorted(k for k in factors if k)}")
+        return number * factors[given]
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+        raise InputError(f"{cls_name}.{f.name} = {raw!r}: expected a number in {unit}")
+    return float(raw) if isinstance(f.default, float) else raw
+
+
+def from_mapping(cls: type[T], data: dict[str, Any]) -> T:
+    """Build a :func:`spec` dataclass from a mapping, refusing unknown keys and wrong units."""
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise InputError(f"{cls.__name__}: unknown key(s) {unknown}; valid keys are {sorted(known)}")
+    kwargs = {k: _parse_value(cls.__name__, known[k], v) for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def to_toml_text(obj: Any, table: str | None = None) -> str:
+    """TOML text for a :func:`spec` dataclass, each value with its unit and documentation as a comment."""
+    lines = [f"[{table}]"] if table else []
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        text = "[" + ", ".join(repr(float(x)) for x in v) + "]" if isinstance(v, tuple) else repr(v)
+        lines.append(f"{f.name} = {text}  # [{f.metadata['unit']}] {f.metadata['doc']}")
+    return "\n".join(lines) + "\n"
+
+
+class _TomlMixin:
+    """TOML round trip for the parameter dataclasses (one table per class)."""
+
+    TABLE: str = ""
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+    @classmethod
+    def from_dict(cls: type[T], data: dict[str, Any]) -> T:
+        return from_mapping(cls, data)
+
+    @classmethod
+    def from_toml(cls: type[T], path: str | Path) -> T:
+        """Load from a TOML file: the table named ``cls.TABLE`` if present, else the top level."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(f"parameter file not found: {path}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"{path}: not valid TOML ({exc})") from None
+        return from_mapping(cls, data.get(cls.TABLE, data))
+
+    def to_toml(self, path: str | Path) -> None:
+        Path(path).write_text(to_toml_text(self, self.TABLE))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class ProcessParams(_TomlMixin):
+    """Grinding process parameters; defaults are the paper's Table 1 (plus force and depth targets)."""
+
+    TABLE = "process"
+
+    stiffness_mpa: float = spec(0.84, "MPa", "pad stiffness E in p = E (delta/H)^beta", lo=0.0)
+    beta: float = spec(0.89, "1", "pressure exponent beta of the pad", lo=0.0, hi=5.0, hi_open=False)
+    pad_thickness_mm: float = spec(10.0, "mm", "pad thickness H", lo=0.0)
+    disc_radius_mm: float = spec(37.5, "mm", "disc radius R_d", lo=0.0)
+    tilt_rad: float = spec(0.2094, "rad", "tilt omega of the disc about y_c", lo=0.0, hi=math.pi / 2)
+    spindle_rpm: float = spec(5000.0, "r/min", "spindle speed", lo=0.0)
+    preston_k: float = spec(0.0408, "um/(MPa*mm)", "Preston coefficient K: depth = K p v t", lo=0.0)
+    v_max_mm_s: float = spec(50.0, "mm/s", "largest feed V_max", lo=0.0)
+    a_max_mm_s2: float = spec(10.0, "mm/s^2", "largest feed acceleration A_max", lo=0.0)
+    ds_mm: float = spec(1.0, "mm", "spacing of path points ds", lo=0.0)
+    force_n: float = spec(12.0, "N", "normal (axial) grinding force F", lo=0.0)
+    target_depth_um: float = spec(80.0, "um", "wanted removal depth", lo=0.0)
+    max_over_um: float = spec(20.0, "um", "largest allowed depth above the wanted depth", lo=0.0,
+                              lo_open=False)
+
+    @property
+    def spindle_rad_s(self) -> float:
+        """Spindle angular speed [rad/s]."""
+        return self.spindle_rpm * 2.0 * math.pi / 60.0
+
+    @property
+    def dt_min_s(self) -> float:
+        """Shortest dwell per path point, ds / V_max [s]."""
+        return self.ds_mm / self.v_max_mm_s
+
+
+@dataclass(frozen=True)
+class MoveParams(_TomlMixin):
+    """Lifted (interval) moves between sub-regions; defaults are the paper's experiment 4.1."""
+
+    TABLE = "moves"
+
+    contact_feed_mm_s: float = spec(10.0, "mm/s", "feed while grinding, when no dwell plan is given", lo=0.0)
+    travel_mm_s: float = spec(20.0, "mm/s", "speed of lifted travel moves", lo=0.0)
+    landing_mm_s: float = spec(10.0, "mm/s", "speed of the vertical lift and landing moves", lo=0.0)
+    lift_mm: float = spec(10.0, "mm", "lift height above the surface for a travel move", lo=0.0,
+                          lo_open=False)
+    start_mm: tuple = spec((0.0, 0.0, 100.0), "mm", "tool start position (x, y, z)")
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.start_mm, tuple) or len(self.start_mm) != 3:
+            raise InputError(f"MoveParams.start_mm = {self.start_mm!r}: expected three numbers (x, y, z) in mm")
+        check_fields(self)

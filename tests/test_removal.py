@@ -1,0 +1,63 @@
+"""Preston removal: units against a hand calculation, footprint and removal-rate matrix."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hubopt.contact import DiscGrid, solve_contact, tool_frames
+from hubopt.removal import depth_map, footprint, preston_rate, rate_at, removal_matrix, to_casadi_sparse
+
+
+def test_preston_units_by_hand(params):
+    # 0.1 MPa, a point 30 mm from the axis at 5000 r/min (15,708 mm/s), for 0.5 s:
+    # 0.0408 um/(MPa mm) * 0.1 MPa * 15707.96 mm/s * 0.5 s = 32.04 um.
+    v = 30.0 * 5000 * 2 * np.pi / 60
+    assert v == pytest.approx(15707.963, rel=1e-6)
+    assert preston_rate(0.1, v, params) * 0.5 == pytest.approx(32.044, rel=1e-4)
+
+
+def test_rate_at_matches_element_pressure(params, frames, plane):
+    c = solve_contact(frames, plane, params, DiscGrid(60, 360))
+    # Workpiece points directly under the disc elements.
+    idx = np.flatnonzero(c.in_contact)[::50]
+    local = np.column_stack([c.rho_mm[idx] * np.cos(c.theta_rad[idx]), c.rho_mm[idx] * np.sin(c.theta_rad[idx]),
+                             -c.gaps_mm[idx]])
+    pts = frames.disc_centre + local @ frames.d_axes.T
+    expect = params.preston_k * c.pressure_mpa[idx] * params.spindle_rad_s * c.rho_mm[idx]
+    assert np.allclose(rate_at(pts, frames, c.h_mm, params), expect, rtol=1e-10)
+
+
+def test_pass_depth_scales_inversely_with_feed(params, frames, plane):
+    c = solve_contact(frames, plane, params)
+    fp = footprint(c, params, spacing_mm=0.25)
+    d10, d20 = fp.pass_profile(10.0), fp.pass_profile(20.0)
+    assert np.allclose(d10, 2 * d20)
+    assert 10 < d10.max() < 100     # "a few tens of micrometres per pass"
+
+
+def test_bspline_footprint_matches_grid(params, frames, plane):
+    c = solve_contact(frames, plane, params)
+    fp = footprint(c, params, spacing_mm=0.5)
+    f = fp.casadi()
+    i, j = 70, 60
+    assert float(f([fp.u_mm[i], fp.v_mm[j]])) == pytest.approx(fp.rate_um_s[i, j], rel=1e-8, abs=1e-8)
+
+
+def test_removal_matrix_on_a_line_equals_shifted_footprint(params, plane):
+    n = 30
+    xs = np.arange(n) * params.ds_mm
+    frs = [tool_frames(np.array([x, 0, 0]), np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), params) for x in xs]
+    c = solve_contact(frs[0], plane, params)
+    gx, gy = np.meshgrid(np.arange(-60, 40, 1.0), np.arange(-40, 41, 2.0), indexing="ij")
+    pts = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    W = removal_matrix(frs, np.full(n, c.h_mm), pts, params)
+    assert W.shape == (n, len(pts))
+    assert 0 < W.nnz < 0.2 * n * len(pts)
+    dense = W.toarray()
+    for i in (0, 7, 29):
+        assert np.allclose(dense[i], rate_at(pts, frs[i], c.h_mm, params))
+    dt = np.full(n, 0.1)
+    assert np.allclose(depth_map(W, dt), dense.T @ dt)
+    D = to_casadi_sparse(W)
+    assert D.nnz() == W.nnz
+    assert np.allclose(np.array(D), dense)
