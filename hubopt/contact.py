@@ -78,6 +78,11 @@ class ToolFrames:
         """World points (k, 3) [mm] -> coordinates in {c} (k, 3) [mm]."""
         return (np.asarray(points, float) - self.contact) @ self.c_axes
 
+    def translated(self, offset_mm: np.ndarray) -> "ToolFrames":
+        """The same pose moved by ``offset_mm`` (3,) [mm]."""
+        off = np.asarray(offset_mm, float)
+        return ToolFrames(self.contact + off, self.c_axes, self.d_axes, self.disc_centre + off)
+
     def from_c(self, local: np.ndarray) -> np.ndarray:
         """Coordinates in {c} (k, 3) [mm] -> world points (k, 3) [mm]."""
         return self.contact + np.asarray(local, float) @ self.c_axes.T

@@ -19,7 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .contact import Contact, GapSurface, ToolFrames
+from .contact import Contact, DiscGrid, GapSurface, ToolFrames, solve_contact, tool_frames
 from .errors import InputError
 from .params import ProcessParams
 
@@ -119,23 +119,32 @@ def footprint(contact: Contact, params: ProcessParams, spacing_mm: float = 0.25,
     return Footprint(u, v, rate)
 
 
-def removal_matrix(frames: list[ToolFrames], h_mm: np.ndarray, points: np.ndarray, params: ProcessParams
-                   ) -> sp.csr_matrix:
-    """The removal-rate matrix w (n, m) [um/s]: rate at workpiece point j with the tool at path point i.
+def removal_matrix(frames: list[ToolFrames], h_mm: np.ndarray, points: np.ndarray, params: ProcessParams,
+                   substeps: int = 4) -> sp.csr_matrix:
+    """The removal-rate matrix w (n, m) [um/s]: rate at workpiece point j while the tool dwells at path point i.
 
     frames : n tool poses; h_mm : (n,) their approaches; points : (m, 3) [mm] workpiece points on the surface.
-    Sparse: only points within reach of the disc are evaluated.
+    The dwell at point i is spent sweeping the path from s_i - ds/2 to s_i + ds/2, so w_ij is the mean rate
+    over ``substeps`` poses spread over that interval along x_c (the pose translated; 1 = the point alone).
+    This integrates the jump of the rate at the disc's rim instead of sampling it.  Sparse: only points
+    within reach of the disc are evaluated.
     """
+    if substeps < 1:
+        raise InputError(f"substeps = {substeps!r}: expected a whole number >= 1")
     pts = np.asarray(points, float)
     h = np.broadcast_to(np.asarray(h_mm, float), (len(frames),))
+    offsets = ((np.arange(substeps) + 0.5) / substeps - 0.5) * params.ds_mm if substeps > 1 else np.zeros(1)
     tree = cKDTree(pts)
     rows, cols, vals = [], [], []
     for i, fr in enumerate(frames):
-        reach = params.disc_radius_mm + max(float(h[i]), 0.0) + 1e-6
+        reach = params.disc_radius_mm + max(float(h[i]), 0.0) + 0.5 * params.ds_mm + 1e-6
         idx = np.asarray(tree.query_ball_point(fr.disc_centre, reach), dtype=int)
         if idx.size == 0:
             continue
-        r = rate_at(pts[idx], fr, float(h[i]), params)
+        r = np.zeros(idx.size)
+        for off in offsets:
+            r += rate_at(pts[idx], fr.translated(off * fr.c_axes[:, 0]), float(h[i]), params)
+        r /= len(offsets)
         nz = r > 0
         rows.append(np.full(nz.sum(), i))
         cols.append(idx[nz])
@@ -163,3 +172,22 @@ def to_casadi_sparse(w: sp.spmatrix) -> ca.DM:
     csc.sort_indices()
     sparsity = ca.Sparsity(csc.shape[0], csc.shape[1], csc.indptr.tolist(), csc.indices.tolist())
     return ca.DM(sparsity, csc.data.tolist())
+
+
+def path_frames(path_mm: np.ndarray, normals: np.ndarray, params: ProcessParams) -> list[ToolFrames]:
+    """Tool frames along a polyline path (n, 3) [mm] with outward surface normals (n, 3), feeding forwards."""
+    path = np.asarray(path_mm, float)
+    if path.ndim != 2 or path.shape[1] != 3 or len(path) < 2:
+        raise InputError(f"path of shape {path.shape}: expected (n >= 2, 3) points in mm")
+    feed = np.gradient(path, axis=0)
+    return [tool_frames(p, nrm, f, params) for p, nrm, f in zip(path, np.asarray(normals, float), feed)]
+
+
+def path_removal_matrix(path_mm: np.ndarray, normals: np.ndarray, surface: GapSurface, points: np.ndarray,
+                        params: ProcessParams, grid: DiscGrid = DiscGrid(), substeps: int = 4
+                        ) -> tuple[list[ToolFrames], np.ndarray, sp.csr_matrix]:
+    """Frames, approach h (n,) [mm] under ``params.force_n`` at every path point, and the removal matrix to
+    the workpiece points (m, 3) [mm] on ``surface``: the contact is solved on the surface at each point."""
+    frames = path_frames(path_mm, normals, params)
+    h = np.array([solve_contact(fr, surface, params, grid).h_mm for fr in frames])
+    return frames, h, removal_matrix(frames, h, points, params, substeps)

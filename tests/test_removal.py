@@ -50,12 +50,18 @@ def test_removal_matrix_on_a_line_equals_shifted_footprint(params, plane):
     c = solve_contact(frs[0], plane, params)
     gx, gy = np.meshgrid(np.arange(-60, 40, 1.0), np.arange(-40, 41, 2.0), indexing="ij")
     pts = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
-    W = removal_matrix(frs, np.full(n, c.h_mm), pts, params)
+    W = removal_matrix(frs, np.full(n, c.h_mm), pts, params, substeps=1)
     assert W.shape == (n, len(pts))
     assert 0 < W.nnz < 0.2 * n * len(pts)
     dense = W.toarray()
     for i in (0, 7, 29):
         assert np.allclose(dense[i], rate_at(pts, frs[i], c.h_mm, params))
+    # With substeps the dwell sweeps [s_i - ds/2, s_i + ds/2]: the mean of the translated poses.
+    W4 = removal_matrix(frs, np.full(n, c.h_mm), pts, params, substeps=4).toarray()
+    offs = (np.arange(4) + 0.5) / 4 - 0.5
+    expect = np.mean([rate_at(pts, frs[7].translated([o * params.ds_mm, 0, 0]), c.h_mm, params) for o in offs],
+                     axis=0)
+    assert np.allclose(W4[7], expect)
     dt = np.full(n, 0.1)
     assert np.allclose(depth_map(W, dt), dense.T @ dt)
     D = to_casadi_sparse(W)
