@@ -11,6 +11,47 @@ from .contact import Contact  # noqa: E402
 from .removal import Footprint  # noqa: E402
 
 
+def _fill(ax, geom, **kw):
+    """Fill a shapely (Multi)Polygon, holes left open."""
+    from matplotlib.patches import PathPatch
+    from matplotlib.path import Path
+    for poly in getattr(geom, "geoms", [geom]):
+        if poly.is_empty or poly.geom_type != "Polygon":
+            continue
+        rings = [np.asarray(poly.exterior.coords)[:, :2]] + [np.asarray(r.coords)[:, :2] for r in poly.interiors]
+        path = Path.make_compound_path(*[Path(r, closed=True) for r in rings])
+        ax.add_patch(PathPatch(path, **kw))
+
+
+def plot_segmentation(seg, paths=None, lifts=None, title: str = "", ax=None):
+    """The projection with its cells (colours), passes (lines) and lifted moves (dashed), paper Fig. 4 style.
+
+    seg : Segmentation; paths : list of CellPath (or Pass lists) to draw; lifts : list of ((3,), (3,)) moves.
+    """
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(8, 8))
+    _fill(ax, seg.region, color="0.9")
+    cmap = plt.get_cmap("tab20")
+    for c in seg.cells:
+        _fill(ax, c.polygon(seg.r_mm), color=cmap(c.index % 20), alpha=0.55, lw=0)
+        mid = c.segments[len(c.segments) // 2].line
+        ax.text(*mid[len(mid) // 2], str(c.index), fontsize=8, ha="center", va="center")
+    for path in paths or []:
+        passes = getattr(path, "passes", path)
+        for p in passes:
+            ax.plot(p.points_mm[:, 0], p.points_mm[:, 1], "k-", lw=0.6)
+        for con in getattr(path, "connectors", ()):
+            ax.plot(con[:, 0], con[:, 1], "k-", lw=0.6)
+    for k, (a, b) in enumerate(lifts or []):
+        ax.annotate("", xy=b[:2], xytext=a[:2], arrowprops=dict(arrowstyle="->", color="r", ls="--", lw=1.2))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_title(title or f"{seg.family.name}, r = {seg.r_mm:g} mm: {len(seg.cells)} sub-regions")
+    return fig if fig is not None else ax.figure
+
+
 def plot_contact(contact: Contact, footprint: Footprint, feed_mm_s: float = 10.0, title: str = ""):
     """Pressure over the disc, the footprint on the workpiece and the cross-feed depth of one pass."""
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))

@@ -34,3 +34,12 @@ def cylinder_mesh(radius: float, convex: bool, axis: str = "x", sections: int = 
         m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
     m.apply_translation([0.0, 0.0, -radius if convex else radius])
     return m
+
+
+@pytest.fixture(scope="session")
+def half_face():
+    """The shipped half hub's front face (the paper's experiment piece)."""
+    from hubopt.face import select_face
+    from hubopt.hubgen import shipped_model_path
+    from hubopt.surface import load_surface
+    return select_face(load_surface(shipped_model_path("half_hub5")))
