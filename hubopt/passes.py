@@ -139,14 +139,17 @@ def cell_passes(seg: Segmentation, cell: Cell, levels: np.ndarray, lifter: Surfa
     return out
 
 
-def evenly_spaced_levels(seg: Segmentation, cell: Cell, gap_mm: float) -> np.ndarray:
-    """Levels for passes ``gap_mm`` apart, centred in the cell's level range (at least one pass)."""
+def centred_levels(lo: float, hi: float, gap_mm: float) -> np.ndarray:
+    """Levels ``gap_mm`` apart centred in [lo, hi]: ceil((hi - lo) / gap) of them, at least one."""
     if not gap_mm > 0:
         raise InputError(f"pass gap = {gap_mm!r} mm: expected a positive gap")
-    lo, hi = cell_levels(seg, cell)
-    k = int(np.floor((hi - lo) / gap_mm)) + 1
-    start = (lo + hi) / 2 - (k - 1) * gap_mm / 2
-    return start + gap_mm * np.arange(k)
+    k = max(int(np.ceil((hi - lo) / gap_mm - 1e-9)), 1)
+    return (lo + hi) / 2 - (k - 1) * gap_mm / 2 + gap_mm * np.arange(k)
+
+
+def evenly_spaced_levels(seg: Segmentation, cell: Cell, gap_mm: float) -> np.ndarray:
+    """Levels for passes ``gap_mm`` apart, centred in the cell's level range (see :func:`centred_levels`)."""
+    return centred_levels(*cell_levels(seg, cell), gap_mm)
 
 
 @dataclass(frozen=True)
@@ -191,22 +194,11 @@ def zigzag(passes: list[Pass], path_type: int) -> CellPath:
     return CellPath(passes[0].cell, path_type, tuple(out), conn)
 
 
-def path_ends(passes: list[Pass]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    """(start, end) [mm] of each of the four path types of a cell, without building them."""
+def path_ends(passes: list[Pass]) -> np.ndarray:
+    """Start and end (4, 2, 3) [mm] of each of the four path types of a cell (row t - 1 for type t)."""
+    from .sequencing import ends_from_corners
     first, last = passes[0], passes[-1]
-    k = len(passes)
-    ends = {}
-    for t in PATH_TYPES:
-        p0 = first if t in (1, 2) else last
-        p1 = last if t in (1, 2) else first
-        start = p0.start if t in (1, 3) else p0.end
-        # After k passes the direction has flipped k - 1 times.
-        same = (k - 1) % 2 == 0
-        starts_fwd = t in (1, 3)
-        end_fwd = starts_fwd if same else not starts_fwd
-        end = p1.end if end_fwd else p1.start
-        ends[t] = (start, end)
-    return ends
+    return ends_from_corners(first.start, first.end, last.start, last.end, len(passes))
 
 
 @dataclass(frozen=True)
@@ -228,11 +220,8 @@ class Raster:
 def raster(seg_family, region: shapely.Geometry, gap_mm: float, lifter: SurfaceLifter, ds_mm: float,
            min_piece_mm: float = 1.0) -> Raster:
     """Passes ``gap_mm`` apart across the whole region; the tool lifts wherever a pass crosses a hole."""
-    if not gap_mm > 0:
-        raise InputError(f"raster gap = {gap_mm!r} mm: expected a positive gap")
     lo, hi = seg_family.level_range(region)
-    k = max(int(np.floor((hi - lo) / gap_mm)), 1)
-    levels = (lo + hi) / 2 - (k - 1) * gap_mm / 2 + gap_mm * np.arange(k)
+    levels = centred_levels(lo, hi, gap_mm)
     edges = region_edges(region)
     pieces: list[Pass] = []
     for i, lv in enumerate(levels):
@@ -262,3 +251,8 @@ def count_lifts(paths: list[CellPath], region: shapely.Geometry, gap_mm: float) 
     """Lifts of a sequence of cell paths: every move between consecutive cells that is not a contact move."""
     grown = region.buffer(1e-3)
     return int(sum(not is_contact_move(p.end, q.start, grown, gap_mm) for p, q in zip(paths[:-1], paths[1:])))
+
+
+def layout_cells(seg: Segmentation, lifter: SurfaceLifter, gap_mm: float, ds_mm: float) -> list[list[Pass]]:
+    """Evenly spaced passes (``gap_mm`` apart) in every cell of a segmentation: one list per cell."""
+    return [cell_passes(seg, c, evenly_spaced_levels(seg, c, gap_mm), lifter, ds_mm) for c in seg.cells]

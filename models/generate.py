@@ -17,7 +17,7 @@ sys.path.insert(0, str(HERE.parent))
 
 from hubopt.face import select_face  # noqa: E402
 from hubopt.hubgen import DEFAULT_MODEL, MODELS, build_hub  # noqa: E402
-from hubopt.passes import SurfaceLifter, cell_passes, count_lifts, evenly_spaced_levels, raster, zigzag  # noqa: E402
+from hubopt.passes import SurfaceLifter, count_lifts, layout_cells, raster, zigzag  # noqa: E402
 from hubopt.segmentation import Arcs, Lines, segment  # noqa: E402
 from hubopt.surface import load_surface  # noqa: E402
 
@@ -28,7 +28,7 @@ R_MM = 1.0
 def counts(face, family):
     lifter = SurfaceLifter(face.mesh)
     seg = segment(face.region, family, R_MM)
-    paths = [zigzag(cell_passes(seg, c, evenly_spaced_levels(seg, c, GAP_MM), lifter, 1.0), 1) for c in seg.cells]
+    paths = [zigzag(passes, 1) for passes in layout_cells(seg, lifter, GAP_MM, 1.0)]
     return len(seg.cells), count_lifts(paths, face.region, GAP_MM)
 
 

@@ -54,7 +54,7 @@ def test_zigzag_types_start_and_end_where_path_ends_says(arc_seg, lifter, k_pass
     starts = set()
     for t in PATH_TYPES:
         cp = zigzag(passes, t)
-        assert np.allclose(cp.start, ends[t][0]) and np.allclose(cp.end, ends[t][1])
+        assert np.allclose(cp.start, ends[t - 1, 0]) and np.allclose(cp.end, ends[t - 1, 1])
         # Consecutive passes run in opposite directions and the connectors join them.
         for a, b, con in zip(cp.passes[:-1], cp.passes[1:], cp.connectors):
             assert np.allclose(con[0], a.end) and np.allclose(con[1], b.start)
