@@ -10,6 +10,7 @@ setup-dev:
 
 run: setup
 	.venv/bin/hubopt footprint --out out
+	.venv/bin/hubopt layout --out out
 
 test: setup-dev
 	.venv/bin/python -m pytest -q -p no:cacheprovider

@@ -56,6 +56,53 @@ def cmd_footprint(args: argparse.Namespace) -> None:
     print(f"wrote {out}/footprint.json and footprint_*.png")
 
 
+def cmd_layout(args: argparse.Namespace) -> None:
+    """Segment a hub's face, lay passes at a fixed gap in every cell and sequence the cells (no removal model:
+    the dwell and spacing planners are not yet strung into this command)."""
+    import numpy as np
+
+    from .face import select_face
+    from .hubgen import DEFAULT_MODEL, shipped_model_path
+    from .params import MoveParams
+    from .passes import SurfaceLifter, count_lifts, is_contact_move, layout_cells, path_ends, zigzag
+    from .plot import plot_segmentation
+    from .segmentation import Arcs, Lines, segment
+    from .sequencing import MoveModel, sequence
+    from .surface import load_surface
+
+    model_path = args.model or str(shipped_model_path(DEFAULT_MODEL))
+    moves = MoveParams() if args.config is None else MoveParams.from_toml(args.config)
+    surface = load_surface(model_path, scale=args.scale)
+    face = select_face(surface)
+    family = Arcs() if args.sweep == "arcs" else Lines(np.radians(args.angle))
+    seg = segment(face.region, family, args.r)
+    lifter = SurfaceLifter(face.mesh)
+    cells = layout_cells(seg, lifter, args.gap, 1.0)
+    grown = face.region.buffer(1e-3)
+    mm = MoveModel(moves, contact=lambda a, b: is_contact_move(a, b, grown, args.gap))
+    seq = sequence(np.array([path_ends(p) for p in cells]), mm, "auto", seed=args.seed)
+    paths = [zigzag(cells[c], int(seq.types[c])) for c in seq.order]
+    contact_mm = sum(p.contact_length_mm for p in paths)
+    summary = {"model": model_path, "sweep": args.sweep, "r_mm": args.r, "gap_mm": args.gap,
+               "sub_regions": len(seg.cells), "passes": sum(len(c) for c in cells), "lifts": seq.lifts,
+               "interval_mm": seq.interval_mm, "interval_s": seq.interval_s,
+               "grinding_s_at_contact_feed": contact_mm / moves.contact_feed_mm_s,
+               "total_s": contact_mm / moves.contact_feed_mm_s + seq.interval_s,
+               "order": seq.order.tolist(), "types": seq.types.tolist(), "sequencing": seq.method,
+               "lifts_plain_order": count_lifts([zigzag(c, 1) for c in cells], face.region, args.gap)}
+    out = Path(args.out)
+    with tempfile.TemporaryDirectory(dir=out.parent if out.parent.exists() else None) as tmpname:
+        tmp = Path(tmpname)
+        fig = plot_segmentation(seg, paths, [(m.a, m.b) for m in seq.moves[1:] if m.lifted],
+                                title=f"{Path(model_path).name}: {len(seg.cells)} sub-regions, {seq.lifts} lifts, "
+                                      f"{summary['total_s']:.0f} s")
+        fig.savefig(tmp / "layout.png", dpi=100)
+        (tmp / "layout.json").write_text(json.dumps(summary, indent=2))
+        _publish(tmp, out)
+    print(json.dumps({k: v for k, v in summary.items() if k not in ("order", "types")}, indent=2))
+    print(f"wrote {out}/layout.json and layout.png")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hubopt", description=__doc__)
     ap.add_argument("--quiet", action="store_true", help="only errors")
@@ -66,6 +113,17 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--feed", type=float, default=10.0, help="feed of the one-pass profile [mm/s]")
     fp.add_argument("--out", default="out", help="output folder")
     fp.set_defaults(func=cmd_footprint)
+    lay = sub.add_parser("layout", help="segment a hub face, lay passes and sequence the sub-regions")
+    lay.add_argument("model", nargs="?", help="mesh or point cloud in mm (default: the shipped default hub)")
+    lay.add_argument("--config", help="TOML file with a [moves] table")
+    lay.add_argument("--sweep", choices=["arcs", "lines"], default="arcs")
+    lay.add_argument("--angle", type=float, default=90.0, help="direction of straight sweeps [deg]")
+    lay.add_argument("--r", type=float, default=1.0, help="sweep spacing [mm]")
+    lay.add_argument("--gap", type=float, default=10.0, help="pass gap [mm]")
+    lay.add_argument("--scale", type=float, default=1.0, help="factor to mm (1000 for a file in metres)")
+    lay.add_argument("--seed", type=int, default=0)
+    lay.add_argument("--out", default="out", help="output folder")
+    lay.set_defaults(func=cmd_layout)
     return ap
 
 

@@ -81,3 +81,31 @@ def plot_contact(contact: Contact, footprint: Footprint, feed_mm_s: float = 10.0
         fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def plot_depth_maps(run, plans, titles=None, vmax: float | None = None):
+    """Depth maps of spacing plans side by side (paper Fig. 5 style), in the wheel plane for arcs.
+
+    run : spacing.Run; plans : list of SpacingPlan; colour scale 0 .. wanted + over-grind (or vmax) [um].
+    """
+    fig, axes = plt.subplots(1, len(plans), figsize=(6.5 * len(plans), 5.5), squeeze=False)
+    T, PH = np.meshgrid(run.t, run.phi, indexing="ij")
+    X, Y = (PH * np.cos(T), PH * np.sin(T)) if run.family == "arcs" else (T, PH)
+    top = vmax if vmax is not None else float(np.max(run.target_um)) * 1.25
+    for ax, plan, title in zip(axes[0], plans, titles or [p.method for p in plans]):
+        depth = np.where(run.material, plan.depth_um, np.nan)
+        im = ax.pcolormesh(X, Y, depth, shading="auto", cmap="viridis", vmin=0, vmax=top)
+        ax.set_aspect("equal")
+        s = plan.stats
+        ax.set_title(f"{title}: MR {s.mr_um:.2f} um, RMS {s.rms_um:.1f} um,\n"
+                     f"{100 * s.within_tol:.1f} % within tolerance, {plan.wall_s:.1f} s")
+        for L in plan.levels_mm:
+            if run.family == "arcs":
+                ax.plot(L * np.cos(run.t), L * np.sin(run.t), "w-", lw=0.8)
+            else:
+                ax.plot(run.t, np.full_like(run.t, L), "w-", lw=0.8)
+        ax.set_xlabel("x [mm]" if run.family == "arcs" else "along [mm]")
+        ax.set_ylabel("y [mm]" if run.family == "arcs" else "across [mm]")
+        fig.colorbar(im, ax=ax, label="depth [um]")
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,125 @@
+"""Spacing: exact derivatives, limits met, global never worse than greedy, uniform gaps on a flat strip,
+residual depth carried between runs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hubopt.contact import Plane, plane_frames, solve_contact
+from hubopt.dwell import acceleration
+from hubopt.errors import InputError
+from hubopt.params import ProcessParams
+from hubopt.removal import footprint
+from hubopt.spacing import Run, SpacingModel, cross_profile, depth_stats, levels_of, plan_global, plan_greedy
+
+P = ProcessParams(force_n=8.0, target_depth_um=80.0, max_over_um=20.0)
+
+
+@pytest.fixture(scope="module")
+def profile():
+    c = solve_contact(plane_frames(P), Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), P)
+    return cross_profile(footprint(c, P, 0.25))
+
+
+def _strip(paths, width, base=0.0, length=30.0, phi0=6.0):
+    t = np.arange(0.0, length + 1e-9, 2.0)
+    phi = np.arange(0.0, width + 1e-9, 1.0)
+    shape = (len(t), len(phi))
+    return Run("lines", t, phi, np.full(shape, 80.0), np.full(shape, float(base)), phi0, paths, (4.0, 30.0))
+
+
+def _limits_met(model, plan):
+    run = model.run
+    mat = run.material
+    assert np.all(plan.depth_um[mat] <= run.target_um[mat] + P.max_over_um + 1e-6)
+    assert np.all(plan.dwell_per_mm >= (1 / P.v_max_mm_s) * (1 - 1e-6))
+    lo, hi = run.gap_bounds_mm
+    assert np.all((plan.gaps_mm >= lo - 1e-6) & (plan.gaps_mm <= hi + 1e-6))
+    for L, q in zip(plan.levels_mm, plan.dwell_per_mm):
+        ds = run.path_step_mm(L)
+        assert np.all(np.abs(acceleration(q * ds, ds)) <= P.a_max_mm_s2 * (1 + 1e-6))
+
+
+def test_mr_and_stats_by_hand():
+    d = np.array([70.0, 80.0, 95.0, 105.0])
+    s = depth_stats(d, 80.0, 20.0, time_s=3.0)
+    assert s.mr_um == pytest.approx(10.0 / 4)
+    assert s.rms_um == pytest.approx(np.sqrt((100 + 0 + 225 + 625) / 4))
+    assert s.within_tol == pytest.approx(0.75)          # 105 um is above 80 + 20
+    assert s.max_over_um == pytest.approx(5.0)
+    assert depth_stats(np.array([50.0, 80.0]), 80.0, 20.0).within_tol == pytest.approx(0.5)
+
+
+def test_global_derivatives_match_finite_differences(profile):
+    run = _strip(3, 50.0, length=10.0)
+    model = SpacingModel(run, profile, P)
+    nlp = model.build([0, 1, 2], [0, 1], name="check")
+    f, g = nlp.functions()
+    import casadi as ca
+    rng = np.random.default_rng(0)
+    z0 = nlp.start(np.array([15.0, 17.0]), np.full((3, model.na), 0.2))
+    z0 += rng.uniform(0, 0.01, z0.size)
+    args = (np.array([15.0, 17.0]), np.full((model.na, 3), 0.2), np.ones(model.na * model.nb))
+    z = ca.MX.sym("z", z0.size)
+    J = ca.Function("J", [z], [ca.jacobian(g(z, *args), z)])
+    Jz = np.array(J(z0).full())
+    cols = list(range(nlp.nQ, nlp.nQ + nlp.nx)) + [0, 5, nlp.nQ - 1]
+    h = 1e-6
+    for k in cols:
+        e = np.zeros_like(z0)
+        e[k] = h
+        fd = (np.array(g(z0 + e, *args)).ravel() - np.array(g(z0 - e, *args)).ravel()) / (2 * h)
+        assert np.allclose(Jz[:, k], fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(fd).max()))
+    grad = ca.Function("grad", [z], [ca.gradient(f(z, *args), z)])
+    gz = np.array(grad(z0)).ravel()
+    for k in cols:
+        e = np.zeros_like(z0)
+        e[k] = h
+        fd = (float(f(z0 + e, *args)) - float(f(z0 - e, *args))) / (2 * h)
+        assert gz[k] == pytest.approx(fd, rel=1e-5, abs=1e-9)
+
+
+def test_plans_meet_limits_and_global_is_never_worse(profile):
+    run = _strip(3, 60.0)
+    model = SpacingModel(run, profile, P)
+    for method in ("paper", "gradient"):
+        greedy = plan_greedy(model, method)
+        _limits_met(model, greedy)
+        glob = plan_global(model, greedy)
+        _limits_met(model, glob)
+        assert glob.stats.mr_um <= greedy.stats.mr_um + 1e-9
+        assert glob.stats.max_over_um == 0.0
+
+
+def test_flat_strip_gives_near_uniform_gaps(profile):
+    run = _strip(6, 110.0, phi0=8.0)
+    model = SpacingModel(run, profile, P)
+    glob = plan_global(model, plan_greedy(model, "gradient"))
+    inner = glob.gaps_mm[1:-1]
+    assert inner.std() < 0.1 * inner.mean()
+    assert glob.stats.within_tol > 0.9
+
+
+def test_carried_residual_is_neither_skipped_nor_ground_twice(profile):
+    """A neighbour already removed 50 um at this run's lower edge (fading over 20 mm).  Planned with that
+    depth carried, nothing is over-ground; planned blind and added after, the edge is ground twice."""
+    run0 = _strip(3, 60.0)
+    phi = run0.phi
+    base = np.broadcast_to(50.0 * np.clip(1 - phi / 20.0, 0, 1), run0.target_um.shape).copy()
+    carried = Run("lines", run0.t, phi, run0.target_um, base, run0.phi0_mm, 3, run0.gap_bounds_mm)
+    plan = plan_greedy(SpacingModel(carried, profile, P), "gradient")
+    assert plan.stats.max_over_um == 0.0
+    blind = plan_greedy(SpacingModel(run0, profile, P), "gradient")
+    assert (blind.depth_um + base).max() > run0.target_um.max() + P.max_over_um
+    assert plan.stats.time_s < blind.stats.time_s
+
+
+def test_bad_runs_refused(profile):
+    run = _strip(3, 30.0)
+    with pytest.raises(InputError, match="family"):
+        Run("spiral", run.t, run.phi, run.target_um, run.base_um, 0.0, 3)
+    with pytest.raises(InputError, match="shape"):
+        Run("lines", run.t, run.phi, run.target_um[:2], run.base_um, 0.0, 3)
+    with pytest.raises(InputError, match="gap_bounds"):
+        Run("lines", run.t, run.phi, run.target_um, run.base_um, 0.0, 3, (5.0, 1.0))
+    assert levels_of(run, np.array([1.0, 2.0])).tolist() == [6.0, 7.0, 9.0]
