@@ -70,7 +70,8 @@ def main() -> None:
     a = spoke_angles(spec)[:2]
     dt = 2.0 / 136
     t = np.arange(a[0] - 0.2, a[1] + 0.2 + 1e-9, dt)
-    phi = np.arange(spec.window_inner_mm, spec.window_outer_mm + 1e-9, 1.0 if not args.quick else 3.0)
+    # Rows strictly inside the window band (the outer ring beyond 172 mm is another sub-region).
+    phi = np.arange(spec.window_inner_mm, spec.window_outer_mm - 0.5 + 1e-9, 1.0 if not args.quick else 3.0)
     T, PH = np.meshgrid(t, phi, indexing="ij")
     area = shapely.contains_xy(face.region, PH * np.cos(T), PH * np.sin(T))
     run1 = Run("arcs", t, phi, np.full(T.shape, 80.0), np.zeros(T.shape), spec.window_inner_mm + 12.0, 3,

@@ -94,7 +94,7 @@ def plot_depth_maps(run, plans, titles=None, vmax: float | None = None):
     top = vmax if vmax is not None else float(np.max(run.target_um)) * 1.25
     for ax, plan, title in zip(axes[0], plans, titles or [p.method for p in plans]):
         depth = np.where(run.material, plan.depth_um, np.nan)
-        im = ax.pcolormesh(X, Y, depth, shading="auto", cmap="viridis", vmin=0, vmax=top)
+        im = ax.pcolormesh(X, Y, depth, shading="gouraud", cmap="viridis", vmin=0, vmax=top)
         ax.set_aspect("equal")
         s = plan.stats
         ax.set_title(f"{title}: MR {s.mr_um:.2f} um, RMS {s.rms_um:.1f} um,\n"

@@ -27,7 +27,7 @@ face = select_face(load_surface(shipped_model_path("hub5")))
 spec = MODELS["hub5"][0]
 a = spoke_angles(spec)[:2]
 t = np.arange(a[0] - 0.2, a[1] + 0.2 + 1e-9, 4.0 / 136)       # 4 mm stations at r = 136 mm
-phi = np.arange(100.0, 172.0 + 1e-9, 2.0)                      # 2 mm rows
+phi = np.arange(100.0, 171.0 + 1e-9, 2.0)                      # 2 mm rows, inside the window band
 T, PH = np.meshgrid(t, phi, indexing="ij")
 area = shapely.contains_xy(face.region, PH * np.cos(T), PH * np.sin(T))   # the spokes, not the window
 run = Run("arcs", t, phi, np.full(T.shape, 80.0), np.zeros(T.shape), 112.0, 3, (4.0, 40.0), area)
