@@ -40,6 +40,9 @@ log = logging.getLogger(__name__)
 
 Family = Literal["lines", "arcs"]
 
+TIME_WEIGHT = 1e-4
+"""Weight of the grinding time in the spacing objective [um of MR per s]: a tie-breaker once MR is 0."""
+
 SLOWEST_FEED_MM_S = 0.2
 """The slowest feed a plan may use [mm/s]: bounds the dwell, so that a path over no material cannot drift."""
 
@@ -212,11 +215,12 @@ class SpacingModel:
         return [(diff - allow) * scale, (diff + allow) * scale], [-np.inf] * na + [0.0] * na, [0.0] * na + [np.inf] * na
 
     # -------------------------------------------------------------------- the NLP
-    def build(self, free_paths: list[int], free_gaps: list[int], time_weight: float = 1e-4,
+    def build(self, free_paths: list[int], free_gaps: list[int], time_weight: float | None = None,
               name: str = "spacing", ipopt_options: dict | None = None) -> "SpacingNLP":
         """An NLP over the dwell of ``free_paths`` and the gaps ``free_gaps`` (indices into x); the other
         gaps and dwells, and the area over which MR counts, are parameters of each solve."""
-        return SpacingNLP(self, free_paths, free_gaps, time_weight, name, ipopt_options)
+        return SpacingNLP(self, free_paths, free_gaps, TIME_WEIGHT if time_weight is None else time_weight, name,
+                          ipopt_options)
 
 
 class SpacingNLP:
@@ -408,7 +412,15 @@ def plan_global(model: SpacingModel, start: SpacingPlan, trust_mm: float | None 
         return _result(model, start.gaps_mm, start.dwell_per_mm, "global", time.perf_counter() - t0,
                        f"kept start: {exc.status}")
     plan = _result(model, x, Q, "global", time.perf_counter() - t0, f"{status} ({iters} iterations)")
-    start_mr = start.stats.mr_um
-    if plan.stats.mr_um > start_mr + 1e-9 or plan.stats.max_over_um > 1e-6:
+    # Never worse than the start by the NLP's own objective (MR + time weight x grinding time), nor in MR.
+    worse = (plan.stats.mr_um > start.stats.mr_um + 1e-9
+             or objective(plan, TIME_WEIGHT) > objective(start, TIME_WEIGHT) + 1e-9
+             or plan.stats.max_over_um > 1e-6)
+    if worse:
         return _result(model, start.gaps_mm, start.dwell_per_mm, "global", plan.wall_s, "kept start: not better")
     return plan
+
+
+def objective(plan: SpacingPlan, time_weight: float) -> float:
+    """The spacing NLPs' objective of a plan: MR [um] + time_weight [um/s] x grinding time [s]."""
+    return plan.stats.mr_um + time_weight * plan.stats.time_s

@@ -10,7 +10,8 @@ from hubopt.dwell import acceleration
 from hubopt.errors import InputError
 from hubopt.params import ProcessParams
 from hubopt.removal import footprint
-from hubopt.spacing import Run, SpacingModel, cross_profile, depth_stats, levels_of, plan_global, plan_greedy
+from hubopt.spacing import (TIME_WEIGHT, Run, SpacingModel, cross_profile, depth_stats, levels_of, objective,
+                            plan_global, plan_greedy)
 
 P = ProcessParams(force_n=8.0, target_depth_um=80.0, max_over_um=20.0)
 
@@ -88,6 +89,7 @@ def test_plans_meet_limits_and_global_is_never_worse(profile):
         glob = plan_global(model, greedy)
         _limits_met(model, glob)
         assert glob.stats.mr_um <= greedy.stats.mr_um + 1e-9
+        assert objective(glob, TIME_WEIGHT) <= objective(greedy, TIME_WEIGHT) + 1e-9
         assert glob.stats.max_over_um == 0.0
 
 
