@@ -117,7 +117,8 @@ def build_hub(spec_: HubSpec, half: bool = False) -> trimesh.Trimesh:
     z0 = -spec_.thickness_mm - 100.0
     height = spec_.dish_depth_mm + spec_.thickness_mm + 200.0
     for w in window_polygons(spec_):
-        cutters.append(trimesh.creation.extrude_polygon(w, height, transform=trimesh.transformations.translation_matrix([0, 0, z0])))
+        shift = trimesh.transformations.translation_matrix([0, 0, z0])
+        cutters.append(trimesh.creation.extrude_polygon(w, height, transform=shift))
     cutters.append(trimesh.creation.cylinder(radius=spec_.bore_radius_mm, height=2 * height, sections=128))
     for k in range(spec_.lug_holes):
         a = 2 * np.pi * k / spec_.lug_holes + np.pi / 2
@@ -142,18 +143,14 @@ MODELS: dict[str, tuple[HubSpec, bool]] = {
 DEFAULT_MODEL = "hub5"
 
 
-def _check_box(mesh: trimesh.Trimesh) -> None:
-    if mesh.is_empty:
-        raise InputError("the generated hub is empty: check the HubSpec radii")
-
-
 def front_region_exact(spec_: HubSpec, half: bool = False) -> shapely.Geometry:
     """The 2-D projection of the whole front face of a generated hub (for checks) [mm]."""
     disc = Point(0, 0).buffer(spec_.outer_radius_mm, 512)
     holes = [Point(0, 0).buffer(spec_.bore_radius_mm, 128)] + window_polygons(spec_)
     for k in range(spec_.lug_holes):
         a = 2 * np.pi * k / spec_.lug_holes + np.pi / 2
-        holes.append(Point(spec_.lug_circle_mm * np.cos(a), spec_.lug_circle_mm * np.sin(a)).buffer(spec_.lug_radius_mm, 48))
+        centre = Point(spec_.lug_circle_mm * np.cos(a), spec_.lug_circle_mm * np.sin(a))
+        holes.append(centre.buffer(spec_.lug_radius_mm, 48))
     region = disc.difference(shapely.union_all(holes))
     if half:
         region = region.intersection(box(0, -spec_.outer_radius_mm - 1, spec_.outer_radius_mm + 1,

@@ -264,11 +264,8 @@ class LevelSet:
                 out.append(Piece(ci, a, b, False))
         return out
 
-    def _component(self, level, piece, region):
-        return self.curves(level, region)[piece.component]
-
-    def polyline(self, level, piece, step_mm, region=None):
-        raise NotImplementedError   # LevelSet segments carry their polylines (see segment())
+    def polyline(self, level, piece, step_mm):
+        raise NotImplementedError("LevelSet segments carry the traced polylines: see level_segments()")
 
     def length(self, level, piece):
         return piece.b - piece.a

@@ -267,11 +267,11 @@ class SpacingNLP:
         self._f = ca.Function(f"{name}_f", [z, x_par, Q_par, w], [f])
         self._g = ca.Function(f"{name}_g", [z, x_par, Q_par, w], [ca.vertcat(*g)])
         nlp = {"x": z, "p": ca.vertcat(x_par, ca.vec(Q_par), w), "f": f, "g": ca.vertcat(*g)}
-        opts = {**(ipopt_options or {})}
         opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-6,
-                "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 5, "ipopt.constr_viol_tol": 1e-9, "ipopt.bound_relax_factor": 1e-12,
+                "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 5, "ipopt.constr_viol_tol": 1e-9,
+                "ipopt.bound_relax_factor": 1e-12,
                 "ipopt.max_iter": 500, "ipopt.linear_solver": "mumps", "ipopt.mu_strategy": "adaptive",
-                **opts}
+                **(ipopt_options or {})}
         self.solver = ca.nlpsol(name, "ipopt", nlp, opts)
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         lo, hi = run.gap_bounds_mm

@@ -46,7 +46,8 @@ def main() -> None:
         arcs = counts(face, Arcs())
         lines = counts(face, Lines(np.pi / 2))
         ras = raster(Lines(np.pi / 2), face.region, GAP_MM, SurfaceLifter(face.mesh), 1.0).lifts
-        rows.append((name, spec, half, path.stat().st_size, len(surface.mesh.faces), face.region.area, arcs, lines, ras))
+        rows.append((name, spec, half, path.stat().st_size, len(surface.mesh.faces), face.region.area,
+                     arcs, lines, ras))
         print(name, arcs, lines, ras)
     lines_out = [
         "# Hub models",
@@ -55,7 +56,8 @@ def main() -> None:
         f"towards +z, watertight (manifold3d booleans), binary PLY. The main job's default is `{DEFAULT_MODEL}`.",
         "`half_hub5` is the x >= 0 half of `hub5`, like the half hub of the paper's experiments.",
         "",
-        "| model | spokes | spoke width mm | twin gap mm | sweep rad | windows r mm | lug holes | faces | file kB | face area mm^2 |",
+        "| model | spokes | spoke width mm | twin gap mm | sweep rad | windows r mm | lug holes | faces | file kB "
+        "| face area mm^2 |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, s, half, size, faces, area, *_ in rows:

@@ -11,7 +11,6 @@ from hubopt.contact import (DiscGrid, MeshSurface, Plane, Quadric, approach_func
                             element_points, element_weights, fit_quadric, force_exact, force_function,
                             solve_contact, solve_h, tool_frames)
 from hubopt.errors import InputError
-from hubopt.params import ProcessParams
 from hubopt.removal import footprint
 
 from .conftest import cylinder_mesh
@@ -221,10 +220,11 @@ def test_quadric_fit_recovers_curvature():
 
 
 def test_unreachable_surface_refused(params, frames):
-    far = Plane(np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))   # a wall parallel to the axis? no:
-    g = np.full(10, np.inf)
+    # A plane parallel to the disc axis through the contact: no element faces it.
+    wall = Plane(np.array([0.0, 500.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    g = element_gaps(frames, wall, params, DiscGrid(10, 36))
+    assert np.isinf(g).all()
     with pytest.raises(InputError, match="cannot touch"):
-        solve_h(12.0, g, np.ones(10), 0.89)
+        solve_h(12.0, g, np.ones(g.size), 0.89)
     with pytest.raises(InputError, match="positive force"):
         solve_h(0.0, np.zeros(10), np.ones(10), 0.89)
-    del far

@@ -28,7 +28,10 @@ def regions(draw):
     for _ in range(draw(st.integers(0, 3))):
         cx, cy = draw(st.floats(-60, 60)), draw(st.floats(-60, 60))
         rad = draw(st.floats(4, 15))
-        h = Point(cx, cy).buffer(rad, 16) if draw(st.booleans()) else box(cx - rad, cy - rad / 2, cx + rad, cy + rad / 2)
+        if draw(st.booleans()):
+            h = Point(cx, cy).buffer(rad, 16)
+        else:
+            h = box(cx - rad, cy - rad / 2, cx + rad, cy + rad / 2)
         if outer.buffer(-3).contains(h) and all(h.distance(o) > 3 for o in holes):
             holes.append(h)
     region = outer.difference(shapely.union_all(holes)) if holes else outer
