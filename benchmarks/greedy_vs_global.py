@@ -15,8 +15,13 @@ the exact-gradient greedy).  Saves the figures (JSON) and the depth maps side by
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
+
+# MUMPS's OpenMP threads spin on a shared 2-core machine: measured on case (2), one thread cut the system
+# time of the global solve from 118 s to 12 s and its wall time from 137 s to 108 s.  Set before CasADi loads.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 import shapely
