@@ -110,8 +110,11 @@ def acceleration(dwell_s: np.ndarray, ds_mm: float) -> np.ndarray:
     return a
 
 
-def _accel_parts(dt, ds: float, a_max: float):
-    """(difference term, allowance) of the polynomial acceleration limit, numpy or CasADi: |d| <= allow."""
+def accel_limit_parts(dt, ds, a_max: float):
+    """(difference term, allowance) of the polynomial acceleration limit |d| <= allow, numpy or CasADi.
+
+    dt : (n,) dwells [s]; ds : point spacing [mm] (a number or a CasADi expression); a_max [mm/s^2].
+    """
     n = dt.shape[0]
     if n < 2:
         return None, None
@@ -169,7 +172,7 @@ class DwellPlanner:
             err = depth - target
             self._obj_scale = 1.0
             f = ca.dot(weight, err * err) / ca.fmax(ca.sum1(weight), 1e-12) + self.time_weight * ca.sum1(dt)
-        diff, allow = _accel_parts(dt, p.ds_mm, p.a_max_mm_s2)
+        diff, allow = accel_limit_parts(dt, p.ds_mm, p.a_max_mm_s2)
         g = [depth]
         if diff is not None:
             # Scaled so that the allowance is 1 at the fastest feed: tolerances then mean the same at every dt.
@@ -313,7 +316,7 @@ class DwellPlanner:
             return 1.0 - A @ y
 
         def g_acc(y):
-            diff, allow = _accel_parts(y * s, p.ds_mm, p.a_max_mm_s2)
+            diff, allow = accel_limit_parts(y * s, p.ds_mm, p.a_max_mm_s2)
             return np.concatenate([(allow - diff), (allow + diff)]) / acc_scale
 
         def g_acc_jac(y):

@@ -346,9 +346,11 @@ def _tsp_open(costs: Costs, types: np.ndarray, seed: int) -> tuple[list[int], fl
         state = random.getstate()
         random.seed(seed)
         try:
-            x0 = [0] + [c + 1 for c in _greedy(Costs(D[0, 1:, None].repeat(4, 1),
-                                                     np.repeat(np.repeat(D[1:, 1:, None, None], 4, 2), 4, 3)
-                                                     .transpose(0, 2, 1, 3)))]
+            x0 = [0]                                       # nearest neighbour from the start node
+            left = set(range(1, n + 1))
+            while left:
+                x0.append(min(sorted(left), key=lambda j: D[x0[-1], j]))
+                left.discard(x0[-1])
             perm, dist = solve_tsp_local_search(D, x0=x0, perturbation_scheme="two_opt")
         finally:
             random.setstate(state)

@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from .dwell import accel_limit_parts
 from .errors import InputError, SolveError
 from .params import ProcessParams
 from .removal import Footprint
@@ -207,10 +208,7 @@ class SpacingModel:
             return [], [], []
         p = self.params
         ds = self.run.path_step_mm(level)
-        dt = q * ds
-        diff = ca.vertcat(dt[0] - dt[1], dt[0:na - 2] - dt[2:na], dt[na - 2] - dt[na - 1]) * ds
-        allow = ca.vertcat(p.a_max_mm_s2 * dt[0] ** 3, 2 * p.a_max_mm_s2 * dt[1:na - 1] ** 3,
-                           p.a_max_mm_s2 * dt[na - 1] ** 3)
+        diff, allow = accel_limit_parts(q * ds, ds, p.a_max_mm_s2)
         scale = 1.0 / (2 * p.a_max_mm_s2 * (p.ds_mm / p.v_max_mm_s) ** 3)
         return [(diff - allow) * scale, (diff + allow) * scale], [-np.inf] * na + [0.0] * na, [0.0] * na + [np.inf] * na
 

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .contact import DiscGrid, Plane, ToolFrames, solve_contact, tool_frames
+from .contact import DiscGrid, Plane, ToolFrames, solve_contact
 from .params import ProcessParams
-from .removal import removal_matrix
+from .removal import path_frames, removal_matrix
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ def strip_case(params: ProcessParams, n: int, spacing_mm: float = 1.0, half_widt
     ds = params.ds_mm
     path = np.column_stack([np.arange(n) * ds, np.zeros(n), np.zeros(n)])
     z = np.array([0.0, 0.0, 1.0])
-    frames = [tool_frames(p, z, np.array([1.0, 0.0, 0.0]), params) for p in path]
+    frames = path_frames(path, np.tile(z, (n, 1)), params)
     h = solve_contact(frames[0], Plane(np.zeros(3), z), params, grid).h_mm
     spacing = spacing_mm
     xs = np.arange(-margin_mm, (n - 1) * ds + margin_mm + 1e-9, spacing)
