@@ -1,9 +1,11 @@
-"""The command line: ``hubopt footprint`` (contact demo), more stages as they land."""
+"""The command line: ``hubopt plan`` (the whole plan of a hub), ``hubopt layout`` (segmentation and
+sequencing only) and ``hubopt footprint`` (the contact demo)."""
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -103,6 +105,55 @@ def cmd_layout(args: argparse.Namespace) -> None:
     print(f"wrote {out}/layout.json and layout.png")
 
 
+def _axis(text: str):
+    named = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
+             "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
+    if text in named:
+        return named[text]
+    try:
+        v = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3:
+        raise InputError(f"--axis {text!r}: expected x, y, z, -x, -y, -z or three numbers 'ax,ay,az'")
+    return v
+
+
+def cmd_plan(args: argparse.Namespace) -> None:
+    """The whole plan of a hub: face, segmentation, spacing and dwell, sequencing, trajectory, simulation,
+    robot program and report, written to --out (all or nothing)."""
+    import dataclasses
+
+    from .export import save_plan, write_rapid, write_waypoints_csv
+    from .plan import Config, plan_hub, simulate_plan, summary
+    from .report import write_report
+
+    config = Config() if args.config is None else Config.from_toml(args.config)
+    if args.spacing:
+        config = dataclasses.replace(config, plan=dataclasses.replace(config.plan, spacing=args.spacing))
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    progress = not args.quiet
+    planned = plan_hub(args.model, config, scale=args.scale, axis=_axis(args.axis), progress=progress)
+    depth_map = simulate_plan(planned, progress=progress)
+    figures = summary(planned, depth_map)
+    parent = out.parent if out.parent.exists() else None
+    with tempfile.TemporaryDirectory(dir=parent) as tmpname:
+        tmp = Path(tmpname)
+        save_plan(planned.plan, tmp / "plan.json")
+        write_waypoints_csv(planned.plan, planned.timing, tmp / "waypoints.csv")
+        write_rapid(planned.plan, tmp / "program.mod", force_control=args.force_control)
+        config.to_toml(tmp / "config.toml")
+        write_report(planned, depth_map, figures, tmp)
+        (tmp / "summary.json").write_text(json.dumps(figures, indent=2))
+        _publish(tmp, out)
+    keys = ("sub_regions", "passes", "lifts", "grinding_s", "total_s", "mr_um", "rms_um", "within_tol", "max_over_um",
+            "planning_s")
+    print(json.dumps({k: figures[k] for k in keys}, indent=2))
+    print(f"wrote {out}/: plan.json, waypoints.csv, program.mod, report.html (+ PNGs), summary.json, config.toml")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hubopt", description=__doc__)
     ap.add_argument("--quiet", action="store_true", help="only errors")
@@ -124,16 +175,32 @@ def build_parser() -> argparse.ArgumentParser:
     lay.add_argument("--seed", type=int, default=0)
     lay.add_argument("--out", default="out", help="output folder")
     lay.set_defaults(func=cmd_layout)
+    pl = sub.add_parser("plan", help="the whole plan of a hub: robot program, simulated result and report")
+    pl.add_argument("model", nargs="?", help="mesh or point cloud in mm (default: the shipped default hub)")
+    pl.add_argument("--config", help="TOML file with [process], [moves], [face] and [plan] tables")
+    pl.add_argument("--spacing", choices=["greedy", "paper_greedy", "global"], help="overrides [plan] spacing")
+    pl.add_argument("--scale", type=float, default=1.0, help="factor to mm (1000 for a file in metres)")
+    pl.add_argument("--axis", default="z", help="the wheel axis in the file, towards the face: x, y, z, -x, ... "
+                                                "or 'ax,ay,az' (default z)")
+    pl.add_argument("--force-control", action="store_true",
+                    help="write the contact moves as ABB Force Control pressure moves (marked in the program)")
+    pl.add_argument("--out", default="out", help="output folder")
+    pl.set_defaults(func=cmd_plan)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
+    # MUMPS's OpenMP threads spin on a shared 2-core machine (measured: system time of a spacing NLP 118 s
+    # -> 12 s with one thread); set before CasADi loads.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.ERROR if args.quiet else logging.INFO, format="%(message)s")
+    for noisy in ("trimesh", "matplotlib"):
+        logging.getLogger(noisy).setLevel(logging.WARNING)
     try:
         args.func(args)
-    except (InputError, SolveError, ValueError) as exc:
-        print(f"hubopt: error: {exc}", file=sys.stderr)
+    except (InputError, SolveError, ValueError, OSError) as exc:
+        print(f"hubopt: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     return 0
 

@@ -45,6 +45,11 @@ def spec(default: Any, unit: str, doc: str, lo: float | None = None, hi: float |
                                                 lo_open=lo_open, hi_open=hi_open))
 
 
+def choice(default: str, choices: tuple[str, ...], doc: str) -> Any:
+    """A dataclass field that takes one of a few words."""
+    return field(default=default, metadata=dict(unit="", doc=doc, choices=tuple(choices)))
+
+
 def _range_text(md: dict) -> str:
     lo, hi = md["lo"], md["hi"]
     left = "-inf" if lo is None else f"{lo:g}"
@@ -62,6 +67,10 @@ def check_fields(obj: Any) -> None:
         if "unit" not in md:
             continue
         value = getattr(obj, f.name)
+        if "choices" in md:
+            if value not in md["choices"]:
+                raise InputError(f"{name}.{f.name} = {value!r}: expected one of {list(md['choices'])}")
+            continue
         values = value if isinstance(value, tuple) else (value,)
         for v in values:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -78,6 +87,10 @@ def check_fields(obj: Any) -> None:
 
 def _parse_value(cls_name: str, f: dataclasses.Field, raw: Any) -> Any:
     unit = f.metadata["unit"]
+    if "choices" in f.metadata:
+        if raw not in f.metadata["choices"]:
+            raise InputError(f"{cls_name}.{f.name} = {raw!r}: expected one of {list(f.metadata['choices'])}")
+        return raw
     if isinstance(raw, list):
         return tuple(_parse_value(cls_name, f, r) for r in raw)
     if isinstance(raw, str):
@@ -113,7 +126,10 @@ def to_toml_text(obj: Any, table: str | None = None) -> str:
     for f in dataclasses.fields(obj):
         v = getattr(obj, f.name)
         text = "[" + ", ".join(repr(float(x)) for x in v) + "]" if isinstance(v, tuple) else repr(v)
-        lines.append(f"{f.name} = {text}  # [{f.metadata['unit']}] {f.metadata['doc']}")
+        if isinstance(v, str):
+            text = '"' + v + '"'
+        unit = f"one of {list(f.metadata['choices'])}" if "choices" in f.metadata else f.metadata["unit"]
+        lines.append(f"{f.name} = {text}  # [{unit}] {f.metadata['doc']}")
     return "\n".join(lines) + "\n"
 
 

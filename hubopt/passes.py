@@ -19,13 +19,21 @@ pass; 4: at the end of the last pass (passes ordered by level; start/end in the 
 
 @dataclass(frozen=True)
 class Pass:
-    """One pass: points (n, 3) [mm] on the surface spaced ds along it, outward unit normals (n, 3)."""
+    """One pass: points (n, 3) [mm] on the surface spaced ds along it, outward unit normals (n, 3), and the
+    planned feed at each point (n,) [mm/s] once a dwell plan is attached (None before)."""
 
     cell: int
     level: float
     points_mm: np.ndarray
     normals: np.ndarray
     closed: bool = False
+    feed_mm_s: np.ndarray | None = None
+
+    def with_feed(self, feed_mm_s: np.ndarray) -> "Pass":
+        f = np.asarray(feed_mm_s, float)
+        if f.shape != (len(self.points_mm),) or not (np.isfinite(f).all() and (f > 0).all()):
+            raise InputError(f"pass at level {self.level:.3f}: feed must be {len(self.points_mm)} positive numbers")
+        return Pass(self.cell, self.level, self.points_mm, self.normals, self.closed, f)
 
     @property
     def start(self) -> np.ndarray:
@@ -40,19 +48,30 @@ class Pass:
         return float(np.linalg.norm(np.diff(self.points_mm, axis=0), axis=1).sum())
 
     def reversed(self) -> "Pass":
-        return Pass(self.cell, self.level, self.points_mm[::-1].copy(), self.normals[::-1].copy(), self.closed)
+        feed = None if self.feed_mm_s is None else self.feed_mm_s[::-1].copy()
+        return Pass(self.cell, self.level, self.points_mm[::-1].copy(), self.normals[::-1].copy(), self.closed, feed)
 
 
 class SurfaceLifter:
-    """Maps wheel-plane points onto the face mesh by casting rays down the axis (first hit from above),
-    with normals interpolated from the vertex normals (smooth across facets)."""
+    """Maps wheel-plane points onto the face mesh by casting rays down the axis (first hit from above).
 
-    def __init__(self, mesh: trimesh.Trimesh):
+    Normals come from a normal map: the facet normals of the first hits on a regular grid of ``grid_mm``,
+    Gaussian-smoothed over ``normal_sigma_mm`` (weighted by where the face is) and interpolated.  The tool
+    rests on the surface over its patch, so its normal is the surface's at that scale; interpolated vertex
+    normals are not: on a mesh of long triangles (a CAD export, a solid of revolution) they blend a crease
+    into the flat facets beside it (7 deg measured 3 mm beside a window's edge on the default hub), which
+    rolls the tilted disc and moves its patch by some 20 mm across the feed.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, normal_sigma_mm: float = 2.0, grid_mm: float = 1.0):
         self.mesh = mesh
         self.top = float(mesh.bounds[1, 2]) + 10.0
+        self.normal_sigma_mm = float(normal_sigma_mm)
+        self.grid_mm = float(grid_mm)
+        self._map = None
 
-    def lift(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """xy (k, 2) -> points (k, 3) [mm], normals (k, 3), hit (k,) bool (False: no surface under xy)."""
+    def _first_hits(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(points (k, 3), facet normals (k, 3), hit (k,)) of the first hits from above."""
         xy = np.asarray(xy, float)
         o = np.column_stack([xy, np.full(len(xy), self.top)])
         d = np.tile([0.0, 0.0, -1.0], (len(xy), 1))
@@ -70,13 +89,45 @@ class SurfaceLifter:
             np.minimum.at(best, ray, t)
             first = ok & (t == best[ray])
             tri_f, ray_f = tri[first], ray[first]
-            p = o[ray_f] + best[ray_f, None] * np.array([0.0, 0.0, -1.0])
-            pts[ray_f] = p
-            bary = trimesh.triangles.points_to_barycentric(self.mesh.triangles[tri_f], p)
-            vn = self.mesh.vertex_normals[self.mesh.faces[tri_f]]
-            n = np.einsum("ij,ijk->ik", bary, vn)
-            nrm[ray_f] = n / np.linalg.norm(n, axis=1, keepdims=True)
+            pts[ray_f] = o[ray_f] + best[ray_f, None] * np.array([0.0, 0.0, -1.0])
+            n = fn[first]
+            nrm[ray_f] = np.where((n[:, 2] < 0)[:, None], -n, n)
         return pts, nrm, np.isfinite(pts[:, 0])
+
+    def _normal_map(self):
+        if self._map is None:
+            from scipy.ndimage import gaussian_filter
+            g = self.grid_mm
+            (x0, y0, _), (x1, y1, _) = self.mesh.bounds
+            xs = np.arange(x0 - 2 * g, x1 + 2 * g, g)
+            ys = np.arange(y0 - 2 * g, y1 + 2 * g, g)
+            X, Y = np.meshgrid(xs, ys, indexing="ij")
+            _, n, hit = self._first_hits(np.column_stack([X.ravel(), Y.ravel()]))
+            n = np.where(hit[:, None], n, 0.0).reshape(X.shape + (3,))
+            w = hit.astype(float).reshape(X.shape)
+            sig = self.normal_sigma_mm / g
+            sm = np.stack([gaussian_filter(n[..., k], sig, mode="constant") for k in range(3)], axis=-1)
+            ws = gaussian_filter(w, sig, mode="constant")
+            self._map = (xs, ys, sm / np.maximum(ws, 1e-12)[..., None])
+        return self._map
+
+    def smooth_normals(self, xy: np.ndarray) -> np.ndarray:
+        """Normals (k, 3) of the normal map at wheel-plane points (k, 2) (bilinear)."""
+        from scipy.ndimage import map_coordinates
+        xs, ys, field_ = self._normal_map()
+        xy = np.asarray(xy, float)
+        coords = np.vstack([(xy[:, 0] - xs[0]) / self.grid_mm, (xy[:, 1] - ys[0]) / self.grid_mm])
+        n = np.column_stack([map_coordinates(field_[..., k], coords, order=1, mode="nearest") for k in range(3)])
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+    def lift(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """xy (k, 2) -> points (k, 3) [mm], normals (k, 3), hit (k,) bool (False: no surface under xy)."""
+        xy = np.asarray(xy, float)
+        pts, facet, hit = self._first_hits(xy)
+        nrm = np.full_like(pts, np.nan)
+        if hit.any():
+            nrm[hit] = facet[hit] if self.normal_sigma_mm <= 0 else self.smooth_normals(xy[hit])
+        return pts, nrm, hit
 
 
 def polyline_on_surface(xy: np.ndarray, lifter: SurfaceLifter, ds_mm: float, cell: int = -1, level: float = 0.0,

@@ -109,3 +109,37 @@ def plot_depth_maps(run, plans, titles=None, vmax: float | None = None):
         fig.colorbar(im, ax=ax, label="depth [um]")
     fig.tight_layout()
     return fig
+
+
+def plot_face_depth(points_mm: np.ndarray, depth_um: np.ndarray, wanted_um: float, over_um: float, title: str = "",
+                    ax=None):
+    """Simulated depth on the face (wheel-plane view), coloured from wanted - 30 to wanted + over + 30 um
+    (paper Fig. 6 style)."""
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(8, 7))
+    sc = ax.scatter(points_mm[:, 0], points_mm[:, 1], c=depth_um, s=0.3, cmap="RdYlBu_r",
+                    vmin=wanted_um - 30.0, vmax=wanted_um + over_um + 30.0, rasterized=True)
+    (fig or ax.figure).colorbar(sc, ax=ax, label="depth [um]")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_title(title or "simulated depth")
+    return fig if fig is not None else ax.figure
+
+
+def plot_depth_histogram(depth_um: np.ndarray, wanted_um: float, over_um: float, below_um: float = 10.0,
+                         title: str = "", ax=None):
+    """Histogram of the simulated depth against the tolerance band [wanted - below, wanted + over]."""
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7, 4))
+    ax.hist(depth_um, bins=120, color="0.4")
+    ax.axvspan(wanted_um - below_um, wanted_um + over_um, color="g", alpha=0.15, label="tolerance")
+    ax.axvline(wanted_um, color="g", label="wanted")
+    ax.axvline(wanted_um + over_um, color="r", ls="--", label="wanted + over-grind")
+    ax.set_xlabel("depth [um]")
+    ax.set_ylabel("face points")
+    ax.legend()
+    ax.set_title(title or "simulated depth over the face")
+    return fig if fig is not None else ax.figure

@@ -23,6 +23,7 @@ path.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -95,8 +96,22 @@ class Run:
     target_um : (na, nb) wanted depth; base_um : (na, nb) depth already there
     phi0_mm : level of the first path; paths : number of paths m + 1
     gap_bounds_mm : (lowest, highest) gap
-    area : (na, nb) bool or None, the points that are material (MR, statistics and the over-grind limit
-        count there only; e.g. a window between two spokes is not); None: all
+    area : (na, nb) bool or None, the points that are material (the over-grind limit holds there only;
+        e.g. a window between two spokes is not); None: all
+    own : (na, nb) bool or None, the material points whose shortfall counts in MR and the statistics (a
+        sub-region, when the run also holds a neighbour's rows within the footprint's reach); None: all of
+        the material
+    level_max_mm : highest level the last path may take (the sub-region's edge); path i may go at most to
+        level_max_mm - (m - i) x the smallest gap, leaving room for the paths after it; None: no limit
+    phi0_bounds_mm : (lowest, highest) level of the first path when the planners may move it (``phi0_mm``
+        is then only its start); None: the first path stays at ``phi0_mm``
+    over_weight : None: the over-grind limit is a hard constraint; a number: a penalty instead, this many um of
+        MR per um of over-grind (summed over the material, divided by the own points' count), for runs whose
+        base depth may already be over the limit (a neighbour's footprint) where no plan could keep it
+    depth_weight : um of MR per um of mean depth over the own points: a pull towards the wanted depth from
+        above (without it, any depth up to the limit is as good as the wanted one)
+    cover_mr_um : the greedy stops adding paths once the MR over all own points is at most this (None:
+        it places all ``paths``)
     """
 
     family: Family
@@ -108,11 +123,22 @@ class Run:
     paths: int
     gap_bounds_mm: tuple[float, float] = (2.0, 40.0)
     area: np.ndarray | None = None
+    own: np.ndarray | None = None
+    level_max_mm: float | None = None
+    phi0_bounds_mm: tuple[float, float] | None = None
+    over_weight: float | None = None
+    depth_weight: float = 0.0
+    cover_mr_um: float | None = None
 
     @property
     def material(self) -> np.ndarray:
         """(na, nb) bool: the run's material points."""
         return np.ones((len(self.t), len(self.phi)), bool) if self.area is None else np.asarray(self.area, bool)
+
+    @property
+    def own_points(self) -> np.ndarray:
+        """(na, nb) bool: the material points whose shortfall counts (MR, statistics)."""
+        return self.material if self.own is None else np.asarray(self.own, bool) & self.material
 
     def __post_init__(self) -> None:
         if self.family not in ("lines", "arcs"):
@@ -120,7 +146,9 @@ class Run:
         shape = (len(self.t), len(self.phi))
         if self.area is not None and np.shape(self.area) != shape:
             raise InputError(f"Run.area has shape {np.shape(self.area)}, expected {shape}")
-        for name in ("target_um", "base_um"):
+        for name in ("target_um", "base_um", "own"):
+            if name == "own" and self.own is None:
+                continue
             if np.shape(getattr(self, name)) != shape:
                 raise InputError(f"Run.{name} has shape {np.shape(getattr(self, name))}, expected {shape}")
         if self.paths < 1:
@@ -130,6 +158,9 @@ class Run:
             raise InputError(f"Run.gap_bounds_mm = {self.gap_bounds_mm}: expected 0 < lowest <= highest")
         if self.family == "arcs" and (np.asarray(self.phi) <= 0).any():
             raise InputError("an arc run needs radii phi > 0")
+        if self.level_max_mm is not None and self.phi0_mm + (self.paths - 1) * lo > self.level_max_mm + 1e-9:
+            raise InputError(f"Run: {self.paths} paths from level {self.phi0_mm:g} mm at gaps of at least {lo:g} mm "
+                             f"do not fit below level_max_mm = {self.level_max_mm:g} mm; use fewer paths")
 
     @property
     def dt_station(self) -> float:
@@ -162,26 +193,84 @@ class SpacingPlan:
         return 1.0 / self.dwell_per_mm
 
 
-class SpacingModel:
-    """The depth model of a run, numeric and symbolic (CasADi), and the NLP builders around it."""
+@dataclass(frozen=True)
+class ProfileTable:
+    """Cross profiles that change with the path's level (curvature across the feed, a rim or bore under
+    the patch): P[i, j] [um mm/s] for a path at ``levels_mm[i]`` at the offset ``v_mm[j]`` = phi - L [mm].
+    Its B-spline in (L, v) is the depth model of :class:`SpacingModel`, differentiable in the level."""
 
-    def __init__(self, run: Run, profile: tuple[np.ndarray, np.ndarray], params: ProcessParams):
+    levels_mm: np.ndarray
+    v_mm: np.ndarray
+    P: np.ndarray
+
+    def __post_init__(self) -> None:
+        if np.shape(self.P) != (len(self.levels_mm), len(self.v_mm)) or len(self.levels_mm) < 2:
+            raise InputError(f"ProfileTable: P has shape {np.shape(self.P)}, expected ({len(self.levels_mm)}, "
+                             f"{len(self.v_mm)}) with at least 2 levels")
+
+    def interpolant(self, name: str = "P2") -> ca.Function:
+        data = np.asarray(self.P, float).ravel(order="F")
+        return ca.interpolant(name, "bspline", [np.asarray(self.levels_mm, float).tolist(),
+                                                np.asarray(self.v_mm, float).tolist()], data.tolist())
+
+
+Profile = "tuple[np.ndarray, np.ndarray] | ProfileTable"
+
+
+def profile_function(profile):
+    """A numpy function (L [mm], v [mm]) -> P [um mm/s] of the same B-spline the NLPs use (1-D profiles
+    ignore L; a table's level is held inside its range)."""
+    if isinstance(profile, ProfileTable):
+        fn = profile.interpolant()
+        lo, hi = float(profile.levels_mm[0]), float(profile.levels_mm[-1])
+
+        def f2(L, v):
+            v = np.ravel(v)
+            L = np.clip(np.broadcast_to(L, v.shape), lo, hi)
+            return np.asarray(fn.map(v.size)(np.vstack([L, v]))).ravel()
+        return f2
+    v, P = profile
+    fn1 = ca.interpolant("P", "bspline", [np.asarray(v, float).tolist()], np.asarray(P, float).tolist())
+    return lambda L, x: np.asarray(fn1.map(np.size(x))(np.ravel(x))).ravel()
+
+
+class SpacingModel:
+    """The depth model of a run, numeric and symbolic (CasADi), and the NLP builders around it.
+
+    profile : the cross profile P(v) as (v [mm], P [um mm/s]) (one for every path), or a
+    :class:`ProfileTable` P(L, v) whose shape follows the path's level.
+    """
+
+    def __init__(self, run: Run, profile, params: ProcessParams):
         self.run, self.params = run, params
-        v, P = profile
-        self._v, self._P = np.asarray(v, float), np.asarray(P, float)
-        self.P = ca.interpolant("P", "bspline", [self._v.tolist()], self._P.tolist())
+        self.profile = profile
+        self.table = isinstance(profile, ProfileTable)
+        if self.table:
+            self.P = profile.interpolant()
+        else:
+            v, P = profile
+            self.P = ca.interpolant("P", "bspline", [np.asarray(v, float).tolist()], np.asarray(P, float).tolist())
         self._Pmap = self.P.map(len(run.phi))
+        self._num = profile_function(profile)
         self.na, self.nb = len(run.t), len(run.phi)
 
-    # -------------------------------------------------------------------- numeric
-    def P_num(self, v: np.ndarray) -> np.ndarray:
-        return np.asarray(self.P.map(np.size(v))(np.ravel(v))).reshape(np.shape(v))
+    def centre_offset(self, level: float) -> float:
+        """Centroid of the cross profile at ``level`` [mm from the path]: where the path's removal lies."""
+        if not self.table:
+            v, P = self.profile
+        else:
+            t = self.profile
+            v = np.asarray(t.v_mm, float)
+            P = self._num(level, v)
+        P = np.maximum(np.asarray(P, float), 0.0)
+        return float(np.sum(v * P) / np.sum(P)) if np.sum(P) > 0 else 0.0
 
+    # -------------------------------------------------------------------- numeric
     def path_depth(self, level: float, q: np.ndarray) -> np.ndarray:
         """Depth (na, nb) [um] of one path at ``level`` with dwell per mm q (na,)."""
         phi = np.asarray(self.run.phi, float)
         J = level / phi if self.run.family == "arcs" else np.ones_like(phi)
-        return np.outer(q, self.P_num(phi - level) * J)
+        return np.outer(q, self._num(level, phi - level) * J)
 
     def depth(self, levels: np.ndarray, Q: np.ndarray) -> np.ndarray:
         out = np.array(self.run.base_um, float, copy=True)
@@ -196,7 +285,8 @@ class SpacingModel:
     def sym_path_depth(self, level, q):
         """CasADi (na, nb) depth of one path: outer(q, P(phi - L) J)."""
         phi = ca.DM(np.asarray(self.run.phi, float))
-        row = self._Pmap(ca.transpose(phi - level))
+        off = ca.transpose(phi - level)
+        row = self._Pmap(ca.vertcat(ca.repmat(level, 1, self.nb), off) if self.table else off)
         if self.run.family == "arcs":
             row = row * ca.transpose(level / phi)
         return ca.mtimes(q, row)
@@ -232,15 +322,20 @@ class SpacingNLP:
         na, nb = model.na, model.nb
         Q = ca.MX.sym("Q", na, len(self.free_paths))
         xg = ca.MX.sym("x", len(self.free_gaps))
+        self.free_l0 = run.phi0_bounds_mm is not None and 0 in self.free_paths
+        l0 = ca.MX.sym("l0", 1 if self.free_l0 else 0)
+        l0_par = ca.MX.sym("l0_par")
         x_par = ca.MX.sym("x_par", m)                  # all gaps (free ones overwritten)
         Q_par = ca.MX.sym("Q_par", na, run.paths)       # all dwells (free ones overwritten)
         x_all = [x_par[k] for k in range(m)]
         for j, k in enumerate(self.free_gaps):
             x_all[k] = xg[j]
-        levels = [run.phi0_mm]
+        levels = [l0 if self.free_l0 else l0_par]
         for k in range(m):
             levels.append(levels[-1] + x_all[k])
-        w = ca.MX.sym("w", na * nb)                      # 1 where MR counts (column-major), else 0
+        own = np.flatnonzero(run.own_points.ravel(order="F"))   # slacks only where MR can count
+        self.own = own
+        w = ca.MX.sym("w", len(own))                     # 1 where MR counts (own points, column-major), else 0
         active = sorted(set(self.free_paths))
         depth = ca.DM(np.asarray(run.base_um, float))
         for i in range(run.paths):
@@ -249,10 +344,18 @@ class SpacingNLP:
         dvec = ca.vec(depth)                             # column-major (na * nb)
         target = np.asarray(run.target_um, float).ravel(order="F")
         mat = np.flatnonzero(run.material.ravel(order="F"))
-        s = ca.MX.sym("s", na * nb)
-        g = [dvec[mat.tolist()], s + dvec]
-        lbg = [-np.inf * np.ones(len(mat)), target]
-        ubg = [target[mat] + p.max_over_um, np.inf * np.ones(na * nb)]
+        s = ca.MX.sym("s", len(own))
+        self.soft = run.over_weight is not None
+        o = ca.MX.sym("o", len(mat) if self.soft else 0)       # over-grind slacks of a soft limit
+        g = [dvec[mat.tolist()] - o if self.soft else dvec[mat.tolist()], s + dvec[own.tolist()]]
+        lbg = [-np.inf * np.ones(len(mat)), target[own]]
+        ubg = [target[mat] + p.max_over_um, np.inf * np.ones(len(own))]
+        self.mat, self.no = mat, (len(mat) if self.soft else 0)
+        if run.level_max_mm is not None:
+            g.append(ca.vertcat(*[levels[i] for i in self.free_paths]))
+            lbg.append(-np.inf * np.ones(len(self.free_paths)))
+            # Room for the paths after each free one at the smallest gap.
+            ubg.append(np.array([run.level_max_mm - (run.paths - 1 - i) * run.gap_bounds_mm[0] for i in self.free_paths]))
         for j, i in enumerate(self.free_paths):
             ga, la, ua = model.accel_constraints(Q[:, j], levels[i])
             g += ga
@@ -260,11 +363,15 @@ class SpacingNLP:
             ubg += [np.array(ua)]
         time_term = sum(ca.sum1(Q[:, j]) * run.path_step_mm(levels[i]) for j, i in enumerate(self.free_paths))
         f = ca.dot(w, s) / ca.fmax(ca.sum1(w), 1.0) + time_weight * time_term
-        z = ca.vertcat(ca.vec(Q), xg, s)
-        self.nQ, self.nx, self.ns = na * len(self.free_paths), len(self.free_gaps), na * nb
-        self._f = ca.Function(f"{name}_f", [z, x_par, Q_par, w], [f])
-        self._g = ca.Function(f"{name}_g", [z, x_par, Q_par, w], [ca.vertcat(*g)])
-        nlp = {"x": z, "p": ca.vertcat(x_par, ca.vec(Q_par), w), "f": f, "g": ca.vertcat(*g)}
+        if self.soft:
+            f = f + run.over_weight * ca.sum1(o) / max(len(own), 1)
+        if run.depth_weight:
+            f = f + run.depth_weight * ca.sum1(dvec[own.tolist()]) / max(len(own), 1)
+        z = ca.vertcat(ca.vec(Q), xg, l0, s, o)
+        self.nQ, self.nx, self.ns = na * len(self.free_paths), len(self.free_gaps) + int(self.free_l0), len(own)
+        self._f = ca.Function(f"{name}_f", [z, x_par, Q_par, w, l0_par], [f])
+        self._g = ca.Function(f"{name}_g", [z, x_par, Q_par, w, l0_par], [ca.vertcat(*g)])
+        nlp = {"x": z, "p": ca.vertcat(x_par, ca.vec(Q_par), w, l0_par), "f": f, "g": ca.vertcat(*g)}
         opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-6,
                 "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 5, "ipopt.constr_viol_tol": 1e-9,
                 "ipopt.bound_relax_factor": 1e-12,
@@ -273,29 +380,40 @@ class SpacingNLP:
         self.solver = ca.nlpsol(name, "ipopt", nlp, opts)
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         lo, hi = run.gap_bounds_mm
-        self.lbz = np.concatenate([np.full(self.nQ, 1.0 / p.v_max_mm_s), np.full(self.nx, lo), np.zeros(self.ns)])
-        self.ubz = np.concatenate([np.full(self.nQ, 1.0 / SLOWEST_FEED_MM_S), np.full(self.nx, hi),
-                                   np.full(self.ns, np.inf)])
+        b0 = run.phi0_bounds_mm or (run.phi0_mm, run.phi0_mm)
+        ng = len(self.free_gaps)
+        self.lbz = np.concatenate([np.full(self.nQ, 1.0 / p.v_max_mm_s), np.full(ng, lo), [b0[0]] * self.free_l0,
+                                   np.zeros(self.ns + self.no)])
+        self.ubz = np.concatenate([np.full(self.nQ, 1.0 / SLOWEST_FEED_MM_S), np.full(ng, hi), [b0[1]] * self.free_l0,
+                                   np.full(self.ns + self.no, np.inf)])
 
     def functions(self) -> tuple[ca.Function, ca.Function]:
-        """(f(z, x, Q, w), g(z, x, Q, w)) CasADi Functions of the NLP, for derivative checks."""
+        """(f(z, x, Q, w, l0), g(z, x, Q, w, l0)) CasADi Functions of the NLP, for derivative checks."""
         return self._f, self._g
 
-    def start(self, x_all: np.ndarray, Q_all: np.ndarray) -> np.ndarray:
-        """The variable vector z for given gaps and dwells (slacks at their least feasible values)."""
+    def start(self, x_all: np.ndarray, Q_all: np.ndarray, phi0: float | None = None) -> np.ndarray:
+        """The variable vector z for given gaps, dwells and first level (slacks at their least feasible values)."""
+        run = self.model.run
+        phi0 = run.phi0_mm if phi0 is None else float(phi0)
         q0 = np.asarray(Q_all, float)[self.free_paths].T.ravel(order="F")
-        depth = self.model.depth(levels_of(self.model.run, x_all), Q_all)
-        s0 = np.maximum(np.asarray(self.model.run.target_um).ravel(order="F") - depth.ravel(order="F"), 0.0)
-        return np.concatenate([q0, np.asarray(x_all, float)[self.free_gaps], s0 + 1e-3])
+        depth = self.model.depth(levels_of(run, x_all, phi0), Q_all)
+        s0 = np.maximum(np.asarray(self.model.run.target_um).ravel(order="F") - depth.ravel(order="F"), 0.0)[self.own]
+        parts = [q0, np.asarray(x_all, float)[self.free_gaps], [phi0] * self.free_l0, s0 + 1e-3]
+        if self.soft:
+            lim = np.asarray(run.target_um).ravel(order="F")[self.mat] + self.model.params.max_over_um
+            parts.append(np.maximum(depth.ravel(order="F")[self.mat] - lim, 0.0) + 1e-3)
+        return np.concatenate(parts)
 
-    def solve(self, x_all: np.ndarray, Q_all: np.ndarray, area: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray, str, int]:
-        """Solve from gaps (m,) and dwells (m + 1, na), MR over ``area`` (na, nb) bool; returns the updated
-        (x_all, Q_all, status, iterations)."""
+    def solve(self, x_all: np.ndarray, Q_all: np.ndarray, area: np.ndarray, phi0: float | None = None
+              ) -> tuple[np.ndarray, np.ndarray, str, int, float]:
+        """Solve from gaps (m,), dwells (m + 1, na) and first level ``phi0`` (default the run's), MR over
+        ``area`` (na, nb) bool; returns the updated (x_all, Q_all, status, iterations, phi0)."""
+        phi0 = self.model.run.phi0_mm if phi0 is None else float(phi0)
         x_all = np.array(x_all, float, copy=True)
         Q_all = np.array(Q_all, float, copy=True)
-        w = np.asarray(area, float).ravel(order="F")
-        sol = self.solver(x0=self.start(x_all, Q_all), p=np.concatenate([x_all, Q_all.T.ravel(order="F"), w]),
+        w = np.asarray(area, float).ravel(order="F")[self.own]
+        sol = self.solver(x0=self.start(x_all, Q_all, phi0),
+                          p=np.concatenate([x_all, Q_all.T.ravel(order="F"), w, [phi0]]),
                           lbx=self.lbz, ubx=self.ubz, lbg=self.lbg, ubg=self.ubg)
         st = self.solver.stats()
         z = np.asarray(sol["x"]).ravel()
@@ -304,30 +422,41 @@ class SpacingNLP:
         Q_new = z[:self.nQ].reshape((self.model.na, len(self.free_paths)), order="F").T
         for j, i in enumerate(self.free_paths):
             Q_all[i] = Q_new[j]
-        x_all[self.free_gaps] = z[self.nQ:self.nQ + self.nx]
-        return x_all, Q_all, st["return_status"], int(st["iter_count"])
+        ng = len(self.free_gaps)
+        x_all[self.free_gaps] = z[self.nQ:self.nQ + ng]
+        if self.free_l0:
+            phi0 = float(z[self.nQ + ng])
+        return x_all, Q_all, st["return_status"], int(st["iter_count"]), phi0
 
 
-def levels_of(run: Run, gaps: np.ndarray) -> np.ndarray:
-    return run.phi0_mm + np.concatenate([[0.0], np.cumsum(gaps)])
+def levels_of(run: Run, gaps: np.ndarray, phi0: float | None = None) -> np.ndarray:
+    """Path levels (m + 1,) [mm] from the gaps (m,) and the first level (default the run's)."""
+    return (run.phi0_mm if phi0 is None else phi0) + np.concatenate([[0.0], np.cumsum(gaps)])
 
 
-def _strip_area(run: Run, levels: np.ndarray, k: int) -> np.ndarray:
-    """The points of the new strip when path k is placed: between path k - 1 and k (path 0: up to it;
-    the last path: up to the far edge)."""
+def _strip_area(run: Run, levels: np.ndarray, k: int, model: SpacingModel | None = None) -> np.ndarray:
+    """The points of the new strip when path k is placed: between where paths k - 1 and k grind (path 0: up
+    to it; the last path: up to the far edge).  Where a path grinds is its level plus the centroid of its
+    cross profile (:meth:`SpacingModel.centre_offset`; 0 for a symmetric profile): on a surface curved
+    across the feed the tilted disc's patch lies well off the path (20-28 mm on the default hub's dish)."""
     phi = np.asarray(run.phi)
-    lo = -np.inf if k == 0 else levels[k - 1]
-    hi = np.inf if k == run.paths - 1 else levels[k]
+    off = model.centre_offset if model is not None else (lambda L: 0.0)
+    lo = -np.inf if k == 0 else levels[k - 1] + off(levels[k - 1])
+    hi = np.inf if k == run.paths - 1 else levels[k] + off(levels[k])
     rows = (phi >= lo) & (phi <= hi)
-    return np.broadcast_to(rows, (len(run.t), len(phi))) & run.material
+    return np.broadcast_to(rows, (len(run.t), len(phi))) & run.own_points
 
 
-def _result(model: SpacingModel, x, Q, method, wall, status) -> SpacingPlan:
+def _result(model: SpacingModel, x, Q, method, wall, status, phi0: float | None = None) -> SpacingPlan:
     run = model.run
-    levels = levels_of(run, x)
+    levels = levels_of(run, x, phi0)
     depth = model.depth(levels, Q)
-    mat = run.material
-    stats = depth_stats(depth[mat], run.target_um[mat], model.params.max_over_um, model.grinding_time(levels, Q))
+    own, mat = run.own_points, run.material
+    over = float(max(np.max(depth[mat] - run.target_um[mat] - model.params.max_over_um, initial=0.0), 0.0))
+    time_s = model.grinding_time(levels, Q)
+    stats = (depth_stats(depth[own], run.target_um[own], model.params.max_over_um, time_s) if own.any()
+             else DepthStats(0.0, 0.0, 1.0, 0.0, time_s))
+    stats = dataclasses.replace(stats, max_over_um=over)
     return SpacingPlan(np.asarray(x, float), levels, np.asarray(Q, float), depth, stats, method, wall, status)
 
 
@@ -337,7 +466,12 @@ def plan_greedy(model: SpacingModel, method: Literal["paper", "gradient"] = "gra
 
     ``paper``: a derivative-free bounded 1-D search (scipy's bounded Brent search: golden section and
     parabolic steps, no derivatives) over the new gap, the new path's dwell planned by an Ipopt NLP inside
-    every evaluation; ``gradient``: the new gap and the new path's dwell as one Ipopt NLP.
+    every evaluation; ``gradient``: the new gap and the new path's dwell as one Ipopt NLP.  When the run lets
+    the first path move (``Run.phi0_bounds_mm``), the first step places it with its dwell.
+
+    When a path after the first cannot be placed at all (its NLP is infeasible: even at the largest feed it
+    would push material its predecessors already ground above wanted + over-grind), the greedy stops there
+    and the plan has fewer paths than the run (its status says so).
     """
     run, p = model.run, model.params
     t0 = time.perf_counter()
@@ -345,6 +479,7 @@ def plan_greedy(model: SpacingModel, method: Literal["paper", "gradient"] = "gra
     lo, hi = run.gap_bounds_mm
     x = np.full(m, x0_mm if x0_mm is not None else (lo + hi) / 2)
     Q = np.full((run.paths, model.na), 1.0 / p.v_max_mm_s)
+    phi0 = run.phi0_mm
     status = "ok"
     evaluations = 0
     for k in range(run.paths):
@@ -362,61 +497,105 @@ def plan_greedy(model: SpacingModel, method: Literal["paper", "gradient"] = "gra
                 evaluations += 1
                 xx = x_try.copy()
                 xx[k - 1] = gap
-                area = _strip_area(run, levels_of(run, xx), k)
+                area = _strip_area(run, levels_of(run, xx, phi0), k, model)
                 try:
-                    _, QQ, _, _ = inner.solve(xx, Q_try, area)
+                    QQ = inner.solve(xx, Q_try, area, phi0)[1]
                 except SolveError:
                     return 1e6
-                d = model.depth(levels_of(run, xx), QQ)
-                return float(np.mean(np.maximum(run.target_um - d, 0.0)[area]))
-            res = minimize_scalar(mr_of_gap, bounds=(lo, hi), method="bounded", options={"xatol": 0.05})
+                d = model.depth(levels_of(run, xx, phi0), QQ)
+                return float(np.mean(np.maximum(run.target_um - d, 0.0)[area])) if area.any() else 0.0
+            hi_k = hi if run.level_max_mm is None else min(hi, run.level_max_mm - levels_of(run, x_try, phi0)[k - 1])
+            res = minimize_scalar(mr_of_gap, bounds=(lo, max(hi_k, lo)), method="bounded", options={"xatol": 0.05})
             x_try[k - 1] = float(res.x)
-            x_try, Q_try, status, _ = inner.solve(x_try, Q_try, _strip_area(run, levels_of(run, x_try), k))
+            x_try, Q_try, status, _, phi0 = inner.solve(x_try, Q_try, _strip_area(run, levels_of(run, x_try, phi0), k, model),
+                                                        phi0)
         else:
             nlp = model.build([k], free_gap, name=f"greedy_{k}")
-            x_try, Q_try, status, _ = nlp.solve(x_try, Q_try, _strip_area(run, levels_of(run, x_try), k))
-            if free_gap:
+            try:
+                x_try, Q_try, status, _, phi0 = nlp.solve(x_try, Q_try,
+                                                          _strip_area(run, levels_of(run, x_try, phi0), k, model), phi0)
+            except SolveError as exc:
+                if k == 0:
+                    raise
+                status = f"stopped at {k} of {run.paths} paths: path {k} {exc.status}"
+                log.info("greedy: %s", status)
+                x, Q = x[:k - 1], Q[:k]
+                break
+            if free_gap or nlp.free_l0:
                 # The strip moved with the gap: solve again over the new gap's strip.
-                x_try, Q_try, status, _ = nlp.solve(x_try, Q_try, _strip_area(run, levels_of(run, x_try), k))
+                x_try, Q_try, status, _, phi0 = nlp.solve(x_try, Q_try,
+                                                          _strip_area(run, levels_of(run, x_try, phi0), k, model), phi0)
         if k >= 1:
             x[k - 1] = x_try[k - 1]
         Q[k] = Q_try[k]
+        if run.cover_mr_um is not None and k + 1 < run.paths:
+            d = model.depth(levels_of(run, x_try, phi0)[:k + 1], Q[:k + 1])
+            own = run.own_points
+            mr = float(np.mean(np.maximum(run.target_um - d, 0.0)[own])) if own.any() else 0.0
+            if mr <= run.cover_mr_um:
+                status = f"covered with {k + 1} of {run.paths} paths (MR {mr:.3f} um)"
+                log.info("greedy: %s", status)
+                x, Q = x[:k], Q[:k + 1]
+                break
     plan = _result(model, x, Q, "paper_greedy" if method == "paper" else "grad_greedy", time.perf_counter() - t0,
-                   status)
+                   status, phi0)
     log.info("%s: MR %.3f um in %.2f s (%d inner evaluations)", plan.method, plan.stats.mr_um, plan.wall_s,
              evaluations)
     return plan
 
 
-def plan_global(model: SpacingModel, start: SpacingPlan, trust_mm: float | None = None) -> SpacingPlan:
-    """Global spacing: all gaps and all dwells as one NLP, MR over the whole run, started from ``start``
-    (a greedy plan); never worse than it (the start is returned if Ipopt ends worse or fails).
+def plan_global(model: SpacingModel, start: SpacingPlan, trust_mm: float | None = None,
+                baseline: SpacingPlan | None = None) -> SpacingPlan:
+    """Global spacing: all gaps and all dwells (and the first level, when the run lets it move) as one NLP,
+    MR over the whole run, started from ``start`` (a greedy plan); never worse than it (the start is returned
+    if Ipopt ends worse or fails).
 
-    trust_mm : optional bound on how far each gap may move from the start's.
+    trust_mm : optional bound on how far each gap may move from the start's; baseline : the plan the result
+    must not be worse than (default ``start``; e.g. a greedy plan of which ``start`` is :func:`pad_plan`).
     """
+    baseline = start if baseline is None else baseline
     run = model.run
     t0 = time.perf_counter()
-    area = run.material
+    area = run.own_points
+    phi0 = float(start.levels_mm[0])
     nlp = model.build(list(range(run.paths)), list(range(run.paths - 1)), name="global",
                       ipopt_options={"ipopt.max_iter": 1500})
     if trust_mm is not None:
         lo, hi = run.gap_bounds_mm
-        nlp.lbz[nlp.nQ:nlp.nQ + nlp.nx] = np.maximum(start.gaps_mm - trust_mm, lo)
-        nlp.ubz[nlp.nQ:nlp.nQ + nlp.nx] = np.minimum(start.gaps_mm + trust_mm, hi)
+        ng = run.paths - 1
+        nlp.lbz[nlp.nQ:nlp.nQ + ng] = np.maximum(start.gaps_mm - trust_mm, lo)
+        nlp.ubz[nlp.nQ:nlp.nQ + ng] = np.minimum(start.gaps_mm + trust_mm, hi)
+
+    def kept(why: str, wall: float) -> SpacingPlan:
+        return dataclasses.replace(baseline, method="global", wall_s=wall, status=f"kept start: {why}")
     try:
-        x, Q, status, iters = nlp.solve(start.gaps_mm, start.dwell_per_mm, area)
+        x, Q, status, iters, l0 = nlp.solve(start.gaps_mm, start.dwell_per_mm, area, phi0)
     except SolveError as exc:
         log.warning("global spacing failed (%s); keeping the start plan", exc.status)
-        return _result(model, start.gaps_mm, start.dwell_per_mm, "global", time.perf_counter() - t0,
-                       f"kept start: {exc.status}")
-    plan = _result(model, x, Q, "global", time.perf_counter() - t0, f"{status} ({iters} iterations)")
+        return kept(exc.status, time.perf_counter() - t0)
+    plan = _result(model, x, Q, "global", time.perf_counter() - t0, f"{status} ({iters} iterations)", l0)
     # Never worse than the start by the NLP's own objective (MR + time weight x grinding time), nor in MR.
-    worse = (plan.stats.mr_um > start.stats.mr_um + 1e-9
-             or objective(plan, TIME_WEIGHT) > objective(start, TIME_WEIGHT) + 1e-9
-             or plan.stats.max_over_um > 1e-6)
-    if worse:
-        return _result(model, start.gaps_mm, start.dwell_per_mm, "global", plan.wall_s, "kept start: not better")
-    return plan
+    if run.over_weight is None and not run.depth_weight:
+        worse = (plan.stats.mr_um > baseline.stats.mr_um + 1e-9
+                 or objective(plan, TIME_WEIGHT) > objective(baseline, TIME_WEIGHT) + 1e-9
+                 or plan.stats.max_over_um > 1e-6)
+    else:
+        worse = nlp_objective(model, plan) > nlp_objective(model, baseline) + 1e-9
+    return kept("not better", plan.wall_s) if worse else plan
+
+
+def nlp_objective(model: SpacingModel, plan: SpacingPlan) -> float:
+    """The global NLP's objective of a plan: MR + TIME_WEIGHT x time (+ the soft over-grind penalty)."""
+    run = model.run
+    f = objective(plan, TIME_WEIGHT)
+    if run.depth_weight:
+        own = run.own_points
+        f += run.depth_weight * float(plan.depth_um[own].mean()) if own.any() else 0.0
+    if run.over_weight is not None:
+        mat = run.material
+        over = np.maximum(plan.depth_um[mat] - run.target_um[mat] - model.params.max_over_um, 0.0)
+        f += run.over_weight * float(over.sum()) / max(int(run.own_points.sum()), 1)
+    return f
 
 
 def objective(plan: SpacingPlan, time_weight: float) -> float:

@@ -2,6 +2,8 @@
 residual depth carried between runs."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -51,8 +53,11 @@ def test_mr_and_stats_by_hand():
     assert depth_stats(np.array([50.0, 80.0]), 80.0, 20.0).within_tol == pytest.approx(0.5)
 
 
-def test_global_derivatives_match_finite_differences(profile):
+@pytest.mark.parametrize("free_first", [False, True])
+def test_global_derivatives_match_finite_differences(profile, free_first):
     run = _strip(3, 50.0, length=10.0)
+    if free_first:
+        run = dataclasses.replace(run, phi0_bounds_mm=(run.phi0_mm - 5.0, run.phi0_mm + 5.0))
     model = SpacingModel(run, profile, P)
     nlp = model.build([0, 1, 2], [0, 1], name="check")
     f, g = nlp.functions()
@@ -60,7 +65,7 @@ def test_global_derivatives_match_finite_differences(profile):
     rng = np.random.default_rng(0)
     z0 = nlp.start(np.array([15.0, 17.0]), np.full((3, model.na), 0.2))
     z0 += rng.uniform(0, 0.01, z0.size)
-    args = (np.array([15.0, 17.0]), np.full((model.na, 3), 0.2), np.ones(model.na * model.nb))
+    args = (np.array([15.0, 17.0]), np.full((model.na, 3), 0.2), np.ones(nlp.ns), run.phi0_mm)
     z = ca.MX.sym("z", z0.size)
     J = ca.Function("J", [z], [ca.jacobian(g(z, *args), z)])
     Jz = np.array(J(z0).full())

@@ -1,0 +1,545 @@
+"""The whole plan of a hub: face, segmentation, spacing and dwell in every sub-region, sequencing and the
+executed trajectory, in one call (:func:`plan_hub`) or one command (``hubopt plan``).
+
+Sub-regions are planned one after another (inner levels first), each as a spacing :class:`~hubopt.spacing.Run`
+in its sweep family's strip coordinates (t along the sweep curves, phi across them): stations every
+``station_mm`` along the passes, rows every ``row_mm`` across them, from the sub-region's lowest level minus
+the footprint's reach to its highest plus the reach.  The shortfall (MR) counts on the sub-region's own points;
+the over-grind limit holds on every face point of the run, and the depth that sub-regions planned before left
+there (their footprints reach across the border) is the run's base depth.  So borders are neither skipped nor
+ground twice: the later sub-region tops up what the earlier one left, and may not push it over the limit.
+The passes then follow the planned levels exactly, with the feed of every path point interpolated from the
+dwell at the stations.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+
+from .contact import Plane, plane_frames, solve_contact
+from .errors import InputError, SolveError
+from .face import Face, FaceRule, select_face
+from .params import MoveParams, ProcessParams, _TomlMixin, choice, spec
+from .passes import CellPath, Pass, SurfaceLifter, cell_levels, cell_passes, is_contact_move, path_ends, zigzag
+from .removal import footprint
+from .segmentation import Arcs, Cell, Lines, Segmentation, segment
+from .sequencing import METHODS, MoveModel, Sequence, sequence
+from .spacing import (SLOWEST_FEED_MM_S, ProfileTable, profile_function, DepthStats, Run, SpacingModel, SpacingPlan, cross_profile, plan_global,
+                      plan_greedy)
+from .surface import Surface, load_surface
+from .trajectory import Timing, Trajectory, build_trajectory, time_parameterise
+
+log = logging.getLogger(__name__)
+
+SPACING_METHODS = ("greedy", "paper_greedy", "global")
+
+
+@dataclass(frozen=True)
+class PlanConfig(_TomlMixin):
+    """How the pipeline plans (the ``[plan]`` table of a config file)."""
+
+    TABLE = "plan"
+
+    sweep: str = choice("arcs", ("arcs", "lines"), "sweep family of the segmentation")
+    sweep_angle_deg: float = spec(90.0, "deg", "direction of straight sweeps (lines only)", lo=-360.0, hi=360.0)
+    r_mm: float = spec(1.0, "mm", "sweep spacing r of the segmentation", lo=0.0)
+    spacing: str = choice("greedy", SPACING_METHODS, "spacing planner: exact-gradient greedy, the paper's "
+                          "derivative-free greedy, or global (started from the greedy)")
+    pass_gap_mm: float = spec(20.0, "mm", "nominal gap between passes: sets each sub-region's number of passes",
+                              lo=0.0)
+    gap_min_mm: float = spec(2.0, "mm", "smallest gap between passes", lo=0.0)
+    gap_max_mm: float = spec(30.0, "mm", "largest gap between passes", lo=0.0)
+    station_mm: float = spec(8.0, "mm", "spacing of the planning stations along the passes", lo=0.0)
+    row_mm: float = spec(2.0, "mm", "spacing of the planning rows across the passes", lo=0.0)
+    sequencing: str = choice("auto", METHODS, "sequencing method")
+    over_weight: float = spec(10.0, "1", "penalty on over-grind in the spacing NLPs: um of MR per um over (a "
+                              "neighbour's footprint can leave a sub-region's border above the limit before it "
+                              "is planned, so the limit cannot be hard there)", lo=0.0)
+    depth_weight: float = spec(0.2, "1", "pull of the spacing NLPs towards the aimed depth from above: um of MR "
+                               "per um of mean depth", lo=0.0, lo_open=False)
+    aim_um: float = spec(5.0, "um", "the spacing NLPs aim this far above the wanted depth (inside the tolerance "
+                         "band, so that what the model misses stays in it)", lo=0.0, lo_open=False)
+    cover_mr_um: float = spec(0.5, "um", "the greedy adds passes to a sub-region until its MR is at most this",
+                              lo=0.0, lo_open=False)
+    max_edge_mm: float = spec(8.0, "mm", "median edge length of the face mesh above which it counts as coarse "
+                              "(faceted normals and facets make the contact model jump)", lo=0.0)
+    coarse: str = choice("refuse", ("refuse", "smooth"), "a coarse face mesh: refuse it, or smooth it by Loop "
+                         "subdivision until its median edge is below max_edge_mm")
+    min_cell_mm2: float = spec(50.0, "mm^2", "sub-regions smaller than this get no passes (their neighbours' "
+                               "footprints cover them)", lo=0.0, lo_open=False)
+    sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
+    sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.0)
+    seed: int = spec(0, "1", "seed of every random choice", lo=0, lo_open=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.gap_min_mm > self.gap_max_mm:
+            raise InputError(f"PlanConfig.gap_min_mm = {self.gap_min_mm} mm is above gap_max_mm = "
+                             f"{self.gap_max_mm} mm")
+
+
+_TABLES = {"process": ProcessParams, "moves": MoveParams, "face": FaceRule, "plan": PlanConfig}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything a plan depends on: one table each in a TOML file ([process], [moves], [face], [plan])."""
+
+    process: ProcessParams = ProcessParams()
+    moves: MoveParams = MoveParams()
+    face: FaceRule = FaceRule()
+    plan: PlanConfig = PlanConfig()
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "Config":
+        unknown = sorted(set(data) - set(_TABLES))
+        if unknown:
+            raise InputError(f"config: unknown table(s) {unknown}; valid tables are {sorted(_TABLES)}")
+        parts = {}
+        for name, kind in _TABLES.items():
+            table = data.get(name, {})
+            if not isinstance(table, dict):
+                raise InputError(f"config: [{name}] must be a table of keys, not {table!r}")
+            parts[name] = kind.from_dict(table)
+        return cls(**parts)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Config":
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(f"config file not found: {path}") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"config file {path} cannot be read ({exc})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"{path}: not valid TOML ({exc})") from None
+        return cls.from_dict(data)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in _TABLES}
+
+    def to_toml(self, path: str | Path) -> None:
+        from .params import to_toml_text
+        Path(path).write_text("\n".join(to_toml_text(getattr(self, n), n) for n in _TABLES))
+
+
+# ----------------------------------------------------------------------------------- strip coordinates
+
+def sweep_family(cfg: PlanConfig):
+    return Arcs() if cfg.sweep == "arcs" else Lines(float(np.radians(cfg.sweep_angle_deg)))
+
+
+def strip_coords(family, xy: np.ndarray, t_ref: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(t, phi) of wheel-plane points (k, 2): arcs: angle in [t_ref - pi, t_ref + pi) [rad] and radius [mm];
+    lines: along and across the lines [mm]."""
+    xy = np.atleast_2d(np.asarray(xy, float))
+    if isinstance(family, Arcs):
+        rel = xy - np.asarray(family.centre, float)
+        t = np.arctan2(rel[:, 1], rel[:, 0])
+        t = t_ref + np.mod(t - t_ref + np.pi, 2 * np.pi) - np.pi
+        return t, np.hypot(rel[:, 0], rel[:, 1])
+    return xy @ family.direction, xy @ family.normal
+
+
+def strip_xy(family, t: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Wheel-plane points (k, 2) [mm] at strip coordinates (t, phi)."""
+    t, phi = np.asarray(t, float), np.asarray(phi, float)
+    if isinstance(family, Arcs):
+        return np.asarray(family.centre, float) + np.column_stack([phi * np.cos(t), phi * np.sin(t)])
+    return np.outer(t, family.direction) + np.outer(phi, family.normal)
+
+
+# ----------------------------------------------------------------------------------- per sub-region
+
+@dataclass(frozen=True)
+class CellPlan:
+    """The spacing and dwell plan of one sub-region.
+
+    levels_mm (k,): the passes' sweep levels; t_stations (na,): stations along them (rad for arcs, mm for
+    lines); t_ref: the centre of the angle window the stations are unwrapped in; dwell_per_mm (k, na) [s/mm];
+    t_extent (k, 2): each pass's range of t (nan for a closed pass); method, status, wall_s: the spacing
+    planner's; model_stats: the optimiser's own figures over the sub-region (its profile model); profile:
+    the cross profiles P(L, v) of the sub-region, measured on the face (see :func:`profile_table`).
+    """
+
+    cell: int
+    levels_mm: np.ndarray
+    t_stations: np.ndarray
+    t_ref: float
+    dwell_per_mm: np.ndarray
+    t_extent: np.ndarray
+    method: str
+    status: str
+    wall_s: float
+    model_stats: DepthStats
+    profile: ProfileTable
+
+    @property
+    def gaps_mm(self) -> np.ndarray:
+        return np.diff(self.levels_mm)
+
+
+class DepthPrediction:
+    """The optimisers' own depth prediction (each sub-region's cross-profile model) of planned sub-regions,
+    at any wheel-plane points."""
+
+    def __init__(self, family):
+        self.family = family
+        self.cells: list[CellPlan] = []
+        self._fns: list = []
+
+    def add(self, cp: CellPlan) -> None:
+        self.cells.append(cp)
+        self._fns.append(profile_function(cp.profile))
+
+    def depth(self, xy: np.ndarray) -> np.ndarray:
+        """Predicted depth (k,) [um] at wheel-plane points (k, 2)."""
+        xy = np.atleast_2d(np.asarray(xy, float))
+        out = np.zeros(len(xy))
+        arcs = isinstance(self.family, Arcs)
+        for cp, P in zip(self.cells, self._fns):
+            t, phi = strip_coords(self.family, xy, cp.t_ref)
+            reach = float(np.max(np.abs(cp.profile.v_mm[cp.profile.P.max(axis=0) > 0])))
+            for L, q, ext in zip(cp.levels_mm, cp.dwell_per_mm, cp.t_extent):
+                near = np.abs(phi - L) < reach
+                if not near.any():
+                    continue
+                tt = t[near]
+                if np.isnan(ext[0]):
+                    qq = np.interp(tt, cp.t_stations, q, period=2 * np.pi)
+                else:
+                    qq = np.where((tt >= ext[0]) & (tt <= ext[1]), np.interp(tt, cp.t_stations, q), 0.0)
+                J = L / phi[near] if arcs else 1.0
+                out[near] += qq * P(L, phi[near] - L) * J
+        return out
+
+
+def profile_table(family, t_mid: float, lo: float, hi: float, lifter: SurfaceLifter, surface, params: ProcessParams,
+                  plane_profile: tuple[np.ndarray, np.ndarray], step_mm: float = 4.0) -> ProfileTable:
+    """Cross profiles P(L, v) [um mm/s] measured on the face: at levels every ``step_mm`` from lo - 2 to
+    hi + 2 mm, the tool is posed at station ``t_mid`` (lifted point, face normal, feed along the sweep
+    curve), h solved against ``surface`` and the footprint integrated along the feed on the surface; v is
+    the offset across the sweep curves in the wheel plane.  So curvature across the feed (which shifts the
+    tilted disc's patch: 20 mm measured on the default hub's dish) and a rim or bore under the patch (which
+    raises the pressure on what is left) enter the plan.  Where the tool cannot be posed, the plane's
+    profile stands in."""
+    from .contact import DiscGrid, tool_frames
+    v_pl, P_pl = plane_profile
+    inner = v_pl[np.abs(v_pl) < 60]
+    v = np.arange(np.floor(inner.min()) - 20.0, np.ceil(inner.max()) + 20.0 + 1e-9, 0.5)
+    levels = np.linspace(lo - 2.0, hi + 2.0, max(int(np.ceil((hi - lo + 4.0) / step_mm)) + 1, 4))
+    arcs = isinstance(family, Arcs)
+    rows = []
+    for L in levels:
+        row = np.interp(v, v_pl, P_pl)
+        if not (arcs and L <= 1.0):
+            xy = strip_xy(family, [t_mid], [L])
+            pt, n, hit = lifter.lift(xy)
+            if hit[0]:
+                if arcs:
+                    along, across = np.array([-np.sin(t_mid), np.cos(t_mid)]), np.array([np.cos(t_mid), np.sin(t_mid)])
+                else:
+                    along, across = family.direction, family.normal
+                try:
+                    fr = tool_frames(pt[0], n[0], np.array([along[0], along[1], 0.0]), params)
+                    c = solve_contact(fr, surface, params, DiscGrid(30, 180))
+                    fp = footprint(c, params, 1.0, surface, oversample=2)
+                    s = float(fr.c_axes[:2, 1] @ across)
+                    dphi = fp.v_mm * s
+                    o = np.argsort(dphi)
+                    row = np.interp(v, dphi[o], fp.pass_profile(1.0)[o], left=0.0, right=0.0)
+                except (InputError, SolveError):
+                    pass
+        rows.append(row)
+    tail = np.array([v[-1] + 2.0, v[-1] + 10.0, 100.0, 400.0])
+    vv = np.concatenate([-tail[::-1], v, tail])
+    PP = np.hstack([np.zeros((len(levels), 4)), np.array(rows), np.zeros((len(levels), 4))])
+    return ProfileTable(levels, vv, PP)
+
+
+def _cell_window(family, cell: Cell) -> tuple[float, float, float, bool]:
+    """(t_ref, t_lo, t_hi, closed) of a cell's segments in strip coordinates."""
+    closed = any(s.closed for s in cell.segments)
+    mid = cell.segments[len(cell.segments) // 2]
+    t_ref = float(strip_coords(family, mid.line[len(mid.line) // 2:len(mid.line) // 2 + 1])[0][0])
+    if closed and isinstance(family, Arcs):
+        return t_ref, t_ref - np.pi, t_ref + np.pi, True
+    ts = np.concatenate([strip_coords(family, s.line, t_ref)[0] for s in cell.segments])
+    return t_ref, float(ts.min()), float(ts.max()), False
+
+
+def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, prediction: DepthPrediction,
+             params: ProcessParams, cfg: PlanConfig, reach_mm: float) -> tuple[Run, float, bool, float]:
+    """The spacing run of a sub-region, its t_ref, whether it is closed, and its middle station (see the
+    module's docstring)."""
+    lo, hi = cell_levels(seg, cell)
+    width = hi - lo
+    paths = max(1, int(round(width / cfg.pass_gap_mm)) + 1)
+    while paths > 1 and (paths - 1) * cfg.gap_min_mm > width:
+        paths -= 1
+    t_ref, t_lo, t_hi, closed = _cell_window(family, cell)
+    arcs = isinstance(family, Arcs)
+    scale = (lo + hi) / 2 if arcs else 1.0                      # mm of path per unit of t
+    dt = cfg.station_mm / max(scale, 1e-9)
+    if closed:
+        na = max(int(np.ceil((t_hi - t_lo) / dt)), 8)
+        t = t_lo + (t_hi - t_lo) * np.arange(na) / na
+    else:
+        na = max(int(np.ceil((t_hi - t_lo) / dt)) + 1, 2)
+        t = np.linspace(t_lo, t_hi, na)
+    phi = np.arange(lo - reach_mm, hi + reach_mm + 1e-9, cfg.row_mm)
+    if arcs:
+        phi = phi[phi > 1.0]
+    T, PH = np.meshgrid(t, phi, indexing="ij")
+    xy = strip_xy(family, T.ravel(), PH.ravel())
+    material = shapely.contains_xy(region, xy[:, 0], xy[:, 1]).reshape(T.shape)
+    own = shapely.contains_xy(cell.polygon(seg.r_mm), xy[:, 0], xy[:, 1]).reshape(T.shape) & material
+    base = np.where(material, prediction.depth(xy).reshape(T.shape), 0.0)
+    target = np.full(T.shape, params.target_depth_um + cfg.aim_um)
+    spare = max(width - (paths - 1) * cfg.gap_min_mm, 0.0)
+    phi0 = lo + min(cfg.pass_gap_mm / 2, spare) if paths > 1 else (lo + hi) / 2
+    run = Run("arcs" if arcs else "lines", t, phi, target, base, phi0, paths, (cfg.gap_min_mm, cfg.gap_max_mm),
+              material, own, hi, (lo, hi), cfg.over_weight, cfg.depth_weight, cfg.cover_mr_um)
+    return run, t_ref, closed, (t_ref if closed else (t_lo + t_hi) / 2)
+
+
+def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: SurfaceLifter, prediction: DepthPrediction,
+              params: ProcessParams, cfg: PlanConfig, plane_profile, reach_mm: float) -> tuple[CellPlan, bool]:
+    """Spacing and dwell of one sub-region by the configured planner; and whether its passes are closed."""
+    from .contact import MeshSurface
+    run, t_ref, closed, t_mid = cell_run(family, seg, cell, face.region, prediction, params, cfg, reach_mm)
+    lo, hi = cell_levels(seg, cell)
+    table = profile_table(family, t_mid, lo, hi, lifter, MeshSurface(face.mesh), params, plane_profile)
+    # The NLPs aim at wanted + aim; the over-grind limit stays at wanted + over-grind.
+    aimed = dataclasses.replace(params, target_depth_um=params.target_depth_um + cfg.aim_um,
+                                max_over_um=max(params.max_over_um - cfg.aim_um, 0.0))
+    model = SpacingModel(run, table, aimed)
+    try:
+        sp: SpacingPlan = plan_greedy(model, "paper" if cfg.spacing == "paper_greedy" else "gradient")
+        if cfg.spacing == "global":
+            if len(sp.levels_mm) < run.paths:       # the greedy stopped early: plan that many paths globally
+                run = dataclasses.replace(run, paths=len(sp.levels_mm))
+                model = SpacingModel(run, table, aimed)
+            sp = plan_global(model, sp)
+    except SolveError as exc:
+        # Not even one pass fits: at the largest feed it would push what the neighbours' footprints already
+        # ground here above wanted + over-grind.  The sub-region keeps their depth and gets no passes.
+        mat = run.own_points
+        short = float(np.mean(np.maximum(run.target_um - run.base_um, 0.0)[mat])) if mat.any() else 0.0
+        log.warning("sub-region %d: no pass fits (%s); its neighbours' footprints leave MR %.2f um there",
+                    cell.index, exc.status, short)
+        empty = DepthStats(short, float(np.sqrt(np.mean((run.base_um - run.target_um)[mat] ** 2))) if mat.any()
+                           else 0.0, 0.0, 0.0, 0.0)
+        return CellPlan(cell.index, np.zeros(0), run.t, t_ref, np.zeros((0, len(run.t))), np.zeros((0, 2)),
+                        "none", f"no pass fits: {exc.status}", 0.0, empty, table), closed
+    levels = np.clip(sp.levels_mm, lo, hi)
+    log.info("sub-region %d: %d passes, gaps %s mm, MR %.2f um (model), %.1f s", cell.index, len(levels),
+             np.round(np.diff(levels), 1).tolist(), sp.stats.mr_um, sp.wall_s)
+    ext = np.full((len(levels), 2), np.nan)
+    return CellPlan(cell.index, levels, run.t, t_ref, sp.dwell_per_mm, ext, sp.method, sp.status, sp.wall_s,
+                    sp.stats, table), closed
+
+
+def attach_feed(cp: CellPlan, passes: list[Pass], family, params: ProcessParams, closed: bool
+                ) -> tuple[list[Pass], CellPlan]:
+    """The passes with the feed of every point from the plan's dwell, and the plan with the passes' t ranges."""
+    out, ext = [], []
+    for pas, q in zip(passes, cp.dwell_per_mm):
+        t, _ = strip_coords(family, pas.points_mm[:, :2], cp.t_ref)
+        if closed:
+            qq = np.interp(t, cp.t_stations, q, period=2 * np.pi)
+            ext.append((np.nan, np.nan))
+        else:
+            qq = np.interp(t, cp.t_stations, q)
+            ext.append((float(t.min()), float(t.max())))
+        feed = np.clip(1.0 / qq, SLOWEST_FEED_MM_S, params.v_max_mm_s)
+        out.append(pas.with_feed(feed))
+    return out, dataclasses.replace(cp, t_extent=np.array(ext, float).reshape(-1, 2))
+
+
+# ----------------------------------------------------------------------------------- the whole plan
+
+PLAN_FORMAT = "hubopt-plan"
+PLAN_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A whole plan, as saved (:mod:`hubopt.export`): what was planned, how, and the robot's trajectory.
+
+    model : the model file; config : the configuration; cells : the sub-regions' plans (by cell index);
+    order : the sub-regions with passes (indices into ``cells``) in visiting order; types (n,) : each one's path
+    type 1-4 (indexed like ``cells``; 0 for a sub-region without passes); trajectory : the waypoints; planning_s : wall time of the planning [s].
+    """
+
+    model: str
+    config: Config
+    cells: tuple[CellPlan, ...]
+    order: np.ndarray
+    types: np.ndarray
+    trajectory: Trajectory
+    planning_s: float
+    version: int = PLAN_VERSION
+
+
+@dataclass(frozen=True)
+class Planned:
+    """A plan with the working objects it came from (for the simulator, the report and notebooks)."""
+
+    plan: Plan
+    surface: Surface = field(repr=False)
+    face: Face = field(repr=False)
+    segmentation: Segmentation = field(repr=False)
+    paths: tuple[CellPath, ...] = field(repr=False)
+    sequence: Sequence = field(repr=False)
+    timing: Timing = field(repr=False)
+    prediction: DepthPrediction = field(repr=False)
+    stage_s: dict = field(default_factory=dict)
+
+
+def refine_face(face: Face, cfg: PlanConfig) -> Face:
+    """The face as it is, or (``coarse = "smooth"``) Loop-subdivided until its median edge is below
+    ``max_edge_mm``; a coarse face is refused by default with what to do."""
+    edge = float(np.median(face.mesh.edges_unique_length))
+    if edge <= cfg.max_edge_mm:
+        return face
+    if cfg.coarse == "refuse":
+        raise InputError(f"{face.surface.source}: the face mesh is coarse (median edge {edge:.1f} mm, more than "
+                         f"max_edge_mm = {cfg.max_edge_mm:g} mm): its faceted normals make the contact model jump; "
+                         "export it finer, or set coarse = \"smooth\" in the [plan] table to refine it")
+    mesh = face.mesh
+    for _ in range(6):
+        mesh = mesh.subdivide_loop(iterations=1)
+        if float(np.median(mesh.edges_unique_length)) <= cfg.max_edge_mm:
+            break
+    log.info("coarse face: median edge %.1f mm; Loop-subdivided to %.1f mm (%d triangles)", edge,
+             float(np.median(mesh.edges_unique_length)), len(mesh.faces))
+    return dataclasses.replace(face, mesh=mesh)
+
+
+def _progress(enabled: bool, total: int, desc: str):
+    from tqdm.auto import tqdm
+    return tqdm(total=total, desc=desc, disable=not enabled, leave=False)
+
+
+def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surface: Surface | None = None,
+             scale: float = 1.0, axis=(0.0, 0.0, 1.0), progress: bool = False) -> Planned:
+    """Plan a hub: load (or take ``surface``), select the face, segment, plan every sub-region, sequence,
+    build and time the trajectory.  ``model`` None: the shipped default hub."""
+    from .hubgen import DEFAULT_MODEL, shipped_model_path
+    t_all = time.perf_counter()
+    stage: dict[str, float] = {}
+    p, cfg = config.process, config.plan
+    t0 = time.perf_counter()
+    if surface is None:
+        model = str(model) if model is not None else str(shipped_model_path(DEFAULT_MODEL))
+        surface = load_surface(model, scale=scale, axis=axis)
+    else:
+        model = surface.source
+    face = refine_face(select_face(surface, config.face), cfg)
+    family = sweep_family(cfg)
+    seg = segment(face.region, family, cfg.r_mm, min_width_mm=2 * p.disc_radius_mm)
+    lifter = SurfaceLifter(face.mesh)
+    stage["face_and_segmentation_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    contact = solve_contact(plane_frames(p), Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), p)
+    profile = cross_profile(footprint(contact, p, 0.25))
+    v, P = profile
+    reach = float(np.max(np.abs(v[P > 1e-9 * P.max()]))) + cfg.row_mm
+    prediction = DepthPrediction(family)
+    # Inner levels first: where the face curves across the feed, the patch lies outward of the path (the dish
+    # of a hub), so a sub-region tops up what the one inside it left.
+    order_plan = sorted(seg.cells, key=lambda c: (sum(cell_levels(seg, c)), c.index))
+    cell_plans: dict[int, CellPlan] = {}
+    cell_passes_: dict[int, list[Pass]] = {}
+    bar = _progress(progress, len(order_plan), f"spacing ({cfg.spacing})")
+    for cell in order_plan:
+        if cell.polygon(seg.r_mm).area < cfg.min_cell_mm2:
+            log.info("sub-region %d: %.0f mm^2, below min_cell_mm2: no passes", cell.index,
+                     cell.polygon(seg.r_mm).area)
+            bar.update(1)
+            continue
+        cp, closed = plan_cell(family, seg, cell, face, lifter, prediction, p, cfg, profile, reach)
+        bar.update(1)
+        cell_plans[cell.index] = cp
+        if not len(cp.levels_mm):
+            continue
+        passes = cell_passes(seg, cell, cp.levels_mm, lifter, p.ds_mm)
+        passes, cp = attach_feed(cp, passes, family, p, closed)
+        prediction.add(cp)
+        cell_plans[cell.index] = cp
+        cell_passes_[cell.index] = passes
+    bar.close()
+    stage["spacing_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    idx = sorted(cell_passes_)
+    grown = face.region.buffer(1e-3)
+    mm = MoveModel(config.moves, contact=lambda a, b: is_contact_move(a, b, grown, cfg.pass_gap_mm))
+    ends = np.array([path_ends(cell_passes_[i]) for i in idx])
+    seq = sequence(ends, mm, cfg.sequencing, seed=cfg.seed)
+    paths = tuple(zigzag(cell_passes_[idx[k]], int(seq.types[k])) for k in seq.order)
+    traj = build_trajectory(list(paths), seq, p, config.moves, lifter)
+    timing = time_parameterise(traj, p)
+    stage["sequencing_and_trajectory_s"] = time.perf_counter() - t0
+    order = np.array([sorted(cell_plans).index(idx[k]) for k in seq.order], int)
+    types = np.zeros(len(cell_plans), int)
+    for k, i in enumerate(idx):
+        types[sorted(cell_plans).index(i)] = seq.types[k]
+    plan = Plan(model, config, tuple(cell_plans[i] for i in sorted(cell_plans)), order, types, traj,
+                time.perf_counter() - t_all)
+    log.info("plan: %d sub-regions, %d passes, %d lifts, %.0f s grinding + %.0f s moves", len(idx),
+             sum(len(c.levels_mm) for c in plan.cells), seq.lifts, timing.contact_s, timing.air_s)
+    return Planned(plan, surface, face, seg, paths, seq, timing, prediction, stage)
+
+
+def simulate_plan(planned: Planned, progress: bool = False, spacing_mm: float | None = None,
+                  step_mm: float | None = None):
+    """The simulated depth map of a plan over the whole face (:func:`hubopt.simulate.simulate`)."""
+    from .contact import MeshSurface
+    from .simulate import face_cloud, simulate
+    cfg = planned.plan.config.plan
+    cloud = face_cloud(planned.face.region, SurfaceLifter(planned.face.mesh), spacing_mm or cfg.sim_spacing_mm)
+    bar = _progress(progress, 1, "simulation")
+
+    def tick(k, n):
+        bar.total = n
+        bar.n = k
+        bar.refresh()
+    dm = simulate(planned.plan.trajectory, planned.timing, cloud, planned.plan.config.process,
+                  MeshSurface(planned.face.mesh), step_mm or cfg.sim_step_mm, progress=tick)
+    bar.close()
+    return dm
+
+
+def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
+    """The figures of a plan (and of its simulation): sub-regions, passes, lifts, interval length, times,
+    and the simulated MR, RMS, share within tolerance and largest over-grind."""
+    plan, seq, tm = planned.plan, planned.sequence, planned.timing
+    traj = plan.trajectory
+    seg_len = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    out: dict[str, Any] = {
+        "model": plan.model, "spacing": plan.config.plan.spacing, "sweep": plan.config.plan.sweep,
+        "sub_regions": len(plan.cells), "passes": int(sum(len(c.levels_mm) for c in plan.cells)),
+        "lifts": int(seq.lifts), "interval_mm": float(seq.interval_mm),
+        "contact_length_mm": float(seg_len[traj.contact_moves].sum()),
+        "grinding_s": tm.contact_s, "air_s": tm.air_s, "total_s": tm.total_s,
+        "waypoints": len(traj), "planning_s": plan.planning_s, **{k: v for k, v in planned.stage_s.items()},
+    }
+    if depth_map is not None:
+        s = depth_map.stats
+        out.update({"mr_um": s.mr_um, "rms_um": s.rms_um, "within_tol": s.within_tol, "max_over_um": s.max_over_um,
+                    "cloud_points": len(depth_map.cloud), "poses": depth_map.poses,
+                    "h_min_mm": depth_map.h_range_mm[0], "h_max_mm": depth_map.h_range_mm[1]})
+    return out
+

@@ -1,0 +1,153 @@
+"""The removal simulator: replays an executed trajectory over a dense point cloud of the whole face with the
+contact model, independent of the optimisers' discretisation.
+
+For every contact move of the trajectory, poses are sampled every ``step_mm`` along it (position and normal
+interpolated, feed direction along the move, speed from the time parameterisation with constant
+acceleration); at each pose the approach h is solved from the force balance against the face mesh itself
+(:func:`hubopt.contact.approach_many`, so partial contact at a window's edge or a rim raises the pressure as
+it would on the part), and the Preston rate of :func:`hubopt.removal.rate_at` at every cloud point under
+the disc, times the pose's time share, adds to the depth.  The optimisers use the footprint integrated
+along the feed on a plane; this replays the true poses and contact, so it can catch what they miss.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+
+from .contact import DiscGrid, GapSurface, Plane, ToolFrames, approach_many, element_points, plane_frames, \
+    solve_contact, tool_frames
+from .errors import InputError
+from .params import ProcessParams
+from .passes import SurfaceLifter
+from .removal import rate_at
+from .spacing import DepthStats, depth_stats
+from .trajectory import Timing, Trajectory
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FaceCloud:
+    """Points on the face on a regular grid of the wheel plane: points (k, 3) [mm], normals (k, 3), and the
+    spacing [mm] (each point stands for spacing^2 of projected area)."""
+
+    points_mm: np.ndarray = field(repr=False)
+    normals: np.ndarray = field(repr=False)
+    spacing_mm: float
+
+    def __len__(self) -> int:
+        return len(self.points_mm)
+
+
+def face_cloud(region: shapely.Geometry, lifter: SurfaceLifter, spacing_mm: float) -> FaceCloud:
+    """A regular grid of ``spacing_mm`` over the face's projection, lifted onto the face mesh."""
+    if not spacing_mm > 0:
+        raise InputError(f"cloud spacing = {spacing_mm!r} mm: expected a positive spacing")
+    x0, y0, x1, y1 = region.bounds
+    count = (x1 - x0) * (y1 - y0) / spacing_mm ** 2
+    if count > 2e7:
+        raise InputError(f"cloud spacing {spacing_mm} mm gives about {count:.0f} grid points: use a larger one")
+    xs = np.arange(x0 + spacing_mm / 2, x1, spacing_mm)
+    ys = np.arange(y0 + spacing_mm / 2, y1, spacing_mm)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    xy = np.column_stack([X.ravel(), Y.ravel()])
+    xy = xy[shapely.contains_xy(region, xy[:, 0], xy[:, 1])]
+    pts, nrm, hit = lifter.lift(xy)
+    return FaceCloud(pts[hit], nrm[hit], float(spacing_mm))
+
+
+@dataclass(frozen=True)
+class DepthMap:
+    """Simulated depth (k,) [um] at the cloud's points, its statistics over the face, and how it was made."""
+
+    cloud: FaceCloud = field(repr=False)
+    depth_um: np.ndarray = field(repr=False)
+    stats: DepthStats
+    poses: int
+    h_range_mm: tuple[float, float]
+
+
+def _poses(traj: Trajectory, timing: Timing, step_mm: float):
+    """Pose samples of the contact moves: (points, normals, directions, dt [s]) with the midpoint rule."""
+    P, N, D, T = [], [], [], []
+    a = traj.points_mm
+    for k in np.flatnonzero(traj.contact_moves):
+        seg = a[k + 1] - a[k]
+        L = float(np.linalg.norm(seg))
+        if L <= 0:
+            continue
+        m = max(int(np.ceil(L / step_mm)), 1)
+        u = (np.arange(m) + 0.5) / m
+        v0, v1 = timing.speed_mm_s[k], timing.speed_mm_s[k + 1]
+        v = np.sqrt(v0 ** 2 + (v1 ** 2 - v0 ** 2) * u)          # constant acceleration: v^2 linear in s
+        n = traj.normals[k] * (1 - u)[:, None] + traj.normals[k + 1] * u[:, None]
+        P.append(a[k] + u[:, None] * seg)
+        N.append(n / np.linalg.norm(n, axis=1, keepdims=True))
+        D.append(np.tile(seg / L, (m, 1)))
+        T.append((L / m) / v)
+    if not P:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+    return np.vstack(P), np.vstack(N), np.vstack(D), np.concatenate(T)
+
+
+def contact_reach_mm(params: ProcessParams, margin: float = 1.25) -> float:
+    """How far from the contact point [mm] (in the wheel plane) the patch reaches on a plane, times
+    ``margin`` plus 2 mm (curvature and partial contact can widen it); the disc radius at most."""
+    fr = plane_frames(params)
+    c = solve_contact(fr, Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), params, DiscGrid(30, 180))
+    pts = element_points(fr, params, DiscGrid(30, 180))[0][c.in_contact]
+    r = float(np.max(np.linalg.norm(pts[:, :2], axis=1))) if len(pts) else params.disc_radius_mm
+    return min(r * margin + 2.0, 2 * params.disc_radius_mm)
+
+
+def simulate(traj: Trajectory, timing: Timing, cloud: FaceCloud, params: ProcessParams,
+             surface: GapSurface | None = None, step_mm: float = 0.5, grid: DiscGrid = DiscGrid(20, 90),
+             h_every: int = 2, progress=None) -> DepthMap:
+    """Depth at the cloud's points [um] from replaying ``traj`` with ``timing``.
+
+    surface : what the disc presses on for h(F) (the face mesh as a :class:`~hubopt.contact.MeshSurface`);
+        None: the tangent plane at each pose (constant h);
+    step_mm : pose spacing along the trajectory; h_every : h is solved at every h_every-th pose and
+        interpolated between; progress : optional callable(k, total) for a progress bar.
+    """
+    if not step_mm > 0:
+        raise InputError(f"simulation step = {step_mm!r} mm: expected a positive step")
+    P, N, D, dt = _poses(traj, timing, step_mm)
+    frames: list[ToolFrames] = [tool_frames(p, n, d, params) for p, n, d in zip(P, N, D)]
+    if surface is None:
+        h_plane = approach_many(frames[:1], Plane(P[0], N[0]), params, grid)[0] if len(P) else 0.0
+        h = np.full(len(P), h_plane)
+    else:
+        idx = (np.unique(np.concatenate([np.arange(0, len(P), max(h_every, 1)), [len(P) - 1]])) if len(P)
+               else np.zeros(0, int))
+        hs = approach_many([frames[i] for i in idx], surface, params, grid)
+        ok = np.isfinite(hs)
+        h = np.interp(np.arange(len(P)), idx[ok], hs[ok]) if ok.any() else np.full(len(P), np.nan)
+        h[idx[~ok]] = np.nan
+        if (~ok).any():
+            log.warning("simulation: %d of %d solved poses touch nothing (patch over a hole); they remove nothing",
+                        int((~ok).sum()), len(idx))
+    depth = np.zeros(len(cloud))
+    if len(P):
+        tree = cKDTree(cloud.points_mm[:, :2])
+        centres = P[:, :2]
+        reach = contact_reach_mm(params)
+        chunk = 2000
+        for s in range(0, len(P), chunk):
+            near = tree.query_ball_point(centres[s:s + chunk], reach)
+            for j, ids in enumerate(near):
+                if ids and np.isfinite(h[s + j]):
+                    ids = np.asarray(ids)
+                    depth[ids] += rate_at(cloud.points_mm[ids], frames[s + j], h[s + j], params) * dt[s + j]
+            if progress is not None:
+                progress(min(s + chunk, len(P)), len(P))
+    stats = depth_stats(depth, params.target_depth_um, params.max_over_um, timing.contact_s)
+    log.info("simulation: %d poses, %d points; MR %.2f um, RMS %.2f um, %.1f %% within tolerance, "
+             "largest over-grind %.2f um", len(P), len(cloud), stats.mr_um, stats.rms_um, 100 * stats.within_tol,
+             stats.max_over_um)
+    hr = (float(np.nanmin(h)), float(np.nanmax(h))) if np.isfinite(h).any() else (0.0, 0.0)
+    return DepthMap(cloud, depth, stats, len(P), hr)

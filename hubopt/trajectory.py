@@ -1,0 +1,187 @@
+"""The executed tool trajectory: waypoints of the whole plan (passes, in-contact connectors, lifted moves)
+and their time parameterisation under the feed and acceleration limits.
+
+A :class:`Trajectory` is a polyline of waypoints.  Waypoint k carries the speed of the move that arrives
+at it (``speed_mm_s[k]``, mm/s; for k = 0 the move from the start position); a move is in contact when both
+its ends are contact waypoints.  In contact, ``speed_mm_s`` is the planned feed (the dwell plan's, or the
+connector feed); the executed speed follows from :func:`time_parameterise`: the largest speed profile at
+or below the plan whose tangential acceleration stays within ``a_max`` (forward and backward passes,
+constant acceleration between waypoints).
+
+Landings and lifts are ramps: the tool descends onto a cell path's first point along its feed direction
+from ``lift_mm`` above and ``lift_mm`` behind it, at the path's first feed, so it touches down already
+moving (a tool that landed at rest would dwell, and over-grind, where it touched); it leaves the last point
+the same way forwards.  Between two ramps the tool travels in the air at the travel speed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .contact import tool_frames
+from .errors import InputError
+from .params import MoveParams, ProcessParams
+from .passes import CellPath, SurfaceLifter, polyline_on_surface
+from .sequencing import Sequence
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Waypoints of a whole plan.
+
+    points_mm (n, 3); normals (n, 3): the surface normal under each waypoint; feed_dir (n, 3): unit direction
+    of travel along the surface; speed_mm_s (n,): speed of the move arriving at each waypoint; contact (n,)
+    bool: the tool presses on the face at the waypoint; cell (n,) int: the sub-region (-1 for moves between
+    sub-regions); force_n: normal force while in contact [N].
+    """
+
+    points_mm: np.ndarray
+    normals: np.ndarray
+    feed_dir: np.ndarray
+    speed_mm_s: np.ndarray
+    contact: np.ndarray
+    cell: np.ndarray
+    force_n: float
+
+    def __len__(self) -> int:
+        return len(self.points_mm)
+
+    @property
+    def contact_moves(self) -> np.ndarray:
+        """(n - 1,) bool: move k -> k + 1 is in contact."""
+        return self.contact[:-1] & self.contact[1:]
+
+    def orientations(self, params: ProcessParams) -> np.ndarray:
+        """Tool orientation (n, 4) as unit quaternions (w, x, y, z) of the tool frame in the wheel frame.
+
+        The tool frame is the disc frame {d} of :func:`hubopt.contact.tool_frames` with y and z turned
+        over: x_t = x_d, y_t = -y_d, z_t = -z_d, so z_t points from the disc into the face (the approach
+        direction, as for ABB tool data); the tilt omega about y_c is included.
+        """
+        q = np.empty((len(self), 4))
+        for k in range(len(self)):
+            fr = tool_frames(self.points_mm[k], self.normals[k], self.feed_dir[k], params)
+            R = fr.d_axes * np.array([1.0, -1.0, -1.0])
+            x, y, z, w = Rotation.from_matrix(R).as_quat()
+            q[k] = (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
+        return q
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Executed speeds and times of a trajectory.
+
+    speed_mm_s (n,): speed at each waypoint; time_s (n,): arrival time; contact_s / air_s: time in contact
+    and in the air [s].
+    """
+
+    speed_mm_s: np.ndarray = field(repr=False)
+    time_s: np.ndarray = field(repr=False)
+    contact_s: float
+    air_s: float
+
+    @property
+    def total_s(self) -> float:
+        return float(self.time_s[-1]) if len(self.time_s) else 0.0
+
+
+def _directions(points: np.ndarray) -> np.ndarray:
+    d = np.diff(points, axis=0)
+    d = np.vstack([d, d[-1:]]) if len(d) else np.array([[1.0, 0.0, 0.0]])
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    return d / np.where(n > 0, n, 1.0)
+
+
+def build_trajectory(paths: list[CellPath], seq: Sequence, params: ProcessParams, moves: MoveParams,
+                     lifter: SurfaceLifter, connector_mm_s: float | None = None) -> Trajectory:
+    """The waypoints of cell paths in their sequence: passes at their planned feed (``Pass.feed_mm_s``, or
+    the moves' contact feed when none is attached), in-contact connectors on the surface at
+    ``connector_mm_s`` (default V_max: the least removal), lifted moves as ramps and travel in the air.
+
+    ``paths`` are the cell paths in visiting order; ``seq.moves[k]`` is the move into ``paths[k]``.
+    """
+    if len(paths) != len(seq.moves):
+        raise InputError(f"{len(paths)} cell paths but {len(seq.moves)} moves in the sequence")
+    v_conn = params.v_max_mm_s if connector_mm_s is None else connector_mm_s
+    P, N, D, V, C, K = [], [], [], [], [], []
+
+    def add(points, normals, speed, contact, cell, dirs=None):
+        points = np.atleast_2d(points)
+        P.append(points)
+        N.append(np.atleast_2d(normals))
+        D.append(_directions(points) if dirs is None else np.atleast_2d(dirs))
+        V.append(np.broadcast_to(speed, (len(points),)).astype(float))
+        C.append(np.full(len(points), contact))
+        K.append(np.full(len(points), cell))
+
+    def on_surface(a, b, cell):
+        pas = polyline_on_surface(np.vstack([a[:2], b[:2]]), lifter, params.ds_mm, cell)
+        return pas.points_mm[1:-1], pas.normals[1:-1]
+
+    up = np.array([0.0, 0.0, moves.lift_mm])
+    for k, cp in enumerate(paths):
+        first = cp.passes[0]
+        d0 = _directions(first.points_mm)[0]
+        if k == 0 or seq.moves[k].lifted:
+            above = first.start + up - moves.lift_mm * np.array([d0[0], d0[1], 0.0])
+            if k == 0:
+                add(np.asarray(moves.start_mm, float), first.normals[0], moves.travel_mm_s, False, -1, d0)
+            add(above, first.normals[0], moves.travel_mm_s, False, -1, d0)
+        else:
+            # In contact from the previous cell's end, on the surface at the connector feed.
+            prev = paths[k - 1].passes[-1]
+            pts, nrm = on_surface(prev.end, first.start, -1)
+            if len(pts):
+                add(pts, nrm, v_conn, True, -1)
+        for j, pas in enumerate(cp.passes):
+            feed = pas.feed_mm_s if pas.feed_mm_s is not None else np.full(len(pas.points_mm), moves.contact_feed_mm_s)
+            add(pas.points_mm, pas.normals, feed, True, cp.cell)
+            if j + 1 < len(cp.passes):
+                pts, nrm = on_surface(pas.end, cp.passes[j + 1].start, cp.cell)
+                if len(pts):
+                    add(pts, nrm, v_conn, True, cp.cell)
+        last = cp.passes[-1]
+        dl = _directions(last.points_mm)[-1]
+        fl = last.feed_mm_s[-1] if last.feed_mm_s is not None else moves.contact_feed_mm_s
+        if k + 1 == len(paths) or seq.moves[k + 1].lifted:
+            add(last.end + up + moves.lift_mm * np.array([dl[0], dl[1], 0.0]), last.normals[-1], fl, False, -1, dl)
+    pts = np.vstack(P)
+    return Trajectory(pts, np.vstack(N), np.vstack(D), np.concatenate(V), np.concatenate(C), np.concatenate(K),
+                      params.force_n)
+
+
+def time_parameterise(traj: Trajectory, params: ProcessParams) -> Timing:
+    """Executed speeds and times: in contact the largest profile at or below the planned speeds with
+    |dv/dt| <= A_max (boundary speeds of a contact run free: the ramps match them); in the air the planned
+    speed of each move."""
+    n = len(traj)
+    v = np.array(traj.speed_mm_s, float, copy=True)
+    v = np.minimum(v, np.where(traj.contact, params.v_max_mm_s, np.inf))
+    if (v <= 0).any() or not np.isfinite(v).all():
+        k = int(np.flatnonzero((v <= 0) | ~np.isfinite(v))[0])
+        raise InputError(f"waypoint {k}: planned speed {traj.speed_mm_s[k]!r} mm/s; expected a positive speed")
+    ds = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    cm = traj.contact_moves
+    a2 = 2.0 * params.a_max_mm_s2
+    for k in range(1, n):                       # forward: accelerate at most A_max
+        if cm[k - 1]:
+            v[k] = min(v[k], np.sqrt(v[k - 1] ** 2 + a2 * ds[k - 1]))
+    for k in range(n - 2, -1, -1):              # backward: decelerate at most A_max
+        if cm[k]:
+            v[k] = min(v[k], np.sqrt(v[k + 1] ** 2 + a2 * ds[k]))
+    dt = np.empty(n - 1)
+    dt[cm] = 2.0 * ds[cm] / (v[:-1][cm] + v[1:][cm])
+    air = ~cm
+    dt[air] = ds[air] / traj.speed_mm_s[1:][air]
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    return Timing(v, t, float(dt[cm].sum()), float(dt[air].sum()))
+
+
+def acceleration(traj: Trajectory, timing: Timing) -> np.ndarray:
+    """(n - 1,) tangential acceleration [mm/s^2] of each contact move (0 for moves in the air)."""
+    ds = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    v = timing.speed_mm_s
+    a = np.where(ds > 0, (v[1:] ** 2 - v[:-1] ** 2) / (2 * np.where(ds > 0, ds, 1.0)), 0.0)
+    return np.where(traj.contact_moves, a, 0.0)
