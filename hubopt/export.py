@@ -73,9 +73,7 @@ def plan_from_dict(d: dict[str, Any]) -> Plan:
     v = d.get("version")
     if not isinstance(v, int) or v > PLAN_VERSION or v < 1:
         raise InputError(f"plan version {v!r} is not supported by this hubopt (it reads versions 1-{PLAN_VERSION})")
-    cfg = d["config"]
-    if "start_mm" in cfg.get("moves", {}):
-        cfg["moves"]["start_mm"] = tuple(cfg["moves"]["start_mm"])
+    cfg = json.loads(json.dumps(d["config"]))          # tuples as lists, as the TOML parser gives them
     tr = d["trajectory"]
     traj = Trajectory(np.array(tr["points_mm"], float).reshape(-1, 3), np.array(tr["normals"], float).reshape(-1, 3),
                       np.array(tr["feed_dir"], float).reshape(-1, 3), np.array(tr["speed_mm_s"], float),

@@ -88,7 +88,7 @@ class SurfaceLifter:
             best = np.full(len(xy), np.inf)
             np.minimum.at(best, ray, t)
             first = ok & (t == best[ray])
-            tri_f, ray_f = tri[first], ray[first]
+            ray_f = ray[first]
             pts[ray_f] = o[ray_f] + best[ray_f, None] * np.array([0.0, 0.0, -1.0])
             n = fn[first]
             nrm[ray_f] = np.where((n[:, 2] < 0)[:, None], -n, n)

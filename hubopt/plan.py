@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import shapely
+import trimesh
 
 from .contact import Plane, plane_frames, solve_contact
 from .errors import InputError, SolveError
@@ -32,8 +33,8 @@ from .passes import CellPath, Pass, SurfaceLifter, cell_levels, cell_passes, is_
 from .removal import footprint
 from .segmentation import Arcs, Cell, Lines, Segmentation, segment
 from .sequencing import METHODS, MoveModel, Sequence, sequence
-from .spacing import (SLOWEST_FEED_MM_S, ProfileTable, profile_function, DepthStats, Run, SpacingModel, SpacingPlan, cross_profile, plan_global,
-                      plan_greedy)
+from .spacing import (SLOWEST_FEED_MM_S, DepthStats, ProfileTable, Run, SpacingModel, SpacingPlan, cross_profile,
+                      plan_global, plan_greedy, profile_function)
 from .surface import Surface, load_surface
 from .trajectory import Timing, Trajectory, build_trajectory, time_parameterise
 
@@ -69,10 +70,11 @@ class PlanConfig(_TomlMixin):
                          "band, so that what the model misses stays in it)", lo=0.0, lo_open=False)
     cover_mr_um: float = spec(0.5, "um", "the greedy adds passes to a sub-region until its MR is at most this",
                               lo=0.0, lo_open=False)
-    max_edge_mm: float = spec(8.0, "mm", "median edge length of the face mesh above which it counts as coarse "
-                              "(faceted normals and facets make the contact model jump)", lo=0.0)
+    max_facet_deg: float = spec(2.0, "deg", "median angle between neighbouring facets of the face (creases over 30 "
+                                "deg not counted) above which the mesh counts as coarse: faceted normals and "
+                                "facets make the contact model jump", lo=0.0)
     coarse: str = choice("refuse", ("refuse", "smooth"), "a coarse face mesh: refuse it, or smooth it by Loop "
-                         "subdivision until its median edge is below max_edge_mm")
+                         "subdivision until its facets meet max_facet_deg")
     min_cell_mm2: float = spec(50.0, "mm^2", "sub-regions smaller than this get no passes (their neighbours' "
                                "footprints cover them)", lo=0.0, lo_open=False)
     sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
@@ -378,7 +380,8 @@ class Plan:
 
     model : the model file; config : the configuration; cells : the sub-regions' plans (by cell index);
     order : the sub-regions with passes (indices into ``cells``) in visiting order; types (n,) : each one's path
-    type 1-4 (indexed like ``cells``; 0 for a sub-region without passes); trajectory : the waypoints; planning_s : wall time of the planning [s].
+    type 1-4 (indexed like ``cells``; 0 for a sub-region without passes); trajectory : the waypoints;
+    planning_s : wall time of the planning [s].
     """
 
     model: str
@@ -406,23 +409,31 @@ class Planned:
     stage_s: dict = field(default_factory=dict)
 
 
+def facet_angle_deg(mesh: trimesh.Trimesh) -> float:
+    """Median angle [deg] between neighbouring facets that are neither coplanar (under 0.05 deg) nor a crease
+    (over 30 deg): how coarsely a smooth surface is faceted (0 for a mesh of flat parts)."""
+    a = np.degrees(mesh.face_adjacency_angles)
+    a = a[(a > 0.05) & (a < 30.0)]
+    return float(np.median(a)) if a.size else 0.0
+
+
 def refine_face(face: Face, cfg: PlanConfig) -> Face:
-    """The face as it is, or (``coarse = "smooth"``) Loop-subdivided until its median edge is below
-    ``max_edge_mm``; a coarse face is refused by default with what to do."""
-    edge = float(np.median(face.mesh.edges_unique_length))
-    if edge <= cfg.max_edge_mm:
+    """The face as it is, or (``coarse = "smooth"``) Loop-subdivided until its facets meet ``max_facet_deg``;
+    a coarse face is refused by default with what to do."""
+    angle = facet_angle_deg(face.mesh)
+    if angle <= cfg.max_facet_deg:
         return face
     if cfg.coarse == "refuse":
-        raise InputError(f"{face.surface.source}: the face mesh is coarse (median edge {edge:.1f} mm, more than "
-                         f"max_edge_mm = {cfg.max_edge_mm:g} mm): its faceted normals make the contact model jump; "
-                         "export it finer, or set coarse = \"smooth\" in the [plan] table to refine it")
+        raise InputError(f"{face.surface.source}: the face mesh is coarse (neighbouring facets {angle:.1f} deg apart, "
+                         f"more than max_facet_deg = {cfg.max_facet_deg:g}): its faceted normals make the contact "
+                         "model jump; export it finer, or set coarse = \"smooth\" in the [plan] table to refine it")
     mesh = face.mesh
-    for _ in range(6):
+    for _ in range(4):
         mesh = mesh.subdivide_loop(iterations=1)
-        if float(np.median(mesh.edges_unique_length)) <= cfg.max_edge_mm:
+        if facet_angle_deg(mesh) <= cfg.max_facet_deg:
             break
-    log.info("coarse face: median edge %.1f mm; Loop-subdivided to %.1f mm (%d triangles)", edge,
-             float(np.median(mesh.edges_unique_length)), len(mesh.faces))
+    log.info("coarse face: facets %.1f deg apart; Loop-subdivided to %.1f deg (%d triangles)", angle,
+             facet_angle_deg(mesh), len(mesh.faces))
     return dataclasses.replace(face, mesh=mesh)
 
 

@@ -13,8 +13,10 @@ from .simulate import DepthMap
 
 SUMMARY_ROWS = (("sub_regions", "sub-regions", "{:d}"), ("passes", "passes", "{:d}"), ("lifts", "lifts", "{:d}"),
                 ("interval_mm", "interval moves [mm]", "{:.0f}"), ("grinding_s", "grinding time [s]", "{:.0f}"),
-                ("total_s", "total time [s]", "{:.0f}"), ("mr_um", "MR [um]", "{:.2f}"), ("rms_um", "RMS [um]", "{:.2f}"),
-                ("within_tol", "share within tolerance", "{:.1%}"), ("max_over_um", "largest over-grind [um]", "{:.2f}"),
+                ("total_s", "total time [s]", "{:.0f}"), ("mr_um", "MR [um]", "{:.2f}"),
+                ("rms_um", "RMS [um]", "{:.2f}"),
+                ("within_tol", "share within tolerance", "{:.1%}"),
+                ("max_over_um", "largest over-grind [um]", "{:.2f}"),
                 ("planning_s", "planning wall time [s]", "{:.1f}"))
 
 

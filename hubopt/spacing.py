@@ -319,7 +319,7 @@ class SpacingNLP:
         self.model = model
         self.free_paths, self.free_gaps = list(free_paths), list(free_gaps)
         m = run.paths - 1
-        na, nb = model.na, model.nb
+        na = model.na
         Q = ca.MX.sym("Q", na, len(self.free_paths))
         xg = ca.MX.sym("x", len(self.free_gaps))
         self.free_l0 = run.phi0_bounds_mm is not None and 0 in self.free_paths
@@ -355,7 +355,8 @@ class SpacingNLP:
             g.append(ca.vertcat(*[levels[i] for i in self.free_paths]))
             lbg.append(-np.inf * np.ones(len(self.free_paths)))
             # Room for the paths after each free one at the smallest gap.
-            ubg.append(np.array([run.level_max_mm - (run.paths - 1 - i) * run.gap_bounds_mm[0] for i in self.free_paths]))
+            ubg.append(np.array([run.level_max_mm - (run.paths - 1 - i) * run.gap_bounds_mm[0]
+                                 for i in self.free_paths]))
         for j, i in enumerate(self.free_paths):
             ga, la, ua = model.accel_constraints(Q[:, j], levels[i])
             g += ga
@@ -507,8 +508,8 @@ def plan_greedy(model: SpacingModel, method: Literal["paper", "gradient"] = "gra
             hi_k = hi if run.level_max_mm is None else min(hi, run.level_max_mm - levels_of(run, x_try, phi0)[k - 1])
             res = minimize_scalar(mr_of_gap, bounds=(lo, max(hi_k, lo)), method="bounded", options={"xatol": 0.05})
             x_try[k - 1] = float(res.x)
-            x_try, Q_try, status, _, phi0 = inner.solve(x_try, Q_try, _strip_area(run, levels_of(run, x_try, phi0), k, model),
-                                                        phi0)
+            strip = _strip_area(run, levels_of(run, x_try, phi0), k, model)
+            x_try, Q_try, status, _, phi0 = inner.solve(x_try, Q_try, strip, phi0)
         else:
             nlp = model.build([k], free_gap, name=f"greedy_{k}")
             try:

@@ -50,6 +50,17 @@ def _check_units(mesh: trimesh.Trimesh, source: str, check: bool) -> None:
                          "(check_units=False skips this check.)")
 
 
+def _check_axis(mesh: trimesh.Trimesh, source: str) -> None:
+    """A wheel is round about its axis (z) and flatter along it than across: refuse a model that is not,
+    with what to do (its axis is probably another one)."""
+    ex, ey, ez = (float(v) for v in mesh.extents)
+    across = max(ex, ey)
+    if min(ex, ey) < 0.3 * across or ez > 1.2 * across:
+        raise InputError(f"{source}: the model is {ex:.0f} x {ey:.0f} x {ez:.0f} mm along x, y, z; a wheel is round "
+                         "about its axis and flatter along it, so its axis is not z here: pass the direction of the "
+                         "wheel's axis (towards the face) with --axis (axis=... in Python), e.g. --axis x")
+
+
 def _axis_to_z(mesh: trimesh.Trimesh, axis) -> None:
     a = np.asarray(axis, float)
     if a.shape != (3,) or not np.isfinite(a).all() or np.linalg.norm(a) == 0:
@@ -97,6 +108,8 @@ def load_surface(path: str | Path, scale: float = 1.0, axis=(0.0, 0.0, 1.0), che
         mesh.apply_scale(scale)
     _check_units(mesh, str(p), check_units)
     _axis_to_z(mesh, axis)
+    if check_units:
+        _check_axis(mesh, str(p))
     if centre:
         b = mesh.bounds
         mesh.apply_translation([-(b[0, 0] + b[1, 0]) / 2, -(b[0, 1] + b[1, 1]) / 2, 0.0])
@@ -110,6 +123,7 @@ def load_surface(path: str | Path, scale: float = 1.0, axis=(0.0, 0.0, 1.0), che
 def surface_from_mesh(mesh: trimesh.Trimesh, source: str = "<mesh>") -> Surface:
     """Wrap a mesh already in mm, axis along z."""
     _check_units(mesh, source, True)
+    _check_axis(mesh, source)
     return Surface(mesh, source, bool(mesh.is_watertight))
 
 
