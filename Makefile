@@ -9,8 +9,7 @@ setup-dev:
 	bash scripts/setup.sh dev
 
 run: setup
-	.venv/bin/hubopt footprint --out out
-	.venv/bin/hubopt layout --out out
+	.venv/bin/hubopt plan --out out
 
 test: setup-dev
 	.venv/bin/python -m pytest -q -p no:cacheprovider

@@ -1,0 +1,85 @@
+"""The whole plan of the default hub, greedy and global: wall time, peak memory and the simulated result.
+
+Each mode runs in its own process (so that its peak memory is its own): ``hubopt.plan.plan_hub`` and
+``simulate_plan`` on the shipped default hub with the default configuration (only ``[plan] spacing``
+changed), then the report files into ``DIR/full_plan_<mode>/``.  Targets (2-core machine): greedy under 3
+minutes, global under 10 minutes, peak memory under 4 GB, at least 90 % of the face within tolerance and no
+spot above wanted + over-grind, by the simulator's figures.
+
+    python benchmarks/full_plan.py --json results/full_plan.json
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import parser, write_json  # noqa: E402
+
+
+def child(mode: str, out: str) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import dataclasses
+    import logging
+    import resource
+    import time
+
+    logging.basicConfig(level=logging.WARNING)
+    from hubopt.plan import Config, plan_hub, simulate_plan, summary
+    from hubopt.report import write_report
+    t0 = time.perf_counter()
+    cfg = Config()
+    cfg = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, spacing=mode))
+    planned = plan_hub(None, cfg)
+    dm = simulate_plan(planned)
+    wall = time.perf_counter() - t0
+    s = summary(planned, dm)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    write_report(planned, dm, s, Path(out))
+    s.update({"wall_s": wall, "peak_mem_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0})
+    print("RESULT " + json.dumps(s))
+
+
+def main() -> None:
+    ap = parser(__doc__, "results/full_plan.json")
+    ap.add_argument("--child", nargs=2, metavar=("MODE", "OUT"), help=argparse_hidden())
+    ap.add_argument("--modes", nargs="+", default=["greedy", "global"])
+    args = ap.parse_args()
+    if args.child:
+        child(*args.child)
+        return
+    results = {}
+    base = Path(args.json).with_suffix("")
+    for mode in args.modes:
+        out = str(base.parent / f"{base.name}_{mode}")
+        proc = subprocess.run([sys.executable, __file__, "--child", mode, out], capture_output=True, text=True)
+        line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")]
+        if proc.returncode or not line:
+            raise SystemExit(f"{mode} failed:\n{proc.stderr[-3000:]}")
+        results[mode] = json.loads(line[0][7:])
+        r = results[mode]
+        print(f"{mode}: {r['wall_s']:.0f} s, {r['peak_mem_mb']:.0f} MB, within tolerance {r['within_tol']:.1%}, "
+              f"largest over-grind {r['max_over_um']:.1f} um, MR {r['mr_um']:.2f} um, total {r['total_s']:.0f} s")
+    targets = {}
+    if "greedy" in results:
+        targets["greedy_under_180_s"] = results["greedy"]["wall_s"] < 180.0
+    if "global" in results:
+        targets["global_under_600_s"] = results["global"]["wall_s"] < 600.0
+    targets["peak_under_4_gb"] = all(r["peak_mem_mb"] < 4096 for r in results.values())
+    targets["within_tol_at_least_90_pct"] = all(r["within_tol"] >= 0.9 for r in results.values())
+    targets["no_over_grind"] = all(r["max_over_um"] <= 0.0 for r in results.values())
+    results["targets"] = targets
+    print(json.dumps(targets, indent=2))
+    write_json(args.json, results)
+
+
+def argparse_hidden():
+    import argparse
+    return argparse.SUPPRESS
+
+
+if __name__ == "__main__":
+    main()

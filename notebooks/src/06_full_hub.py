@@ -1,0 +1,63 @@
+import sys
+from pathlib import Path
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+from nb import write  # noqa: E402
+
+write(Path(__file__).resolve().parents[1] / "06_full_hub.ipynb", [
+("md", """# 06 · The whole plan: from a hub model to a robot program
+
+A process engineer's walk-through of `hubopt.plan`: load a model, choose the face, segment it, plan the
+spacing and dwell of every sub-region, sequence them, replay the executed trajectory in the simulator, and
+write the robot program. The tests run this notebook on a small generated hub (radius 120 mm) at a coarse
+planning grid; for the shipped default hub, `hubopt plan --out out` does the same (about 3 minutes)."""),
+("code", """import dataclasses, tempfile
+from pathlib import Path
+import numpy as np
+from hubopt.hubgen import HubSpec, build_hub
+from hubopt.surface import surface_from_mesh
+from hubopt.plan import Config, PlanConfig, plan_hub, simulate_plan, summary
+from hubopt.export import save_plan, load_plan, write_waypoints_csv, write_rapid
+from hubopt.plot import plot_segmentation, plot_face_depth, plot_depth_histogram
+
+spec = HubSpec(outer_radius_mm=120, flange_width_mm=25, hub_radius_mm=50, bore_radius_mm=18, dish_depth_mm=8,
+               thickness_mm=10, spokes=3, spoke_width_mm=30, window_inner_mm=55, window_outer_mm=90,
+               window_corner_mm=6, lug_holes=0, lug_circle_mm=35, lug_radius_mm=5, sections=128)
+surface = surface_from_mesh(build_hub(spec), "small hub")
+config = Config(plan=PlanConfig(r_mm=2.0, station_mm=12.0, row_mm=3.0, sim_spacing_mm=2.5, sim_step_mm=1.0))
+print(config.process)"""),
+("md", """## Plan
+`plan_hub` selects the face, segments it by arcs, plans every sub-region (exact-gradient greedy here; set
+`PlanConfig(spacing="global")` for the global NLP), sequences the sub-regions and times the trajectory."""),
+("code", """planned = plan_hub(surface=surface, config=config)
+seq = planned.sequence
+plot_segmentation(planned.segmentation, list(planned.paths), [(m.a, m.b) for m in seq.moves[1:] if m.lifted],
+                  title=f"{len(planned.plan.cells)} sub-regions, {seq.lifts} lifts")"""),
+("code", """for c in planned.plan.cells:
+    feed = 1 / c.dwell_per_mm if len(c.levels_mm) else np.zeros((0, 1))
+    print(f"sub-region {c.cell}: {len(c.levels_mm)} passes at {np.round(c.levels_mm, 1)} mm, "
+          f"feed {feed.min() if feed.size else 0:.1f}-{feed.max() if feed.size else 0:.1f} mm/s, {c.status}")"""),
+("md", """## Simulated result
+The simulator replays the executed trajectory (feed and acceleration limits, ramps into and out of contact)
+over a point cloud of the whole face, solving the contact against the face mesh at every pose. Its figures,
+not the optimiser's own, are the ones to trust."""),
+("code", """depth_map = simulate_plan(planned)
+p = config.process
+plot_face_depth(depth_map.cloud.points_mm, depth_map.depth_um, p.target_depth_um, p.max_over_um)"""),
+("code", """plot_depth_histogram(depth_map.depth_um, p.target_depth_um, p.max_over_um)"""),
+("code", """s = summary(planned, depth_map)
+for k in ("sub_regions", "passes", "lifts", "interval_mm", "grinding_s", "total_s", "mr_um", "rms_um",
+          "within_tol", "max_over_um"):
+    print(f"{k:14s} {s[k]:.3f}" if isinstance(s[k], float) else f"{k:14s} {s[k]}")"""),
+("md", """## Files for the robot and for later
+A versioned JSON plan (loads back into the same objects), a waypoint CSV (position, tool quaternion with the
+tilt, feed, force, sub-region, contact) and an ABB RAPID module."""),
+("code", """out = Path(tempfile.mkdtemp())
+save_plan(planned.plan, out / "plan.json")
+again = load_plan(out / "plan.json")
+print("round trip:", np.array_equal(again.trajectory.points_mm, planned.plan.trajectory.points_mm))
+write_waypoints_csv(planned.plan, planned.timing, out / "waypoints.csv")
+write_rapid(planned.plan, out / "program.mod", force_control=True)
+print((out / "waypoints.csv").read_text().splitlines()[:3])
+text = (out / "program.mod").read_text().splitlines()
+print("\\n".join(text[:8] + ["..."] + [l for l in text if "FORCE CONTROL" in l][:2]))"""),
+])
