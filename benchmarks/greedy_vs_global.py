@@ -3,8 +3,9 @@
 (1) ``paper_4.2``: 3 arc paths over two neighbouring spokes of the default hub (radii 100-172 mm, the two
     spokes and the window between; the window is not material), 8 N, wanted 80 um, at most 100 um.
 (2) ``whole_subregion``: the default hub's outer ring (the arc sub-region between the windows and the rim,
-    radii 172.5-215 mm, the full circle; stations every 8 mm along the arcs, rows every 1 mm) with 10
-    paths, 12 N, wanted 80 um, at most 100 um.
+    radii 172.5-215 mm, the full circle; stations every 8 mm along the arcs, rows every 2 mm, as the
+    pipeline plans) with 10 paths, 12 N, wanted 80 um, at most 100 um.  Each plan is also evaluated on rows
+    every 1 mm (``*_1mm`` keys), to show that the coarser planning grid misses nothing.
 
 For each: MR, RMS, share within tolerance, largest over-grind and wall time of the paper's greedy
 (derivative-free 1-D search, dwell NLP inside), the exact-gradient greedy and the global NLP (started from
@@ -35,7 +36,7 @@ from hubopt.hubgen import DEFAULT_MODEL, MODELS, shipped_model_path, spoke_angle
 from hubopt.params import ProcessParams  # noqa: E402
 from hubopt.plot import plot_depth_maps  # noqa: E402
 from hubopt.removal import footprint  # noqa: E402
-from hubopt.spacing import Run, SpacingModel, cross_profile, plan_global, plan_greedy  # noqa: E402
+from hubopt.spacing import Run, SpacingModel, cross_profile, depth_stats, plan_global, plan_greedy  # noqa: E402
 from hubopt.surface import load_surface  # noqa: E402
 
 
@@ -45,11 +46,11 @@ def profile_for(force_n: float):
     return p, cross_profile(footprint(c, p, 0.25))
 
 
-def run_case(name, run, params, profile, skip_paper=False):
+def run_case(name, run, params, profile, fine: Run | None = None):
     model = SpacingModel(run, profile, params)
+    fine_model = SpacingModel(fine, profile, params) if fine is not None else None
     rows, plans = [], []
-    methods = ["gradient"] if skip_paper else ["paper", "gradient"]
-    for m in methods:
+    for m in ("paper", "gradient"):
         g = plan_greedy(model, m)
         plans.append(g)
     glob = plan_global(model, plans[-1])
@@ -58,6 +59,9 @@ def run_case(name, run, params, profile, skip_paper=False):
         rows.append({"name": name, "method": p.method, "mr_um": p.stats.mr_um, "rms_um": p.stats.rms_um,
                      "within_tol": p.stats.within_tol, "max_over_um": p.stats.max_over_um, "wall_s": p.wall_s,
                      "grinding_s": p.stats.time_s, "gaps_mm": p.gaps_mm.tolist(), "status": p.status})
+        if fine_model is not None:
+            s = depth_stats(fine_model.depth(p.levels_mm, p.dwell_per_mm), 80.0, params.max_over_um, p.stats.time_s)
+            rows[-1].update({"mr_um_1mm": s.mr_um, "within_tol_1mm": s.within_tol, "max_over_um_1mm": s.max_over_um})
         print(json.dumps(rows[-1]))
     return rows, plans
 
@@ -88,11 +92,13 @@ def main() -> None:
     p12, prof12 = profile_for(12.0)
     r0, r1 = spec.window_outer_mm + 0.5, spec.outer_radius_mm
     t2 = np.arange(0.0, 2 * np.pi - 1e-9, (8.0 if not args.quick else 16.0) / ((r0 + r1) / 2))
-    phi2 = np.arange(r0, r1 + 1e-9, 1.0)
-    shape = (len(t2), len(phi2))
-    run2 = Run("arcs", t2, phi2, np.full(shape, 80.0), np.zeros(shape), r0 + 1.5, 10 if not args.quick else 4,
-               (2.0, 20.0))
-    rows2, plans2 = run_case("whole_subregion", run2, p12, prof12, skip_paper=True)
+    runs2 = []
+    for row in (2.0, 1.0):
+        phi2 = np.arange(r0, r1 + 1e-9, row)
+        shape = (len(t2), len(phi2))
+        runs2.append(Run("arcs", t2, phi2, np.full(shape, 80.0), np.zeros(shape), r0 + 1.5,
+                         10 if not args.quick else 4, (2.0, 20.0)))
+    rows2, plans2 = run_case("whole_subregion", runs2[0], p12, prof12, fine=runs2[1])
     cases += rows2
 
     by = {(r["name"], r["method"]): r for r in cases}
@@ -101,11 +107,10 @@ def main() -> None:
                                                  / max(by[("paper_4.2", "paper_greedy")]["mr_um"], 1e-12)),
         "global_wall_s_case2": by[("whole_subregion", "global")]["wall_s"],
         "max_over_um_any_plan": max(r["max_over_um"] for r in cases),
+        "max_over_um_any_plan_1mm_rows": max(r.get("max_over_um_1mm", 0.0) for r in cases),
     }
     print(json.dumps(targets, indent=2))
-    write_json(args.json, {"cases": cases, "targets": targets,
-                           "note": "paper_greedy for whole_subregion skipped: its derivative-free search with an "
-                                   "NLP inside every evaluation takes tens of minutes at this size"})
+    write_json(args.json, {"cases": cases, "targets": targets})
     fig_path = Path(args.figure) if args.figure else Path(args.json).with_suffix(".png")
     fig = plot_depth_maps(run1, plans1, ["paper greedy", "exact-gradient greedy", "global"])
     fig.savefig(fig_path, dpi=90)

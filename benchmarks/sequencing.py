@@ -20,7 +20,7 @@ from _common import parser, write_json  # noqa: E402
 from hubopt.face import select_face  # noqa: E402
 from hubopt.hubgen import MODELS, shipped_model_path  # noqa: E402
 from hubopt.params import MoveParams  # noqa: E402
-from hubopt.passes import SurfaceLifter, layout_cells, path_ends  # noqa: E402
+from hubopt.passes import SurfaceLifter, layout_cells, cell_ends  # noqa: E402
 from hubopt.segmentation import Arcs, Lines, segment  # noqa: E402
 from hubopt.sequencing import EXACT_MAX, MoveModel, random_ends, sequence  # noqa: E402
 from hubopt.surface import load_surface  # noqa: E402
@@ -68,7 +68,7 @@ def main() -> None:
         lifter = SurfaceLifter(face.mesh)
         for fam_name, fam in (("arcs", Arcs()), ("lines", Lines(np.pi / 2))):
             seg = segment(face.region, fam, 1.0)
-            ends = np.array([path_ends(p) for p in layout_cells(seg, lifter, 10.0, 1.0)])
+            ends = cell_ends(layout_cells(seg, lifter, 10.0, 1.0))
             row = {"model": name, "sweep": fam_name, **compare(ends, model, 0)}
             print(json.dumps(row))
             out["hubs"].append(row)

@@ -23,7 +23,7 @@ from _common import parser, write_json  # noqa: E402
 from hubopt.face import select_face  # noqa: E402
 from hubopt.hubgen import shipped_model_path  # noqa: E402
 from hubopt.params import MoveParams  # noqa: E402
-from hubopt.passes import SurfaceLifter, is_contact_move, layout_cells, path_ends, raster, zigzag  # noqa: E402
+from hubopt.passes import SurfaceLifter, is_contact_move, layout_cells, cell_ends, raster, zigzag  # noqa: E402
 from hubopt.segmentation import Arcs, Lines, segment  # noqa: E402
 from hubopt.sequencing import MoveModel, sequence  # noqa: E402
 from hubopt.surface import load_surface  # noqa: E402
@@ -63,7 +63,7 @@ def main() -> None:
                                  ("D", Arcs(), "auto")):
         seg = segment(face.region, family, 1.0)
         cells = layout_cells(seg, lifter, GAP_MM, 1.0)
-        seq = sequence(np.array([path_ends(p) for p in cells]), model, method, seed=0)
+        seq = sequence(cell_ends(cells), model, method, seed=0)
         paths = [zigzag(cells[c], int(seq.types[c])) for c in seq.order]
         contact_mm = sum(p.contact_length_mm for p in paths)
         lifted_mm = sum(m.length_mm for m in seq.moves if m.lifted)

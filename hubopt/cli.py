@@ -66,7 +66,7 @@ def cmd_layout(args: argparse.Namespace) -> None:
     from .face import select_face
     from .hubgen import DEFAULT_MODEL, shipped_model_path
     from .params import MoveParams
-    from .passes import SurfaceLifter, count_lifts, is_contact_move, layout_cells, path_ends, zigzag
+    from .passes import SurfaceLifter, count_lifts, is_contact_move, layout_cells, cell_ends, zigzag
     from .plot import plot_segmentation
     from .segmentation import Arcs, Lines, segment
     from .sequencing import MoveModel, sequence
@@ -82,7 +82,7 @@ def cmd_layout(args: argparse.Namespace) -> None:
     cells = layout_cells(seg, lifter, args.gap, 1.0)
     grown = face.region.buffer(1e-3)
     mm = MoveModel(moves, contact=lambda a, b: is_contact_move(a, b, grown, args.gap))
-    seq = sequence(np.array([path_ends(p) for p in cells]), mm, "auto", seed=args.seed)
+    seq = sequence(cell_ends(cells), mm, "auto", seed=args.seed)
     paths = [zigzag(cells[c], int(seq.types[c])) for c in seq.order]
     contact_mm = sum(p.contact_length_mm for p in paths)
     summary = {"model": model_path, "sweep": args.sweep, "r_mm": args.r, "gap_mm": args.gap,

@@ -208,6 +208,9 @@ class MoveParams(_TomlMixin):
     lift_mm: float = spec(10.0, "mm", "lift height above the surface for a travel move", lo=0.0,
                           lo_open=False)
     start_mm: tuple = spec((0.0, 0.0, 100.0), "mm", "tool start position (x, y, z)")
+    hop_mm: float = spec(2.0, "mm", "height of the hop between neighbouring passes (ramps off and on at the "
+                         "passes' feeds, across at the travel speed); 0: stay in contact on the surface",
+                         lo=0.0, lo_open=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.start_mm, tuple) or len(self.start_mm) != 3:

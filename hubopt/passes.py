@@ -252,6 +252,12 @@ def path_ends(passes: list[Pass]) -> np.ndarray:
     return ends_from_corners(first.start, first.end, last.start, last.end, len(passes))
 
 
+def cell_ends(cells: list[list[Pass]]) -> np.ndarray:
+    """The ends (n, 4, 2, 3) [mm] of the four path types of every cell (see :func:`path_ends`): what
+    :func:`hubopt.sequencing.sequence` takes."""
+    return np.array([path_ends(p) for p in cells]).reshape(-1, 4, 2, 3)
+
+
 @dataclass(frozen=True)
 class Raster:
     """The plain raster over the whole face (no segmentation): pieces in grinding order and the lifts.

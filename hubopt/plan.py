@@ -29,7 +29,7 @@ from .contact import Plane, plane_frames, solve_contact
 from .errors import InputError, SolveError
 from .face import Face, FaceRule, select_face
 from .params import MoveParams, ProcessParams, _TomlMixin, choice, spec
-from .passes import CellPath, Pass, SurfaceLifter, cell_levels, cell_passes, is_contact_move, path_ends, zigzag
+from .passes import CellPath, Pass, SurfaceLifter, cell_levels, cell_passes, is_contact_move, cell_ends, zigzag
 from .removal import footprint
 from .segmentation import Arcs, Cell, Lines, Segmentation, segment
 from .sequencing import METHODS, MoveModel, Sequence, sequence
@@ -497,7 +497,7 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     idx = sorted(cell_passes_)
     grown = face.region.buffer(1e-3)
     mm = MoveModel(config.moves, contact=lambda a, b: is_contact_move(a, b, grown, cfg.pass_gap_mm))
-    ends = np.array([path_ends(cell_passes_[i]) for i in idx])
+    ends = cell_ends([cell_passes_[i] for i in idx])
     seq = sequence(ends, mm, cfg.sequencing, seed=cfg.seed)
     paths = tuple(zigzag(cell_passes_[idx[k]], int(seq.types[k])) for k in seq.order)
     traj = build_trajectory(list(paths), seq, p, config.moves, lifter)

@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 from .contact import tool_frames
 from .errors import InputError
 from .params import MoveParams, ProcessParams
-from .passes import CellPath, SurfaceLifter, polyline_on_surface
+from .passes import CellPath, Pass, SurfaceLifter, polyline_on_surface
 from .sequencing import Sequence
 
 
@@ -97,8 +97,10 @@ def _directions(points: np.ndarray) -> np.ndarray:
 def build_trajectory(paths: list[CellPath], seq: Sequence, params: ProcessParams, moves: MoveParams,
                      lifter: SurfaceLifter, connector_mm_s: float | None = None) -> Trajectory:
     """The waypoints of cell paths in their sequence: passes at their planned feed (``Pass.feed_mm_s``, or
-    the moves' contact feed when none is attached), in-contact connectors on the surface at
-    ``connector_mm_s`` (default V_max: the least removal), lifted moves as ramps and travel in the air.
+    the moves' contact feed when none is attached); between neighbouring passes a hop of ``moves.hop_mm``
+    (the optimisers' profile model has no connectors, and a connector on the surface grinds a 40 mm band
+    across a pass end), or with ``hop_mm = 0`` a connector on the surface at ``connector_mm_s`` (default
+    V_max: the least removal); lifted moves as ramps and travel in the air.
 
     ``paths`` are the cell paths in visiting order; ``seq.moves[k]`` is the move into ``paths[k]``.
     """
@@ -116,9 +118,19 @@ def build_trajectory(paths: list[CellPath], seq: Sequence, params: ProcessParams
         C.append(np.full(len(points), contact))
         K.append(np.full(len(points), cell))
 
-    def on_surface(a, b, cell):
-        pas = polyline_on_surface(np.vstack([a[:2], b[:2]]), lifter, params.ds_mm, cell)
-        return pas.points_mm[1:-1], pas.normals[1:-1]
+    def connect(a: Pass, b: Pass, cell: int) -> None:
+        """From the end of pass a to the start of pass b: a hop, or in contact on the surface."""
+        if moves.hop_mm > 0:
+            da, db = _directions(a.points_mm)[-1], _directions(b.points_mm)[0]
+            h = moves.hop_mm
+            fa = a.feed_mm_s[-1] if a.feed_mm_s is not None else moves.contact_feed_mm_s
+            add(a.end + [0.0, 0.0, h] + h * np.array([da[0], da[1], 0.0]), a.normals[-1], fa, False, cell, da)
+            add(b.start + [0.0, 0.0, h] - h * np.array([db[0], db[1], 0.0]), b.normals[0], moves.travel_mm_s, False,
+                cell, db)
+            return
+        pas = polyline_on_surface(np.vstack([a.end[:2], b.start[:2]]), lifter, params.ds_mm, cell)
+        if len(pas.points_mm) > 2:
+            add(pas.points_mm[1:-1], pas.normals[1:-1], v_conn, True, cell)
 
     up = np.array([0.0, 0.0, moves.lift_mm])
     for k, cp in enumerate(paths):
@@ -130,18 +142,12 @@ def build_trajectory(paths: list[CellPath], seq: Sequence, params: ProcessParams
                 add(np.asarray(moves.start_mm, float), first.normals[0], moves.travel_mm_s, False, -1, d0)
             add(above, first.normals[0], moves.travel_mm_s, False, -1, d0)
         else:
-            # In contact from the previous cell's end, on the surface at the connector feed.
-            prev = paths[k - 1].passes[-1]
-            pts, nrm = on_surface(prev.end, first.start, -1)
-            if len(pts):
-                add(pts, nrm, v_conn, True, -1)
+            connect(paths[k - 1].passes[-1], first, -1)      # a neighbour: no lift
         for j, pas in enumerate(cp.passes):
             feed = pas.feed_mm_s if pas.feed_mm_s is not None else np.full(len(pas.points_mm), moves.contact_feed_mm_s)
             add(pas.points_mm, pas.normals, feed, True, cp.cell)
             if j + 1 < len(cp.passes):
-                pts, nrm = on_surface(pas.end, cp.passes[j + 1].start, cp.cell)
-                if len(pts):
-                    add(pts, nrm, v_conn, True, cp.cell)
+                connect(pas, cp.passes[j + 1], cp.cell)
         last = cp.passes[-1]
         dl = _directions(last.points_mm)[-1]
         fl = last.feed_mm_s[-1] if last.feed_mm_s is not None else moves.contact_feed_mm_s

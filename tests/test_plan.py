@@ -130,9 +130,9 @@ def test_waypoint_csv(planned, tmp_path):
 
 
 def test_simulator_agrees_with_the_optimiser_on_a_flat_plate():
-    """Where both apply (a flat face, 30 mm in from its edges and 60 mm from the in-contact connectors between
-    passes, which the optimiser's profile model leaves out), the simulator's depth and the optimiser's own
-    prediction agree within 8 um RMS with a mean difference under 2 um (measured: 5.6 and 0.75 um)."""
+    """Where both apply (a flat face, 30 mm in from its edges and 30 mm from where the tool lands or lifts,
+    which the optimiser's profile model leaves out), the simulator's depth and the optimiser's own prediction
+    agree within 8 um RMS with a mean difference under 2 um."""
     from scipy.spatial import cKDTree
     cfg = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, sim_spacing_mm=2.0))
     pl = plan_hub(surface=surface_from_mesh(plate(40.0, 130.0), "plate"), config=cfg)
@@ -140,8 +140,9 @@ def test_simulator_agrees_with_the_optimiser_on_a_flat_plate():
     pts = dm.cloud.points_mm
     r = np.hypot(pts[:, 0], pts[:, 1])
     t = pl.plan.trajectory
-    connectors = t.points_mm[t.contact & (t.speed_mm_s >= pl.plan.config.process.v_max_mm_s - 1e-9)]
-    far = cKDTree(connectors[:, :2]).query(pts[:, :2])[0] > 60.0
+    change = np.flatnonzero(np.diff(t.contact.astype(int)) != 0)
+    ends = t.points_mm[np.concatenate([change, change + 1])]
+    far = cKDTree(ends[:, :2]).query(pts[:, :2])[0] > 30.0
     both = (r > 40.0 + 30.0) & (r < 130.0 - 30.0) & far
     assert both.sum() > 1000
     err = dm.depth_um[both] - pl.prediction.depth(pts[both, :2])

@@ -15,7 +15,7 @@ from hubopt.hubgen import shipped_model_path
 from hubopt.surface import load_surface
 from hubopt.face import select_face
 from hubopt.segmentation import segment, Arcs, Lines
-from hubopt.passes import SurfaceLifter, layout_cells, path_ends, zigzag, is_contact_move
+from hubopt.passes import SurfaceLifter, layout_cells, cell_ends, zigzag, is_contact_move
 from hubopt.params import MoveParams
 from hubopt.sequencing import MoveModel, sequence, random_ends
 from hubopt.plot import plot_segmentation
@@ -26,7 +26,7 @@ model = MoveModel(MoveParams(start_mm=(100.0, 0.0, 100.0)), contact=lambda a, b:
 ("md", """## Plain order against sequenced (arc sweeps, 10 mm pass gap)"""),
 ("code", """seg = segment(face.region, Arcs(), 1.0)
 cells = layout_cells(seg, lifter, 10.0, 1.0)
-ends = np.array([path_ends(p) for p in cells])
+ends = cell_ends(cells)
 fig, axes = plt.subplots(1, 2, figsize=(14, 7))
 for ax, method in zip(axes, ("plain", "exact")):
     s = sequence(ends, model, method)
