@@ -134,9 +134,11 @@ def cmd_plan(args: argparse.Namespace) -> None:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a folder")
+    from tqdm.contrib.logging import logging_redirect_tqdm
     progress = not args.quiet
-    planned = plan_hub(args.model, config, scale=args.scale, axis=_axis(args.axis), progress=progress)
-    depth_map = simulate_plan(planned, progress=progress)
+    with logging_redirect_tqdm():          # log lines above the progress bars, not through them
+        planned = plan_hub(args.model, config, scale=args.scale, axis=_axis(args.axis), progress=progress)
+        depth_map = simulate_plan(planned, progress=progress)
     figures = summary(planned, depth_map)
     parent = out.parent if out.parent.exists() else None
     with tempfile.TemporaryDirectory(dir=parent) as tmpname:
