@@ -34,7 +34,7 @@ from .removal import footprint
 from .segmentation import Arcs, Cell, Lines, Segmentation, segment
 from .sequencing import METHODS, MoveModel, Sequence, sequence
 from .spacing import (SLOWEST_FEED_MM_S, DepthStats, ProfileTable, Run, SpacingModel, SpacingPlan, cross_profile,
-                      plan_global, plan_greedy, profile_function)
+                      plan_global, plan_greedy, profile_function, zero_tails)
 from .surface import Surface, load_surface
 from .trajectory import Timing, Trajectory, build_trajectory, time_parameterise
 
@@ -201,16 +201,16 @@ class DepthPrediction:
 
     def add(self, cp: CellPlan) -> None:
         self.cells.append(cp)
-        self._fns.append(profile_function(cp.profile))
+        reach = float(np.max(np.abs(cp.profile.v_mm[cp.profile.P.max(axis=0) > 0])))   # [mm] across the paths
+        self._fns.append((profile_function(cp.profile), reach))
 
     def depth(self, xy: np.ndarray) -> np.ndarray:
         """Predicted depth (k,) [um] at wheel-plane points (k, 2)."""
         xy = np.atleast_2d(np.asarray(xy, float))
         out = np.zeros(len(xy))
         arcs = isinstance(self.family, Arcs)
-        for cp, P in zip(self.cells, self._fns):
+        for cp, (P, reach) in zip(self.cells, self._fns):
             t, phi = strip_coords(self.family, xy, cp.t_ref)
-            reach = float(np.max(np.abs(cp.profile.v_mm[cp.profile.P.max(axis=0) > 0])))
             for L, q, ext in zip(cp.levels_mm, cp.dwell_per_mm, cp.t_extent):
                 near = np.abs(phi - L) < reach
                 if not near.any():
@@ -262,10 +262,7 @@ def profile_table(family, t_mid: float, lo: float, hi: float, lifter: SurfaceLif
                 except (InputError, SolveError):
                     pass
         rows.append(row)
-    tail = np.array([v[-1] + 2.0, v[-1] + 10.0, 100.0, 400.0])
-    vv = np.concatenate([-tail[::-1], v, tail])
-    PP = np.hstack([np.zeros((len(levels), 4)), np.array(rows), np.zeros((len(levels), 4))])
-    return ProfileTable(levels, vv, PP)
+    return ProfileTable(levels, *zero_tails(v, np.array(rows)))
 
 
 def _cell_window(family, cell: Cell) -> tuple[float, float, float, bool]:
@@ -281,8 +278,8 @@ def _cell_window(family, cell: Cell) -> tuple[float, float, float, bool]:
 
 def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, prediction: DepthPrediction,
              params: ProcessParams, cfg: PlanConfig, reach_mm: float) -> tuple[Run, float, bool, float]:
-    """The spacing run of a sub-region, its t_ref, whether it is closed, and its middle station (see the
-    module's docstring)."""
+    """The spacing run of a sub-region (aimed at ``params.target_depth_um``), its t_ref, whether it is closed,
+    and its middle station (see the module's docstring)."""
     lo, hi = cell_levels(seg, cell)
     width = hi - lo
     paths = max(1, int(round(width / cfg.pass_gap_mm)) + 1)
@@ -306,7 +303,7 @@ def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, pr
     material = shapely.contains_xy(region, xy[:, 0], xy[:, 1]).reshape(T.shape)
     own = shapely.contains_xy(cell.polygon(seg.r_mm), xy[:, 0], xy[:, 1]).reshape(T.shape) & material
     base = np.where(material, prediction.depth(xy).reshape(T.shape), 0.0)
-    target = np.full(T.shape, params.target_depth_um + cfg.aim_um)
+    target = np.full(T.shape, params.target_depth_um)
     spare = max(width - (paths - 1) * cfg.gap_min_mm, 0.0)
     phi0 = lo + min(cfg.pass_gap_mm / 2, spare) if paths > 1 else (lo + hi) / 2
     run = Run("arcs" if arcs else "lines", t, phi, target, base, phi0, paths, (cfg.gap_min_mm, cfg.gap_max_mm),
@@ -318,12 +315,12 @@ def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: Surface
               params: ProcessParams, cfg: PlanConfig, plane_profile, reach_mm: float) -> tuple[CellPlan, bool]:
     """Spacing and dwell of one sub-region by the configured planner; and whether its passes are closed."""
     from .contact import MeshSurface
-    run, t_ref, closed, t_mid = cell_run(family, seg, cell, face.region, prediction, params, cfg, reach_mm)
-    lo, hi = cell_levels(seg, cell)
-    table = profile_table(family, t_mid, lo, hi, lifter, MeshSurface(face.mesh), params, plane_profile)
     # The NLPs aim at wanted + aim; the over-grind limit stays at wanted + over-grind.
     aimed = dataclasses.replace(params, target_depth_um=params.target_depth_um + cfg.aim_um,
                                 max_over_um=max(params.max_over_um - cfg.aim_um, 0.0))
+    run, t_ref, closed, t_mid = cell_run(family, seg, cell, face.region, prediction, aimed, cfg, reach_mm)
+    lo, hi = cell_levels(seg, cell)
+    table = profile_table(family, t_mid, lo, hi, lifter, MeshSurface(face.mesh), params, plane_profile)
     model = SpacingModel(run, table, aimed)
     try:
         sp: SpacingPlan = plan_greedy(model, "paper" if cfg.spacing == "paper_greedy" else "gradient")
@@ -482,14 +479,12 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
             continue
         cp, closed = plan_cell(family, seg, cell, face, lifter, prediction, p, cfg, profile, reach)
         bar.update(1)
+        if len(cp.levels_mm):
+            passes = cell_passes(seg, cell, cp.levels_mm, lifter, p.ds_mm)
+            passes, cp = attach_feed(cp, passes, family, p, closed)
+            prediction.add(cp)
+            cell_passes_[cell.index] = passes
         cell_plans[cell.index] = cp
-        if not len(cp.levels_mm):
-            continue
-        passes = cell_passes(seg, cell, cp.levels_mm, lifter, p.ds_mm)
-        passes, cp = attach_feed(cp, passes, family, p, closed)
-        prediction.add(cp)
-        cell_plans[cell.index] = cp
-        cell_passes_[cell.index] = passes
     bar.close()
     stage["spacing_s"] = time.perf_counter() - t0
 
@@ -503,11 +498,12 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     traj = build_trajectory(list(paths), seq, p, config.moves, lifter)
     timing = time_parameterise(traj, p)
     stage["sequencing_and_trajectory_s"] = time.perf_counter() - t0
-    order = np.array([sorted(cell_plans).index(idx[k]) for k in seq.order], int)
-    types = np.zeros(len(cell_plans), int)
-    for k, i in enumerate(idx):
-        types[sorted(cell_plans).index(i)] = seq.types[k]
-    plan = Plan(model, config, tuple(cell_plans[i] for i in sorted(cell_plans)), order, types, traj,
+    planned_cells = sorted(cell_plans)
+    pos = {c: k for k, c in enumerate(planned_cells)}          # cell index -> position in Plan.cells
+    order = np.array([pos[idx[k]] for k in seq.order], int)
+    types = np.zeros(len(planned_cells), int)
+    types[[pos[i] for i in idx]] = seq.types
+    plan = Plan(model, config, tuple(cell_plans[i] for i in planned_cells), order, types, traj,
                 time.perf_counter() - t_all)
     log.info("plan: %d sub-regions, %d passes, %d lifts, %.0f s grinding + %.0f s moves", len(idx),
              sum(len(c.levels_mm) for c in plan.cells), seq.lifts, timing.contact_s, timing.air_s)
@@ -545,7 +541,7 @@ def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
         "lifts": int(seq.lifts), "interval_mm": float(seq.interval_mm),
         "contact_length_mm": float(seg_len[traj.contact_moves].sum()),
         "grinding_s": tm.contact_s, "air_s": tm.air_s, "total_s": tm.total_s,
-        "waypoints": len(traj), "planning_s": plan.planning_s, **{k: v for k, v in planned.stage_s.items()},
+        "waypoints": len(traj), "planning_s": plan.planning_s, **planned.stage_s,
     }
     if depth_map is not None:
         s = depth_map.stats

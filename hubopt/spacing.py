@@ -78,12 +78,18 @@ def depth_stats(depth_um: np.ndarray, target_um: np.ndarray, over_um: float, tim
                       float(max(np.max(err - over_um), 0.0)), float(time_s))
 
 
+def zero_tails(v: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Profiles on offsets v (n,) [mm] (P (n,) or (k, n)) with four zero points on each side out to
+    +-400 mm, so that their B-splines stay 0 beyond the footprint instead of swinging."""
+    v = np.asarray(v, float)
+    tail = np.array([v[-1] + 2.0, v[-1] + 10.0, 100.0, 400.0])
+    pad = [(0, 0)] * (np.ndim(P) - 1) + [(4, 4)]
+    return np.concatenate([-tail[::-1], v, tail]), np.pad(np.asarray(P, float), pad)
+
+
 def cross_profile(fp: Footprint) -> tuple[np.ndarray, np.ndarray]:
     """(v [mm], P(v) [um mm/s]): the footprint integrated along the feed, with zero tails to +-400 mm."""
-    P = fp.pass_profile(1.0)
-    v = fp.v_mm
-    tail = np.array([v[-1] + 2.0, v[-1] + 10.0, 100.0, 400.0])
-    return np.concatenate([-tail[::-1], v, tail]), np.concatenate([np.zeros(4), P, np.zeros(4)])
+    return zero_tails(fp.v_mm, fp.pass_profile(1.0))
 
 
 @dataclass(frozen=True)
@@ -144,12 +150,8 @@ class Run:
         if self.family not in ("lines", "arcs"):
             raise InputError(f"run family = {self.family!r}: expected 'lines' or 'arcs'")
         shape = (len(self.t), len(self.phi))
-        if self.area is not None and np.shape(self.area) != shape:
-            raise InputError(f"Run.area has shape {np.shape(self.area)}, expected {shape}")
-        for name in ("target_um", "base_um", "own"):
-            if name == "own" and self.own is None:
-                continue
-            if np.shape(getattr(self, name)) != shape:
+        for name in ("area", "target_um", "base_um", "own"):
+            if getattr(self, name) is not None and np.shape(getattr(self, name)) != shape:
                 raise InputError(f"Run.{name} has shape {np.shape(getattr(self, name))}, expected {shape}")
         if self.paths < 1:
             raise InputError(f"Run.paths = {self.paths}: expected at least 1")
@@ -214,14 +216,19 @@ class ProfileTable:
                                                 np.asarray(self.v_mm, float).tolist()], data.tolist())
 
 
-Profile = "tuple[np.ndarray, np.ndarray] | ProfileTable"
-
-
-def profile_function(profile):
-    """A numpy function (L [mm], v [mm]) -> P [um mm/s] of the same B-spline the NLPs use (1-D profiles
-    ignore L; a table's level is held inside its range)."""
+def profile_interpolant(profile) -> ca.Function:
+    """The cubic B-spline of a cross profile: P(v) of (v [mm], P [um mm/s]), or P([L; v]) of a table."""
     if isinstance(profile, ProfileTable):
-        fn = profile.interpolant()
+        return profile.interpolant()
+    v, P = profile
+    return ca.interpolant("P", "bspline", [np.asarray(v, float).tolist()], np.asarray(P, float).tolist())
+
+
+def profile_function(profile, fn: ca.Function | None = None):
+    """A numpy function (L [mm], v [mm]) -> P [um mm/s] of the same B-spline the NLPs use (``fn``, built
+    when not given; 1-D profiles ignore L; a table's level is held inside its range)."""
+    fn = profile_interpolant(profile) if fn is None else fn
+    if isinstance(profile, ProfileTable):
         lo, hi = float(profile.levels_mm[0]), float(profile.levels_mm[-1])
 
         def f2(L, v):
@@ -229,9 +236,7 @@ def profile_function(profile):
             L = np.clip(np.broadcast_to(L, v.shape), lo, hi)
             return np.asarray(fn.map(v.size)(np.vstack([L, v]))).ravel()
         return f2
-    v, P = profile
-    fn1 = ca.interpolant("P", "bspline", [np.asarray(v, float).tolist()], np.asarray(P, float).tolist())
-    return lambda L, x: np.asarray(fn1.map(np.size(x))(np.ravel(x))).ravel()
+    return lambda L, x: np.asarray(fn.map(np.size(x))(np.ravel(x))).ravel()
 
 
 class SpacingModel:
@@ -245,13 +250,9 @@ class SpacingModel:
         self.run, self.params = run, params
         self.profile = profile
         self.table = isinstance(profile, ProfileTable)
-        if self.table:
-            self.P = profile.interpolant()
-        else:
-            v, P = profile
-            self.P = ca.interpolant("P", "bspline", [np.asarray(v, float).tolist()], np.asarray(P, float).tolist())
+        self.P = profile_interpolant(profile)
         self._Pmap = self.P.map(len(run.phi))
-        self._num = profile_function(profile)
+        self._num = profile_function(profile, self.P)
         self.na, self.nb = len(run.t), len(run.phi)
 
     def centre_offset(self, level: float) -> float:
@@ -453,7 +454,7 @@ def _result(model: SpacingModel, x, Q, method, wall, status, phi0: float | None 
     levels = levels_of(run, x, phi0)
     depth = model.depth(levels, Q)
     own, mat = run.own_points, run.material
-    over = float(max(np.max(depth[mat] - run.target_um[mat] - model.params.max_over_um, initial=0.0), 0.0))
+    over = float(np.max(depth[mat] - run.target_um[mat] - model.params.max_over_um, initial=0.0))
     time_s = model.grinding_time(levels, Q)
     stats = (depth_stats(depth[own], run.target_um[own], model.params.max_over_um, time_s) if own.any()
              else DepthStats(0.0, 0.0, 1.0, 0.0, time_s))
@@ -545,16 +546,13 @@ def plan_greedy(model: SpacingModel, method: Literal["paper", "gradient"] = "gra
     return plan
 
 
-def plan_global(model: SpacingModel, start: SpacingPlan, trust_mm: float | None = None,
-                baseline: SpacingPlan | None = None) -> SpacingPlan:
+def plan_global(model: SpacingModel, start: SpacingPlan, trust_mm: float | None = None) -> SpacingPlan:
     """Global spacing: all gaps and all dwells (and the first level, when the run lets it move) as one NLP,
     MR over the whole run, started from ``start`` (a greedy plan); never worse than it (the start is returned
     if Ipopt ends worse or fails).
 
-    trust_mm : optional bound on how far each gap may move from the start's; baseline : the plan the result
-    must not be worse than (default ``start``; e.g. a greedy plan of which ``start`` is :func:`pad_plan`).
+    trust_mm : optional bound on how far each gap may move from the start's.
     """
-    baseline = start if baseline is None else baseline
     run = model.run
     t0 = time.perf_counter()
     area = run.own_points
@@ -568,7 +566,7 @@ def plan_global(model: SpacingModel, start: SpacingPlan, trust_mm: float | None 
         nlp.ubz[nlp.nQ:nlp.nQ + ng] = np.minimum(start.gaps_mm + trust_mm, hi)
 
     def kept(why: str, wall: float) -> SpacingPlan:
-        return dataclasses.replace(baseline, method="global", wall_s=wall, status=f"kept start: {why}")
+        return dataclasses.replace(start, method="global", wall_s=wall, status=f"kept start: {why}")
     try:
         x, Q, status, iters, l0 = nlp.solve(start.gaps_mm, start.dwell_per_mm, area, phi0)
     except SolveError as exc:
@@ -577,11 +575,11 @@ def plan_global(model: SpacingModel, start: SpacingPlan, trust_mm: float | None 
     plan = _result(model, x, Q, "global", time.perf_counter() - t0, f"{status} ({iters} iterations)", l0)
     # Never worse than the start by the NLP's own objective (MR + time weight x grinding time), nor in MR.
     if run.over_weight is None and not run.depth_weight:
-        worse = (plan.stats.mr_um > baseline.stats.mr_um + 1e-9
-                 or objective(plan, TIME_WEIGHT) > objective(baseline, TIME_WEIGHT) + 1e-9
+        worse = (plan.stats.mr_um > start.stats.mr_um + 1e-9
+                 or objective(plan, TIME_WEIGHT) > objective(start, TIME_WEIGHT) + 1e-9
                  or plan.stats.max_over_um > 1e-6)
     else:
-        worse = nlp_objective(model, plan) > nlp_objective(model, baseline) + 1e-9
+        worse = nlp_objective(model, plan) > nlp_objective(model, start) + 1e-9
     return kept("not better", plan.wall_s) if worse else plan
 
 
