@@ -58,6 +58,7 @@ def _cell_from_dict(d: dict[str, Any]) -> CellPlan:
 
 
 def plan_to_dict(plan: Plan) -> dict[str, Any]:
+    """The plan as JSON-ready data (arrays as lists, units those of the dataclasses)."""
     t = plan.trajectory
     return {"format": PLAN_FORMAT, "version": plan.version, "model": plan.model, "config": plan.config.to_dict(),
             "planning_s": plan.planning_s, "order": _arr(plan.order), "types": _arr(plan.types),
@@ -68,6 +69,7 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
 
 
 def plan_from_dict(d: dict[str, Any]) -> Plan:
+    """The plan from :func:`plan_to_dict`'s data; InputError for another format or an unknown version."""
     if d.get("format") != PLAN_FORMAT:
         raise InputError(f"not a hubopt plan (format = {d.get('format')!r}, expected {PLAN_FORMAT!r})")
     v = d.get("version")
@@ -83,10 +85,12 @@ def plan_from_dict(d: dict[str, Any]) -> Plan:
 
 
 def save_plan(plan: Plan, path: str | Path) -> None:
+    """Write the plan as versioned JSON."""
     Path(path).write_text(json.dumps(plan_to_dict(plan)))
 
 
 def load_plan(path: str | Path) -> Plan:
+    """Read a JSON plan; InputError for a missing file, text that is not JSON, or not a hubopt plan."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -104,6 +108,7 @@ CSV_COLUMNS = ("index", "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz", "feed_mm
 
 
 def write_waypoints_csv(plan: Plan, timing: Timing, path: str | Path) -> None:
+    """One row per waypoint (columns ``CSV_COLUMNS``: mm, unit quaternion, mm/s, N, s; see the module)."""
     t = plan.trajectory
     q = t.orientations(plan.config.process)
     with open(path, "w", newline="") as fh:

@@ -30,6 +30,7 @@ class Pass:
     feed_mm_s: np.ndarray | None = None
 
     def with_feed(self, feed_mm_s: np.ndarray) -> "Pass":
+        """The pass with a planned feed (n,) [mm/s] at its points; InputError unless n positive numbers."""
         f = np.asarray(feed_mm_s, float)
         if f.shape != (len(self.points_mm),) or not (np.isfinite(f).all() and (f > 0).all()):
             raise InputError(f"pass at level {self.level:.3f}: feed must be {len(self.points_mm)} positive numbers")

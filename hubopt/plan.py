@@ -137,6 +137,7 @@ class Config:
 # ----------------------------------------------------------------------------------- strip coordinates
 
 def sweep_family(cfg: PlanConfig):
+    """The sweep family of a config: concentric arcs about the axis, or lines at ``sweep_angle_deg``."""
     return Arcs() if cfg.sweep == "arcs" else Lines(float(np.radians(cfg.sweep_angle_deg)))
 
 

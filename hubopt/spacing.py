@@ -211,6 +211,7 @@ class ProfileTable:
                              f"{len(self.v_mm)}) with at least 2 levels")
 
     def interpolant(self, name: str = "P2") -> ca.Function:
+        """The cubic B-spline P([L; v]) [um mm/s] of the table (CasADi, exact derivatives)."""
         data = np.asarray(self.P, float).ravel(order="F")
         return ca.interpolant(name, "bspline", [np.asarray(self.levels_mm, float).tolist(),
                                                 np.asarray(self.v_mm, float).tolist()], data.tolist())
