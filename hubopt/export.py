@@ -43,7 +43,8 @@ def _cell_to_dict(c: CellPlan) -> dict[str, Any]:
                                                               for row in np.asarray(c.t_extent).tolist()],
             "method": c.method, "status": c.status, "wall_s": c.wall_s,
             "model_stats": dataclasses.asdict(c.model_stats),
-            "profile": {"levels_mm": _arr(c.profile.levels_mm), "v_mm": _arr(c.profile.v_mm), "P": _arr(c.profile.P)}}
+            "profile": {"levels_mm": _arr(c.profile.levels_mm), "v_mm": _arr(c.profile.v_mm), "P": _arr(c.profile.P),
+                        "t": None if c.profile.t is None else _arr(c.profile.t), "period": c.profile.period}}
 
 
 def _cell_from_dict(d: dict[str, Any]) -> CellPlan:
@@ -54,7 +55,8 @@ def _cell_from_dict(d: dict[str, Any]) -> CellPlan:
                     float(d["t_ref"]), np.array(d["dwell_per_mm"], float).reshape(-1, na), ext, d["method"],
                     d["status"], float(d["wall_s"]), DepthStats(**d["model_stats"]),
                     ProfileTable(np.array(pr["levels_mm"], float), np.array(pr["v_mm"], float),
-                                 np.array(pr["P"], float)))
+                                 np.array(pr["P"], float), None if pr.get("t") is None else np.array(pr["t"], float),
+                                 float(pr.get("period", 0.0))))
 
 
 def plan_to_dict(plan: Plan) -> dict[str, Any]:

@@ -64,8 +64,14 @@ class PlanConfig(_TomlMixin):
     over_weight: float = spec(10.0, "1", "penalty on over-grind in the spacing NLPs: um of MR per um over (a "
                               "neighbour's footprint can leave a sub-region's border above the limit before it "
                               "is planned, so the limit cannot be hard there)", lo=0.0)
-    depth_weight: float = spec(0.2, "1", "pull of the spacing NLPs towards the aimed depth from above: um of MR "
+    depth_weight: float = spec(0.0, "1", "pull of the spacing NLPs towards the aimed depth from above: um of MR "
                                "per um of mean depth", lo=0.0, lo_open=False)
+    profile_station_mm: float = spec(8.0, "mm", "spacing along an open sub-region's passes of the stations at "
+                                     "which its cross profiles are measured on the face", lo=0.0)
+    profile_step_mm: float = spec(2.0, "mm", "spacing of the levels at which each sub-region's cross profiles are "
+                                  "measured on the face", lo=0.0)
+    fit_weight: float = spec(0.05, "1/um", "pull of the spacing NLPs towards an even depth: um of MR per um^2 of "
+                             "mean squared deviation from the aimed depth", lo=0.0, lo_open=False)
     aim_um: float = spec(5.0, "um", "the spacing NLPs aim this far above the wanted depth (inside the tolerance "
                          "band, so that what the model misses stays in it)", lo=0.0, lo_open=False)
     cover_mr_um: float = spec(0.5, "um", "the greedy adds passes to a sub-region until its MR is at most this",
@@ -202,7 +208,8 @@ class DepthPrediction:
 
     def add(self, cp: CellPlan) -> None:
         self.cells.append(cp)
-        reach = float(np.max(np.abs(cp.profile.v_mm[cp.profile.P.max(axis=0) > 0])))   # [mm] across the paths
+        v = cp.profile.v_mm
+        reach = float(np.max(np.abs(v[cp.profile.P.reshape(-1, len(v)).max(axis=0) > 0])))   # [mm] across the paths
         self._fns.append((profile_function(cp.profile), reach))
 
     def depth(self, xy: np.ndarray) -> np.ndarray:
@@ -222,48 +229,61 @@ class DepthPrediction:
                 else:
                     qq = np.where((tt >= ext[0]) & (tt <= ext[1]), np.interp(tt, cp.t_stations, q), 0.0)
                 J = L / phi[near] if arcs else 1.0
-                out[near] += qq * P(L, phi[near] - L) * J
+                out[near] += qq * P(L, phi[near] - L, tt) * J
         return out
 
 
-def profile_table(family, t_mid: float, lo: float, hi: float, lifter: SurfaceLifter, surface, params: ProcessParams,
-                  plane_profile: tuple[np.ndarray, np.ndarray], step_mm: float = 4.0) -> ProfileTable:
-    """Cross profiles P(L, v) [um mm/s] measured on the face: at levels every ``step_mm`` from lo - 2 to
-    hi + 2 mm, the tool is posed at station ``t_mid`` (lifted point, face normal, feed along the sweep
-    curve), h solved against ``surface`` and the footprint integrated along the feed on the surface; v is
-    the offset across the sweep curves in the wheel plane.  So curvature across the feed (which shifts the
-    tilted disc's patch: 20 mm measured on the default hub's dish) and a rim or bore under the patch (which
-    raises the pressure on what is left) enter the plan.  Where the tool cannot be posed, the plane's
-    profile stands in."""
+def profile_table(family, t_samples, lo: float, hi: float, lifter: SurfaceLifter, surface, params: ProcessParams,
+                  plane_profile: tuple[np.ndarray, np.ndarray], step_mm: float = 4.0, period: float = 0.0
+                  ) -> ProfileTable:
+    """Cross profiles P(t, L, v) [um mm/s] measured on the face: at levels every ``step_mm`` from lo - 2 to
+    hi + 2 mm and at each station of ``t_samples`` (a number: one station, and a table without t), the tool
+    is posed (lifted point, face normal, feed along the sweep curve), h solved against ``surface`` and the
+    footprint integrated along the feed on the surface; v is the offset across the sweep curves in the
+    wheel plane.  So curvature across the feed (which shifts the tilted disc's patch: 20 mm measured on the
+    default hub's dish), and a rim, window or bore under part of the patch (which raises the pressure on
+    what is left), enter the plan where they are.  Where the tool cannot be posed, the plane's profile
+    stands in.  ``period``: 2 pi for the stations of a closed arc."""
     from .contact import DiscGrid, tool_frames
     v_pl, P_pl = plane_profile
     inner = v_pl[np.abs(v_pl) < 60]
     v = np.arange(np.floor(inner.min()) - 20.0, np.ceil(inner.max()) + 20.0 + 1e-9, 0.5)
     levels = np.linspace(lo - 2.0, hi + 2.0, max(int(np.ceil((hi - lo + 4.0) / step_mm)) + 1, 4))
     arcs = isinstance(family, Arcs)
-    rows = []
-    for L in levels:
-        row = np.interp(v, v_pl, P_pl)
-        if not (arcs and L <= 1.0):
-            xy = strip_xy(family, [t_mid], [L])
-            pt, n, hit = lifter.lift(xy)
-            if hit[0]:
-                if arcs:
-                    along, across = np.array([-np.sin(t_mid), np.cos(t_mid)]), np.array([np.cos(t_mid), np.sin(t_mid)])
-                else:
-                    along, across = family.direction, family.normal
-                try:
-                    fr = tool_frames(pt[0], n[0], np.array([along[0], along[1], 0.0]), params)
-                    c = solve_contact(fr, surface, params, DiscGrid(30, 180))
-                    fp = footprint(c, params, 1.0, surface, oversample=2)
-                    s = float(fr.c_axes[:2, 1] @ across)
-                    dphi = fp.v_mm * s
-                    o = np.argsort(dphi)
-                    row = np.interp(v, dphi[o], fp.pass_profile(1.0)[o], left=0.0, right=0.0)
-                except (InputError, SolveError):
-                    pass
-        rows.append(row)
-    return ProfileTable(levels, *zero_tails(v, np.array(rows)))
+    ts = np.atleast_1d(np.asarray(t_samples, float))
+    T, LV = np.meshgrid(ts, levels, indexing="ij")
+    pts, nrm, hit = lifter.lift(strip_xy(family, T.ravel(), LV.ravel()))
+    plane_row = np.interp(v, v_pl, P_pl)
+    rows = np.tile(plane_row, (T.size, 1))
+    for k, (t, L) in enumerate(zip(T.ravel(), LV.ravel())):
+        if (arcs and L <= 1.0) or not hit[k]:
+            continue
+        if arcs:
+            along, across = np.array([-np.sin(t), np.cos(t)]), np.array([np.cos(t), np.sin(t)])
+        else:
+            along, across = family.direction, family.normal
+        try:
+            fr = tool_frames(pts[k], nrm[k], np.array([along[0], along[1], 0.0]), params)
+            c = solve_contact(fr, surface, params, DiscGrid(30, 180))
+            fp = footprint(c, params, 1.0, surface, oversample=2)
+        except (InputError, SolveError):
+            continue
+        dphi = fp.v_mm * float(fr.c_axes[:2, 1] @ across)
+        o = np.argsort(dphi)
+        rows[k] = np.interp(v, dphi[o], fp.pass_profile(1.0)[o], left=0.0, right=0.0)
+    vv, P = zero_tails(v, rows.reshape(len(ts), len(levels), len(v)))
+    if np.ndim(t_samples) == 0:
+        return ProfileTable(levels, vv, P[0])
+    return ProfileTable(levels, vv, P, ts, period)
+
+
+def profile_stations(run: Run, cfg: PlanConfig) -> np.ndarray:
+    """The stations of an open run at which its cross profiles are measured: about every
+    ``profile_station_mm`` along the paths, both ends among them (every station at most, at least 2)."""
+    n = len(run.t)
+    step = max(cfg.profile_station_mm / cfg.station_mm, 1.0)
+    k = min(max(int(np.ceil((n - 1) / step)) + 1, 2), n)
+    return np.asarray(run.t, float)[np.unique(np.round(np.linspace(0, n - 1, k)).astype(int))]
 
 
 def _cell_window(family, cell: Cell) -> tuple[float, float, float, bool]:
@@ -308,7 +328,7 @@ def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, pr
     spare = max(width - (paths - 1) * cfg.gap_min_mm, 0.0)
     phi0 = lo + min(cfg.pass_gap_mm / 2, spare) if paths > 1 else (lo + hi) / 2
     run = Run("arcs" if arcs else "lines", t, phi, target, base, phi0, paths, (cfg.gap_min_mm, cfg.gap_max_mm),
-              material, own, hi, (lo, hi), cfg.over_weight, cfg.depth_weight, cfg.cover_mr_um)
+              material, own, hi, (lo, hi), cfg.over_weight, cfg.depth_weight, cfg.cover_mr_um, cfg.fit_weight)
     return run, t_ref, closed, (t_ref if closed else (t_lo + t_hi) / 2)
 
 
@@ -321,7 +341,12 @@ def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: Surface
                                 max_over_um=max(params.max_over_um - cfg.aim_um, 0.0))
     run, t_ref, closed, t_mid = cell_run(family, seg, cell, face.region, prediction, aimed, cfg, reach_mm)
     lo, hi = cell_levels(seg, cell)
-    table = profile_table(family, t_mid, lo, hi, lifter, MeshSurface(face.mesh), params, plane_profile)
+    # An open sub-region's passes end at the face's edges, where the patch overhangs a window or the rim: its
+    # profiles are measured along the passes.  A closed one's at its middle station (the cost would be ~150
+    # stations a ring, and the NLP's graph one B-spline per sample).
+    stations = t_mid if closed else profile_stations(run, cfg)
+    table = profile_table(family, stations, lo, hi, lifter, MeshSurface(face.mesh), params, plane_profile,
+                          cfg.profile_step_mm)
     model = SpacingModel(run, table, aimed)
     try:
         sp: SpacingPlan = plan_greedy(model, "paper" if cfg.spacing == "paper_greedy" else "gradient")

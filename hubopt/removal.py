@@ -104,19 +104,18 @@ def footprint(contact: Contact, params: ProcessParams, spacing_mm: float = 0.25,
     v = np.linspace(-R, R, int(np.ceil(2 * R / spacing_mm)) + 1)
     sub = ((np.arange(oversample) + 0.5) / oversample - 0.5) * spacing_mm
     su, sv = np.meshgrid(sub, sub, indexing="ij")
-    V, SV = np.meshgrid(v, sv.ravel(), indexing="ij")          # (nv, k)
-    rate = np.zeros((len(u), len(v)))
-    down = -contact.frames.c_axes[:, 2]
-    for i, ui in enumerate(u):
-        U = np.broadcast_to(ui + su.ravel(), V.shape)
-        local = np.column_stack([U.ravel(), (V + SV).ravel(), np.zeros(U.size)])
-        world = contact.frames.from_c(local)
-        if surface is not None:
-            t = surface.distances(world, down)
-            world = world + np.where(np.isfinite(t), t, np.nan)[:, None] * down
-        r = np.nan_to_num(rate_at(world, contact.frames, contact.h_mm, params), nan=0.0)
-        rate[i] = r.reshape(V.shape).mean(axis=1)
-    return Footprint(u, v, rate)
+    k = su.size
+    # All cells' sample points at once, (nu, nv, k): one batch of rays onto the surface.
+    U = u[:, None, None] + su.ravel()[None, None, :] + 0.0 * v[None, :, None]
+    V = v[None, :, None] + sv.ravel()[None, None, :] + 0.0 * u[:, None, None]
+    local = np.column_stack([U.ravel(), V.ravel(), np.zeros(U.size)])
+    world = contact.frames.from_c(local)
+    if surface is not None:
+        down = -contact.frames.c_axes[:, 2]
+        t = surface.distances(world, down)
+        world = world + np.where(np.isfinite(t), t, np.nan)[:, None] * down
+    r = np.nan_to_num(rate_at(world, contact.frames, contact.h_mm, params), nan=0.0)
+    return Footprint(u, v, r.reshape(len(u), len(v), k).mean(axis=2))
 
 
 def removal_matrix(frames: list[ToolFrames], h_mm: np.ndarray, points: np.ndarray, params: ProcessParams,

@@ -118,6 +118,9 @@ class Run:
         above (without it, any depth up to the limit is as good as the wanted one)
     cover_mr_um : the greedy stops adding paths once the MR over all own points is at most this (None:
         it places all ``paths``)
+    fit_weight : um of MR per um^2 of mean squared deviation from the target over the points where MR
+        counts: a pull towards an even depth (the ripple between paths), which MR alone, blind to depth
+        above the target, leaves anywhere up to the limit
     """
 
     family: Family
@@ -135,6 +138,7 @@ class Run:
     over_weight: float | None = None
     depth_weight: float = 0.0
     cover_mr_um: float | None = None
+    fit_weight: float = 0.0
 
     @property
     def material(self) -> np.ndarray:
@@ -198,46 +202,117 @@ class SpacingPlan:
 @dataclass(frozen=True)
 class ProfileTable:
     """Cross profiles that change with the path's level (curvature across the feed, a rim or bore under
-    the patch): P[i, j] [um mm/s] for a path at ``levels_mm[i]`` at the offset ``v_mm[j]`` = phi - L [mm].
-    Its B-spline in (L, v) is the depth model of :class:`SpacingModel`, differentiable in the level."""
+    the patch) and, when ``t`` is given, along the path (a window or hole that the patch reaches at some
+    stations only): P[i, j] (or P[k, i, j] at station ``t[k]``) [um mm/s] for a path at ``levels_mm[i]``
+    at the offset ``v_mm[j]`` = phi - L [mm].  Its B-spline in (L, v) (or (t, L, v)) is the depth model of
+    :class:`SpacingModel`, differentiable in the level.
+
+    t : (nt,) increasing stations [the run's t units] of the samples along the path, or None
+    period : the period of t for a closed path (2 pi for a full circle), 0 for an open one
+    """
 
     levels_mm: np.ndarray
     v_mm: np.ndarray
     P: np.ndarray
+    t: np.ndarray | None = None
+    period: float = 0.0
 
     def __post_init__(self) -> None:
-        if np.shape(self.P) != (len(self.levels_mm), len(self.v_mm)) or len(self.levels_mm) < 2:
-            raise InputError(f"ProfileTable: P has shape {np.shape(self.P)}, expected ({len(self.levels_mm)}, "
-                             f"{len(self.v_mm)}) with at least 2 levels")
+        shape = (len(self.levels_mm), len(self.v_mm))
+        if self.t is not None:
+            shape = (len(self.t),) + shape
+        if np.shape(self.P) != shape or len(self.levels_mm) < 2:
+            raise InputError(f"ProfileTable: P has shape {np.shape(self.P)}, expected {shape} with at least 2 "
+                             "levels")
+        if self.t is not None and (len(self.t) < 1 or np.any(np.diff(self.t) <= 0)):
+            raise InputError("ProfileTable: t must be one or more increasing stations")
 
-    def interpolant(self, name: str = "P2") -> ca.Function:
-        """The cubic B-spline P([L; v]) [um mm/s] of the table (CasADi, exact derivatives)."""
-        data = np.asarray(self.P, float).ravel(order="F")
+    def wrap(self, t: np.ndarray) -> np.ndarray:
+        """Stations t brought into the samples' range: one period for a closed path, clipped for an open one."""
+        t = np.asarray(t, float)
+        t0 = float(self.t[0])
+        if self.period > 0:
+            return t0 + np.mod(t - t0, self.period)
+        return np.clip(t, t0, float(self.t[-1]))
+
+    def bracket(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(k0, k1, a): the samples either side of stations t and the weight of k1 (linear in t; a closed
+        path's last sample is followed by its first, one period on)."""
+        ts = np.asarray(self.t, float)
+        tw = self.wrap(t)
+        n = len(ts)
+        if n == 1:
+            z = np.zeros(np.shape(tw), int)
+            return z, z, np.zeros(np.shape(tw))
+        knots = np.append(ts, ts[0] + self.period) if self.period > 0 else ts
+        k0 = np.clip(np.searchsorted(knots, tw, side="right") - 1, 0, len(knots) - 2)
+        a = (tw - knots[k0]) / (knots[k0 + 1] - knots[k0])
+        return k0, (k0 + 1) % n, np.clip(a, 0.0, 1.0)
+
+    def weights(self, t: np.ndarray) -> np.ndarray:
+        """(len(t), nt): the linear-interpolation weights of the samples at stations t."""
+        k0, k1, a = self.bracket(t)
+        W = np.zeros((len(k0), len(self.t)))
+        np.add.at(W, (np.arange(len(k0)), k0), 1.0 - a)
+        np.add.at(W, (np.arange(len(k0)), k1), a)
+        return W
+
+    def interpolant(self, name: str = "P2", sample: int | None = None) -> ca.Function:
+        """The cubic B-spline P([L; v]) [um mm/s] of the table, or of its sample ``sample`` (CasADi, exact
+        derivatives).  Along t the samples are interpolated linearly (:meth:`weights`): t is no variable."""
+        P = np.asarray(self.P, float) if sample is None else np.asarray(self.P, float)[sample]
+        if P.ndim != 2:
+            raise InputError("ProfileTable.interpolant: a table with stations t needs the sample's index")
         return ca.interpolant(name, "bspline", [np.asarray(self.levels_mm, float).tolist(),
-                                                np.asarray(self.v_mm, float).tolist()], data.tolist())
+                                                np.asarray(self.v_mm, float).tolist()], P.ravel(order="F").tolist())
+
+    def interpolants(self) -> list[ca.Function]:
+        """One B-spline per sample (one in all when the table has no t)."""
+        if self.t is None:
+            return [self.interpolant()]
+        return [self.interpolant(f"P2_{k}", k) for k in range(len(self.t))]
+
+    def mean_over_t(self) -> np.ndarray:
+        """(nL, nv): the profile averaged over the stations (the table itself when it has no t)."""
+        return np.asarray(self.P, float) if self.t is None else np.asarray(self.P, float).mean(axis=0)
 
 
-def profile_interpolant(profile) -> ca.Function:
-    """The cubic B-spline of a cross profile: P(v) of (v [mm], P [um mm/s]), or P([L; v]) of a table."""
+def profile_interpolant(profile) -> ca.Function | list[ca.Function]:
+    """The cubic B-spline of a cross profile: P(v) of (v [mm], P [um mm/s]), P([L; v]) of a table, or a
+    list of them (one per sample) of a table with stations."""
     if isinstance(profile, ProfileTable):
-        return profile.interpolant()
+        return profile.interpolant() if profile.t is None else profile.interpolants()
     v, P = profile
     return ca.interpolant("P", "bspline", [np.asarray(v, float).tolist()], np.asarray(P, float).tolist())
 
 
-def profile_function(profile, fn: ca.Function | None = None):
-    """A numpy function (L [mm], v [mm]) -> P [um mm/s] of the same B-spline the NLPs use (``fn``, built
-    when not given; 1-D profiles ignore L; a table's level is held inside its range)."""
+def profile_function(profile, fn=None):
+    """A numpy function (L [mm], v [mm], t=None) -> P [um mm/s] of the same B-splines the NLPs use (``fn``,
+    built when not given; 1-D profiles ignore L and t, 2-D tables t; a table's level is held inside its
+    range; a table with stations interpolates its samples linearly in t, at its first sample if t is None)."""
     fn = profile_interpolant(profile) if fn is None else fn
-    if isinstance(profile, ProfileTable):
-        lo, hi = float(profile.levels_mm[0]), float(profile.levels_mm[-1])
+    if not isinstance(profile, ProfileTable):
+        return lambda L, x, t=None: np.asarray(fn.map(np.size(x))(np.ravel(x))).ravel()
+    lo, hi = float(profile.levels_mm[0]), float(profile.levels_mm[-1])
+    fns = fn if isinstance(fn, list) else [fn]
 
-        def f2(L, v):
-            v = np.ravel(v)
-            L = np.clip(np.broadcast_to(L, v.shape), lo, hi)
-            return np.asarray(fn.map(v.size)(np.vstack([L, v]))).ravel()
-        return f2
-    return lambda L, x: np.asarray(fn.map(np.size(x))(np.ravel(x))).ravel()
+    def at(k, L, v):
+        return np.asarray(fns[k].map(v.size)(np.vstack([L, v]))).ravel() if v.size else np.zeros(0)
+
+    def f2(L, v, t=None):
+        v = np.ravel(np.asarray(v, float))
+        L = np.clip(np.broadcast_to(L, v.shape), lo, hi)
+        if profile.t is None:
+            return at(0, L, v)
+        k0, k1, a = profile.bracket(np.broadcast_to(profile.t[0] if t is None else t, v.shape))
+        out = np.zeros(v.size)
+        for k in np.unique(np.concatenate([k0, k1])):
+            m0, m1 = k0 == k, k1 == k
+            m = m0 | m1
+            w = np.where(m0[m], 1.0 - a[m], 0.0) + np.where(m1[m], a[m], 0.0)
+            out[m] += w * at(k, L[m], v[m])
+        return out
+    return f2
 
 
 class SpacingModel:
@@ -252,7 +327,12 @@ class SpacingModel:
         self.profile = profile
         self.table = isinstance(profile, ProfileTable)
         self.P = profile_interpolant(profile)
-        self._Pmap = self.P.map(len(run.phi))
+        self.along = self.table and profile.t is not None        # the profile changes along the path
+        if self.along:
+            self._Pmaps = [f.map(len(run.phi)) for f in self.P]
+            self._A = profile.weights(np.asarray(run.t, float))      # (na, nt) stations from samples
+        else:
+            self._Pmap = self.P.map(len(run.phi))
         self._num = profile_function(profile, self.P)
         self.na, self.nb = len(run.t), len(run.phi)
 
@@ -263,7 +343,10 @@ class SpacingModel:
         else:
             t = self.profile
             v = np.asarray(t.v_mm, float)
-            P = self._num(level, v)
+            if self.along:
+                P = np.mean([self._num(level, v, tk) for tk in t.t], axis=0)
+            else:
+                P = self._num(level, v)
         P = np.maximum(np.asarray(P, float), 0.0)
         return float(np.sum(v * P) / np.sum(P)) if np.sum(P) > 0 else 0.0
 
@@ -272,6 +355,11 @@ class SpacingModel:
         """Depth (na, nb) [um] of one path at ``level`` with dwell per mm q (na,)."""
         phi = np.asarray(self.run.phi, float)
         J = level / phi if self.run.family == "arcs" else np.ones_like(phi)
+        if self.along:
+            rows = np.array([np.asarray(f(np.vstack([np.clip(np.full(phi.size, level), self.profile.levels_mm[0],
+                                                             self.profile.levels_mm[-1]), phi - level]))).ravel()
+                             for f in self._Pmaps])
+            return q[:, None] * (self._A @ rows) * J
         return np.outer(q, self._num(level, phi - level) * J)
 
     def depth(self, levels: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -284,45 +372,74 @@ class SpacingModel:
         return float(sum(np.sum(q) * self.run.path_step_mm(float(L)) for L, q in zip(levels, Q)))
 
     # -------------------------------------------------------------------- symbolic pieces
-    def sym_path_depth(self, level, q):
-        """CasADi (na, nb) depth of one path: outer(q, P(phi - L) J)."""
-        phi = ca.DM(np.asarray(self.run.phi, float))
-        off = ca.transpose(phi - level)
-        row = self._Pmap(ca.vertcat(ca.repmat(level, 1, self.nb), off) if self.table else off)
-        if self.run.family == "arcs":
-            row = row * ca.transpose(level / phi)
-        return ca.mtimes(q, row)
+    @property
+    def dwell_ref_mm(self) -> float:
+        """Reference length [mm] of the NLPs' dwell variables: w = q x path_step(L) / (dwell_ref x dt_station)
+        (arcs: w = q L / dwell_ref with dwell_ref the run's mean radius, so that w is the dwell per radian
+        scaled to the size of q; lines: 1, w = q)."""
+        return float(np.mean(self.run.phi)) if self.run.family == "arcs" else 1.0
 
-    def accel_constraints(self, q, level):
-        """(g, lbg, ubg) of the feed-acceleration limit on one path, polynomial form on dt = q ds."""
+    def sym_path_depth(self, level, w, scaled: bool = False):
+        """CasADi (na, nb) depth of one path: outer(q, P(phi - L) J) for dwell per mm ``w`` = q; with
+        ``scaled``, ``w`` is the NLPs' scaled dwell (see :attr:`dwell_ref_mm`) and the depth is
+        outer(w, P(phi - L) dwell_ref / phi) for arcs, which is bilinear in w and P and no longer holds L
+        outside the profile."""
+        phi = ca.DM(np.asarray(self.run.phi, float))
+        J = ca.transpose((self.dwell_ref_mm if scaled else level) / phi) if self.run.family == "arcs" else 1.0
+        off = ca.transpose(phi - level)
+        if self.along:
+            # The samples' rows (nt, nb), interpolated linearly to the stations (na, nb).
+            arg = ca.vertcat(ca.repmat(level, 1, self.nb), off)
+            M = ca.mtimes(ca.sparsify(ca.DM(self._A)), ca.vertcat(*[f(arg) for f in self._Pmaps]))
+            return ca.times(ca.repmat(w, 1, self.nb), M * ca.repmat(J, self.na, 1) if self.run.family == "arcs"
+                            else M)
+        row = self._Pmap(ca.vertcat(ca.repmat(level, 1, self.nb), off) if self.table else off)
+        return ca.mtimes(w, row * J)
+
+    def accel_constraints(self, dt, level):
+        """(g, lbg, ubg) of the feed-acceleration limit on one path at ``level``, polynomial form on the
+        dwells dt (na,) [s] of its stations."""
         na = self.na
         if na < 2:
             return [], [], []
         p = self.params
         ds = self.run.path_step_mm(level)
-        diff, allow = accel_limit_parts(q * ds, ds, p.a_max_mm_s2)
+        diff, allow = accel_limit_parts(dt, ds, p.a_max_mm_s2)
         scale = 1.0 / (2 * p.a_max_mm_s2 * (p.ds_mm / p.v_max_mm_s) ** 3)
         return [(diff - allow) * scale, (diff + allow) * scale], [-np.inf] * na + [0.0] * na, [0.0] * na + [np.inf] * na
 
     # -------------------------------------------------------------------- the NLP
     def build(self, free_paths: list[int], free_gaps: list[int], time_weight: float | None = None,
-              name: str = "spacing", ipopt_options: dict | None = None) -> "SpacingNLP":
+              name: str = "spacing", ipopt_options: dict | None = None, scaled_dwell: bool = False
+              ) -> "SpacingNLP":
         """An NLP over the dwell of ``free_paths`` and the gaps ``free_gaps`` (indices into x); the other
-        gaps and dwells, and the area over which MR counts, are parameters of each solve."""
+        gaps and dwells, and the area over which MR counts, are parameters of each solve.
+
+        scaled_dwell : for arcs, the free paths' dwell variables are w = q L / dwell_ref (see
+            :attr:`dwell_ref_mm`) instead of q: the grinding time, the stations' dwell times and the depth
+            per unit of w then no longer depend on the level, which takes the bilinear level x dwell terms
+            out of the time and the acceleration rows (measured on a whole sub-region of 10 paths: 409 Ipopt
+            iterations down to 177-261, 42-71 s down to 25 s); the feed bounds become linear rows in
+            (w, L).  Off by default: on a greedy step whose strip is already covered (time alone to
+            minimise) Ipopt wandered to its iteration limit in that form."""
         return SpacingNLP(self, free_paths, free_gaps, TIME_WEIGHT if time_weight is None else time_weight, name,
-                          ipopt_options)
+                          ipopt_options, scaled_dwell)
 
 
 class SpacingNLP:
     """One Ipopt NLP of the spacing problem (see :meth:`SpacingModel.build`); built once, solved many times."""
 
-    def __init__(self, model: SpacingModel, free_paths, free_gaps, time_weight, name, ipopt_options=None):
+    def __init__(self, model: SpacingModel, free_paths, free_gaps, time_weight, name, ipopt_options=None,
+                 scaled_dwell: bool = False):
         run, p = model.run, model.params
         self.model = model
         self.free_paths, self.free_gaps = list(free_paths), list(free_gaps)
         m = run.paths - 1
         na = model.na
-        Q = ca.MX.sym("Q", na, len(self.free_paths))
+        # The free paths' dwell variables: q [s/mm], or (scaled_dwell, arcs) w = q L / ref (SpacingModel.build).
+        self.scaled = scaled_dwell and run.family == "arcs"
+        Q = ca.MX.sym("W" if self.scaled else "Q", na, len(self.free_paths))
+        ref, dts = model.dwell_ref_mm, run.dt_station
         xg = ca.MX.sym("x", len(self.free_gaps))
         self.free_l0 = run.phi0_bounds_mm is not None and 0 in self.free_paths
         l0 = ca.MX.sym("l0", 1 if self.free_l0 else 0)
@@ -341,17 +458,25 @@ class SpacingNLP:
         active = sorted(set(self.free_paths))
         depth = ca.DM(np.asarray(run.base_um, float))
         for i in range(run.paths):
-            qi = Q[:, self.free_paths.index(i)] if i in active else Q_par[:, i]
-            depth = depth + model.sym_path_depth(levels[i], qi)
+            if i in active:
+                depth = depth + model.sym_path_depth(levels[i], Q[:, self.free_paths.index(i)], self.scaled)
+            else:
+                depth = depth + model.sym_path_depth(levels[i], Q_par[:, i])
         dvec = ca.vec(depth)                             # column-major (na * nb)
         target = np.asarray(run.target_um, float).ravel(order="F")
         mat = np.flatnonzero(run.material.ravel(order="F"))
         s = ca.MX.sym("s", len(own))
         self.soft = run.over_weight is not None
         o = ca.MX.sym("o", len(mat) if self.soft else 0)       # over-grind slacks of a soft limit
-        g = [dvec[mat.tolist()] - o if self.soft else dvec[mat.tolist()], s + dvec[own.tolist()]]
-        lbg = [-np.inf * np.ones(len(mat)), target[own]]
-        ubg = [target[mat] + p.max_over_um, np.inf * np.ones(len(own))]
+        # One row per material point.  An own point's row target <= depth + s - o <= target + over-grind holds
+        # both the slack (s >= target - depth) and the limit (depth - o <= target + over-grind, as s >= 0);
+        # with s and o at their least values it is the pair of rows it replaces, at half the rows.
+        d_mat = dvec[mat.tolist()] - o if self.soft else dvec[mat.tolist()]
+        is_own = np.isin(mat, own)
+        rows_own, rows_rest = np.flatnonzero(is_own), np.flatnonzero(~is_own)
+        g = [d_mat[rows_own.tolist()] + s, d_mat[rows_rest.tolist()]]
+        lbg = [target[own], -np.inf * np.ones(len(rows_rest))]
+        ubg = [target[own] + p.max_over_um, target[mat[rows_rest]] + p.max_over_um]
         self.mat, self.no = mat, (len(mat) if self.soft else 0)
         if run.level_max_mm is not None:
             g.append(ca.vertcat(*[levels[i] for i in self.free_paths]))
@@ -360,46 +485,71 @@ class SpacingNLP:
             ubg.append(np.array([run.level_max_mm - (run.paths - 1 - i) * run.gap_bounds_mm[0]
                                  for i in self.free_paths]))
         for j, i in enumerate(self.free_paths):
-            ga, la, ua = model.accel_constraints(Q[:, j], levels[i])
+            dt = Q[:, j] * (ref * dts) if self.scaled else Q[:, j] * run.path_step_mm(levels[i])   # [s]
+            ga, la, ua = model.accel_constraints(dt, levels[i])
             g += ga
             lbg += [np.array(la)]
             ubg += [np.array(ua)]
-        time_term = sum(ca.sum1(Q[:, j]) * run.path_step_mm(levels[i]) for j, i in enumerate(self.free_paths))
+            if self.scaled:          # 1 / V_max <= q = w ref / L <= 1 / SLOWEST_FEED
+                g += [Q[:, j] * ref - levels[i] / p.v_max_mm_s, Q[:, j] * ref - levels[i] / SLOWEST_FEED_MM_S]
+                lbg += [np.zeros(na), -np.inf * np.ones(na)]
+                ubg += [np.inf * np.ones(na), np.zeros(na)]
+        if self.scaled:
+            time_term = ca.sum1(ca.vec(Q)) * (ref * dts)
+        else:
+            time_term = sum(ca.sum1(Q[:, j]) * run.path_step_mm(levels[i]) for j, i in enumerate(self.free_paths))
         f = ca.dot(w, s) / ca.fmax(ca.sum1(w), 1.0) + time_weight * time_term
         if self.soft:
             f = f + run.over_weight * ca.sum1(o) / max(len(own), 1)
         if run.depth_weight:
             f = f + run.depth_weight * ca.sum1(dvec[own.tolist()]) / max(len(own), 1)
+        if run.fit_weight:
+            dev = dvec[own.tolist()] - target[own]
+            f = f + run.fit_weight * ca.dot(w, dev * dev) / ca.fmax(ca.sum1(w), 1.0)
         z = ca.vertcat(ca.vec(Q), xg, l0, s, o)
         self.nQ, self.nx, self.ns = na * len(self.free_paths), len(self.free_gaps) + int(self.free_l0), len(own)
         self._f = ca.Function(f"{name}_f", [z, x_par, Q_par, w, l0_par], [f])
         self._g = ca.Function(f"{name}_g", [z, x_par, Q_par, w, l0_par], [ca.vertcat(*g)])
         nlp = {"x": z, "p": ca.vertcat(x_par, ca.vec(Q_par), w, l0_par), "f": f, "g": ca.vertcat(*g)}
+        # MUMPS's AMD ordering (pivot order 0): measured on a whole sub-region, 0.08 s per Ipopt iteration
+        # against 0.13 s with its default (METIS); the gap columns are dense.
         opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-6,
                 "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 5, "ipopt.constr_viol_tol": 1e-9,
                 "ipopt.bound_relax_factor": 1e-12,
                 "ipopt.max_iter": 500, "ipopt.linear_solver": "mumps", "ipopt.mu_strategy": "adaptive",
+                "ipopt.mumps_pivot_order": 0,
                 **(ipopt_options or {})}
         self.solver = ca.nlpsol(name, "ipopt", nlp, opts)
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         lo, hi = run.gap_bounds_mm
         b0 = run.phi0_bounds_mm or (run.phi0_mm, run.phi0_mm)
         ng = len(self.free_gaps)
-        self.lbz = np.concatenate([np.full(self.nQ, 1.0 / p.v_max_mm_s), np.full(ng, lo), [b0[0]] * self.free_l0,
+        # Simple bounds on w: exact for lines (w = q); for arcs a relaxation over the levels' range, the rows
+        # above being exact.
+        top = run.level_max_mm if run.level_max_mm is not None else b0[1] + m * hi
+        w_lo, w_hi = (b0[0] / ref, top / ref) if self.scaled else (1.0, 1.0)
+        self.lbz = np.concatenate([np.full(self.nQ, w_lo / p.v_max_mm_s), np.full(ng, lo), [b0[0]] * self.free_l0,
                                    np.zeros(self.ns + self.no)])
-        self.ubz = np.concatenate([np.full(self.nQ, 1.0 / SLOWEST_FEED_MM_S), np.full(ng, hi), [b0[1]] * self.free_l0,
-                                   np.full(self.ns + self.no, np.inf)])
+        self.ubz = np.concatenate([np.full(self.nQ, w_hi / SLOWEST_FEED_MM_S), np.full(ng, hi),
+                                   [b0[1]] * self.free_l0, np.full(self.ns + self.no, np.inf)])
 
     def functions(self) -> tuple[ca.Function, ca.Function]:
         """(f(z, x, Q, w, l0), g(z, x, Q, w, l0)) CasADi Functions of the NLP, for derivative checks."""
         return self._f, self._g
 
+    def _w_per_q(self, levels: np.ndarray) -> np.ndarray:
+        """w / q of the free paths at ``levels`` [mm]: L / dwell_ref when scaled, else 1."""
+        levels = np.asarray(levels, float)
+        return levels / self.model.dwell_ref_mm if self.scaled else np.ones(len(levels))
+
     def start(self, x_all: np.ndarray, Q_all: np.ndarray, phi0: float | None = None) -> np.ndarray:
         """The variable vector z for given gaps, dwells and first level (slacks at their least feasible values)."""
         run = self.model.run
         phi0 = run.phi0_mm if phi0 is None else float(phi0)
-        q0 = np.asarray(Q_all, float)[self.free_paths].T.ravel(order="F")
-        depth = self.model.depth(levels_of(run, x_all, phi0), Q_all)
+        levels = levels_of(run, x_all, phi0)
+        q0 = (np.asarray(Q_all, float)[self.free_paths] * self._w_per_q(levels[self.free_paths])[:, None]
+              ).T.ravel(order="F")
+        depth = self.model.depth(levels, Q_all)
         s0 = np.maximum(np.asarray(self.model.run.target_um).ravel(order="F") - depth.ravel(order="F"), 0.0)[self.own]
         parts = [q0, np.asarray(x_all, float)[self.free_gaps], [phi0] * self.free_l0, s0 + 1e-3]
         if self.soft:
@@ -422,13 +572,12 @@ class SpacingNLP:
         z = np.asarray(sol["x"]).ravel()
         if st["return_status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
             raise SolveError("Ipopt did not solve the spacing NLP", st["return_status"], z)
-        Q_new = z[:self.nQ].reshape((self.model.na, len(self.free_paths)), order="F").T
-        for j, i in enumerate(self.free_paths):
-            Q_all[i] = Q_new[j]
+        W = z[:self.nQ].reshape((self.model.na, len(self.free_paths)), order="F").T
         ng = len(self.free_gaps)
         x_all[self.free_gaps] = z[self.nQ:self.nQ + ng]
         if self.free_l0:
             phi0 = float(z[self.nQ + ng])
+        Q_all[self.free_paths] = W / self._w_per_q(levels_of(self.model.run, x_all, phi0)[self.free_paths])[:, None]
         return x_all, Q_all, st["return_status"], int(st["iter_count"]), phi0
 
 
@@ -559,7 +708,7 @@ def plan_global(model: SpacingModel, start: SpacingPlan, trust_mm: float | None 
     area = run.own_points
     phi0 = float(start.levels_mm[0])
     nlp = model.build(list(range(run.paths)), list(range(run.paths - 1)), name="global",
-                      ipopt_options={"ipopt.max_iter": 1500})
+                      ipopt_options={"ipopt.max_iter": 1500}, scaled_dwell=True)
     if trust_mm is not None:
         lo, hi = run.gap_bounds_mm
         ng = run.paths - 1
@@ -575,7 +724,7 @@ def plan_global(model: SpacingModel, start: SpacingPlan, trust_mm: float | None 
         return kept(exc.status, time.perf_counter() - t0)
     plan = _result(model, x, Q, "global", time.perf_counter() - t0, f"{status} ({iters} iterations)", l0)
     # Never worse than the start by the NLP's own objective (MR + time weight x grinding time), nor in MR.
-    if run.over_weight is None and not run.depth_weight:
+    if run.over_weight is None and not run.depth_weight and not run.fit_weight:
         worse = (plan.stats.mr_um > start.stats.mr_um + 1e-9
                  or objective(plan, TIME_WEIGHT) > objective(start, TIME_WEIGHT) + 1e-9
                  or plan.stats.max_over_um > 1e-6)
@@ -588,9 +737,11 @@ def nlp_objective(model: SpacingModel, plan: SpacingPlan) -> float:
     """The global NLP's objective of a plan: MR + TIME_WEIGHT x time (+ the soft over-grind penalty)."""
     run = model.run
     f = objective(plan, TIME_WEIGHT)
-    if run.depth_weight:
-        own = run.own_points
-        f += run.depth_weight * float(plan.depth_um[own].mean()) if own.any() else 0.0
+    own = run.own_points
+    if run.depth_weight and own.any():
+        f += run.depth_weight * float(plan.depth_um[own].mean())
+    if run.fit_weight and own.any():
+        f += run.fit_weight * float(np.mean((plan.depth_um[own] - run.target_um[own]) ** 2))
     if run.over_weight is not None:
         mat = run.material
         over = np.maximum(plan.depth_um[mat] - run.target_um[mat] - model.params.max_over_um, 0.0)

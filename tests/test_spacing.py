@@ -12,8 +12,8 @@ from hubopt.dwell import acceleration
 from hubopt.errors import InputError
 from hubopt.params import ProcessParams
 from hubopt.removal import footprint
-from hubopt.spacing import (TIME_WEIGHT, Run, SpacingModel, cross_profile, depth_stats, levels_of, objective,
-                            plan_global, plan_greedy)
+from hubopt.spacing import (TIME_WEIGHT, ProfileTable, Run, SpacingModel, cross_profile, depth_stats, levels_of,
+                            objective, plan_global, plan_greedy, profile_function)
 
 P = ProcessParams(force_n=8.0, target_depth_um=80.0, max_over_um=20.0)
 
@@ -53,13 +53,18 @@ def test_mr_and_stats_by_hand():
     assert depth_stats(np.array([50.0, 80.0]), 80.0, 20.0).within_tol == pytest.approx(0.5)
 
 
-@pytest.mark.parametrize("free_first", [False, True])
-def test_global_derivatives_match_finite_differences(profile, free_first):
+@pytest.mark.parametrize("free_first,arcs", [(False, False), (True, False), (True, True)])
+def test_global_derivatives_match_finite_differences(profile, free_first, arcs):
     run = _strip(3, 50.0, length=10.0)
+    if arcs:       # arcs in the scaled dwell of the global NLP, with a fit term
+        t = np.linspace(0.0, 0.06, 6)
+        shape = (len(t), len(run.phi))
+        run = Run("arcs", t, run.phi + 150.0, np.full(shape, 80.0), np.zeros(shape), 156.0, 3, (4.0, 30.0),
+                  fit_weight=0.05)
     if free_first:
         run = dataclasses.replace(run, phi0_bounds_mm=(run.phi0_mm - 5.0, run.phi0_mm + 5.0))
     model = SpacingModel(run, profile, P)
-    nlp = model.build([0, 1, 2], [0, 1], name="check")
+    nlp = model.build([0, 1, 2], [0, 1], name="check", scaled_dwell=arcs)
     f, g = nlp.functions()
     import casadi as ca
     rng = np.random.default_rng(0)
@@ -130,3 +135,50 @@ def test_bad_runs_refused(profile):
     with pytest.raises(InputError, match="gap_bounds"):
         Run("lines", run.t, run.phi, run.target_um, run.base_um, 0.0, 3, (5.0, 1.0))
     assert levels_of(run, np.array([1.0, 2.0])).tolist() == [6.0, 7.0, 9.0]
+
+
+def _arc_run(paths=3):
+    t = np.linspace(0.0, 0.6, 11)
+    phi = np.arange(150.0, 200.0 + 1e-9, 2.0)
+    shape = (len(t), len(phi))
+    return Run("arcs", t, phi, np.full(shape, 80.0), np.zeros(shape), 160.0, paths, (4.0, 20.0))
+
+
+def test_profile_along_the_path_matches_its_samples_and_symbolic_depth(profile):
+    """A table with stations: exact at its samples, linear between them (closed: across the seam), and the
+    NLPs' symbolic depth equal to the numeric one (the depth the plans report)."""
+    import casadi as ca
+    v, Pv = profile
+    levels = np.linspace(140.0, 210.0, 8)
+    ts = np.array([0.0, 0.3, 0.6])
+    gain = np.array([1.0, 0.7, 1.2])
+    table = ProfileTable(levels, v, gain[:, None, None] * np.tile(Pv, (len(levels), 1))[None], ts)
+    f = profile_function(table)
+    base = np.interp([0.0, 5.0], v, Pv)
+    assert np.allclose(f(170.0, np.array([0.0, 5.0]), np.array([0.3, 0.3])), 0.7 * base, rtol=1e-9)
+    assert np.allclose(f(170.0, np.array([0.0]), np.array([0.45])), 0.95 * base[0], rtol=1e-9)
+    closed = dataclasses.replace(table, t=np.array([0.0, 2.0, 4.0]), period=6.0)
+    k0, k1, a = closed.bracket(np.array([5.0, -1.0]))
+    assert list(k0) == [2, 2] and list(k1) == [0, 0] and np.allclose(a, 0.5)
+    run = _arc_run()
+    model = SpacingModel(run, table, P)
+    L = ca.MX.sym("L")
+    q = ca.MX.sym("q", model.na)
+    sym = ca.Function("d", [L, q], [model.sym_path_depth(L, q)])
+    qq = np.random.default_rng(3).uniform(0.02, 0.5, model.na)
+    num = model.path_depth(171.3, qq)
+    assert np.allclose(np.array(sym(171.3, qq)), num, rtol=1e-9, atol=1e-9 * num.max())
+    # The station at t = 0.3 sees 0.7 of the first station's depth per unit dwell.
+    assert np.allclose(num[5] / qq[5], 0.7 * num[0] / qq[0], rtol=1e-9)
+
+
+def test_scaled_dwell_nlp_meets_limits_and_is_never_worse(profile):
+    """The global NLP in scaled dwell (w = q L / ref) keeps the feed and acceleration limits on q and ends
+    no worse than its greedy start."""
+    run = _arc_run(3)
+    model = SpacingModel(run, profile, P)
+    g = plan_greedy(model)
+    glob = plan_global(model, g)
+    _limits_met(model, glob)
+    assert np.all(glob.dwell_per_mm <= 1 / 0.2 * (1 + 1e-6))
+    assert objective(glob, TIME_WEIGHT) <= objective(g, TIME_WEIGHT) + 1e-9
