@@ -4,7 +4,8 @@ Each mode runs in its own process (so that its peak memory is its own): ``hubopt
 ``simulate_plan`` on the shipped default hub with the default configuration (only ``[plan] spacing``
 changed), then the report files into ``DIR/full_plan_<mode>/``.  Targets (2-core machine): greedy under 3
 minutes, global under 10 minutes, peak memory under 4 GB, at least 90 % of the face within tolerance and no
-spot above wanted + over-grind, by the simulator's figures.
+spot above wanted + over-grind, by the simulator's figures.  ``model_vs_sim`` compares the optimisers' own
+depth prediction with the simulation, over the face and by distance to its edge.
 
     python benchmarks/full_plan.py --json results/full_plan.json
 """
@@ -40,7 +41,31 @@ def child(mode: str, out: str) -> None:
     Path(out).mkdir(parents=True, exist_ok=True)
     write_report(planned, dm, s, Path(out))
     s.update({"wall_s": wall, "peak_mem_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0})
+    s["model_vs_sim"] = model_vs_sim(planned, dm)
     print("RESULT " + json.dumps(s))
+
+
+def model_vs_sim(planned, dm) -> dict:
+    """The optimisers' own depth prediction against the simulation at the cloud's points, over the face and
+    by distance to the face's edge (after the timing: a diagnosis, not part of the plan)."""
+    import numpy as np
+    import shapely
+    p = planned.plan.config.process
+    xy = dm.cloud.points_mm[:, :2]
+    model = planned.prediction.depth(xy)
+    sim = dm.depth_um
+    edge = shapely.distance(planned.face.region.boundary, shapely.points(xy))
+    lo, hi = p.target_depth_um - 10.0, p.target_depth_um + p.max_over_um
+
+    def part(m):
+        err = sim[m] - model[m]
+        return {"points": int(m.sum()), "sim_within_tol": float(np.mean((sim[m] >= lo) & (sim[m] <= hi))),
+                "model_within_tol": float(np.mean((model[m] >= lo) & (model[m] <= hi))),
+                "sim_minus_model_mean_um": float(err.mean()), "sim_minus_model_std_um": float(err.std())}
+    out = {"face": part(np.ones(len(sim), bool))}
+    for a, b in ((0, 5), (5, 15), (15, np.inf)):
+        out[f"edge_{a}_{b}_mm"] = part((edge >= a) & (edge < b))
+    return out
 
 
 def main() -> None:
@@ -63,6 +88,10 @@ def main() -> None:
         r = results[mode]
         print(f"{mode}: {r['wall_s']:.0f} s, {r['peak_mem_mb']:.0f} MB, within tolerance {r['within_tol']:.1%}, "
               f"largest over-grind {r['max_over_um']:.1f} um, MR {r['mr_um']:.2f} um, total {r['total_s']:.0f} s")
+        for zone, z in r["model_vs_sim"].items():
+            print(f"  {zone}: {z['points']} points, within tolerance {z['sim_within_tol']:.1%} simulated, "
+                  f"{z['model_within_tol']:.1%} by the model; simulated - model {z['sim_minus_model_mean_um']:+.1f} "
+                  f"+- {z['sim_minus_model_std_um']:.1f} um")
     targets = {}
     if "greedy" in results:
         targets["greedy_under_180_s"] = results["greedy"]["wall_s"] < 180.0

@@ -204,8 +204,8 @@ class ProfileTable:
     """Cross profiles that change with the path's level (curvature across the feed, a rim or bore under
     the patch) and, when ``t`` is given, along the path (a window or hole that the patch reaches at some
     stations only): P[i, j] (or P[k, i, j] at station ``t[k]``) [um mm/s] for a path at ``levels_mm[i]``
-    at the offset ``v_mm[j]`` = phi - L [mm].  Its B-spline in (L, v) (or (t, L, v)) is the depth model of
-    :class:`SpacingModel`, differentiable in the level.
+    at the offset ``v_mm[j]`` = phi - L [mm].  Its cubic B-spline in (L, v) (one per sample, linear between
+    samples in t) is the depth model of :class:`SpacingModel`, differentiable in the level.
 
     t : (nt,) increasing stations [the run's t units] of the samples along the path, or None
     period : the period of t for a closed path (2 pi for a full circle), 0 for an open one
@@ -271,10 +271,6 @@ class ProfileTable:
         if self.t is None:
             return [self.interpolant()]
         return [self.interpolant(f"P2_{k}", k) for k in range(len(self.t))]
-
-    def mean_over_t(self) -> np.ndarray:
-        """(nL, nv): the profile averaged over the stations (the table itself when it has no t)."""
-        return np.asarray(self.P, float) if self.t is None else np.asarray(self.P, float).mean(axis=0)
 
 
 def profile_interpolant(profile) -> ca.Function | list[ca.Function]:
