@@ -50,17 +50,19 @@ def model_vs_sim(planned, dm) -> dict:
     by distance to the face's edge (after the timing: a diagnosis, not part of the plan)."""
     import numpy as np
     import shapely
+
+    from hubopt.spacing import depth_stats
     p = planned.plan.config.process
     xy = dm.cloud.points_mm[:, :2]
     model = planned.prediction.depth(xy)
     sim = dm.depth_um
     edge = shapely.distance(planned.face.region.boundary, shapely.points(xy))
-    lo, hi = p.target_depth_um - 10.0, p.target_depth_um + p.max_over_um
 
     def part(m):
         err = sim[m] - model[m]
-        return {"points": int(m.sum()), "sim_within_tol": float(np.mean((sim[m] >= lo) & (sim[m] <= hi))),
-                "model_within_tol": float(np.mean((model[m] >= lo) & (model[m] <= hi))),
+        return {"points": int(m.sum()),
+                "sim_within_tol": depth_stats(sim[m], p.target_depth_um, p.max_over_um).within_tol,
+                "model_within_tol": depth_stats(model[m], p.target_depth_um, p.max_over_um).within_tol,
                 "sim_minus_model_mean_um": float(err.mean()), "sim_minus_model_std_um": float(err.std())}
     out = {"face": part(np.ones(len(sim), bool))}
     for a, b in ((0, 5), (5, 15), (15, np.inf)):

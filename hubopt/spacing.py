@@ -24,6 +24,7 @@ path.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 from dataclasses import dataclass, field
@@ -266,8 +267,10 @@ class ProfileTable:
         return ca.interpolant(name, "bspline", [np.asarray(self.levels_mm, float).tolist(),
                                                 np.asarray(self.v_mm, float).tolist()], P.ravel(order="F").tolist())
 
-    def interpolants(self) -> list[ca.Function]:
-        """One B-spline per sample (one in all when the table has no t)."""
+    @functools.cached_property
+    def splines(self) -> list[ca.Function]:
+        """One B-spline per sample (one in all when the table has no t), built once per table: the spacing
+        model and the pipeline's depth prediction of a sub-region share them."""
         if self.t is None:
             return [self.interpolant()]
         return [self.interpolant(f"P2_{k}", k) for k in range(len(self.t))]
@@ -277,7 +280,7 @@ def profile_interpolant(profile) -> ca.Function | list[ca.Function]:
     """The cubic B-spline of a cross profile: P(v) of (v [mm], P [um mm/s]), P([L; v]) of a table, or a
     list of them (one per sample) of a table with stations."""
     if isinstance(profile, ProfileTable):
-        return profile.interpolant() if profile.t is None else profile.interpolants()
+        return profile.splines[0] if profile.t is None else profile.splines
     v, P = profile
     return ca.interpolant("P", "bspline", [np.asarray(v, float).tolist()], np.asarray(P, float).tolist())
 
