@@ -46,15 +46,17 @@ def child(mode: str, out: str) -> None:
 
 
 def model_vs_sim(planned, dm) -> dict:
-    """The optimisers' own depth prediction against the simulation at the cloud's points, over the face and
-    by distance to the face's edge (after the timing: a diagnosis, not part of the plan)."""
+    """The planner's own depth prediction against the simulation at the cloud's points, over the face and
+    by distance to the face's edge (after the timing: a diagnosis, not part of the plan).  The prediction is
+    the feed refinement's model (the executed feed) when the refinement is on, else the spacing stage's."""
     import numpy as np
     import shapely
 
     from hubopt.spacing import depth_stats
     p = planned.plan.config.process
     xy = dm.cloud.points_mm[:, :2]
-    model = planned.prediction.depth(xy)
+    ref = planned.refinement
+    model = ref.depth_at(xy) if ref is not None else planned.prediction.depth(xy)
     sim = dm.depth_um
     edge = shapely.distance(planned.face.region.boundary, shapely.points(xy))
 
@@ -64,7 +66,7 @@ def model_vs_sim(planned, dm) -> dict:
                 "sim_within_tol": depth_stats(sim[m], p.target_depth_um, p.max_over_um).within_tol,
                 "model_within_tol": depth_stats(model[m], p.target_depth_um, p.max_over_um).within_tol,
                 "sim_minus_model_mean_um": float(err.mean()), "sim_minus_model_std_um": float(err.std())}
-    out = {"face": part(np.ones(len(sim), bool))}
+    out = {"model": "feed refinement" if ref is not None else "spacing", "face": part(np.ones(len(sim), bool))}
     for a, b in ((0, 5), (5, 15), (15, np.inf)):
         out[f"edge_{a}_{b}_mm"] = part((edge >= a) & (edge < b))
     return out
@@ -91,6 +93,8 @@ def main() -> None:
         print(f"{mode}: {r['wall_s']:.0f} s, {r['peak_mem_mb']:.0f} MB, within tolerance {r['within_tol']:.1%}, "
               f"largest over-grind {r['max_over_um']:.1f} um, MR {r['mr_um']:.2f} um, total {r['total_s']:.0f} s")
         for zone, z in r["model_vs_sim"].items():
+            if zone == "model":
+                continue
             print(f"  {zone}: {z['points']} points, within tolerance {z['sim_within_tol']:.1%} simulated, "
                   f"{z['model_within_tol']:.1%} by the model; simulated - model {z['sim_minus_model_mean_um']:+.1f} "
                   f"+- {z['sim_minus_model_std_um']:.1f} um")

@@ -26,6 +26,7 @@ parameters).  The numeric fast paths (numpy) use the exact max(0, x).
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -35,6 +36,8 @@ from scipy.optimize import brentq
 
 from .errors import InputError, SolveError
 from .params import ProcessParams
+
+log = logging.getLogger(__name__)
 
 SMOOTHING_MM = 1e-4
 """eps of the smooth max(0, x) [mm] in the symbolic model."""
@@ -433,3 +436,21 @@ def approach_many(frames: list[ToolFrames], surface: GapSurface, params: Process
             out[s + k] = (solve_h(F, g, element_weights(fine.elements(params.disc_radius_mm)[2], params), params.beta)
                           if np.isfinite(g).any() else np.nan)
     return out
+
+
+def approach_along(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams,
+                   grid: DiscGrid = DiscGrid(20, 90), every: int = 1, what: str = "poses") -> np.ndarray:
+    """h(F) (k,) [mm] along a sequence of poses: solved (:func:`approach_many`) at every ``every``-th pose and
+    the last, linearly interpolated between; nan where a solved pose touches nothing (logged, with ``what``)."""
+    k = len(frames)
+    if k == 0:
+        return np.zeros(0)
+    idx = np.unique(np.concatenate([np.arange(0, k, max(int(every), 1)), [k - 1]]))
+    hs = approach_many([frames[i] for i in idx], surface, params, grid)
+    ok = np.isfinite(hs)
+    h = np.interp(np.arange(k), idx[ok], hs[ok]) if ok.any() else np.full(k, np.nan)
+    h[idx[~ok]] = np.nan
+    if (~ok).any():
+        log.warning("%s: %d of %d solved poses touch nothing (patch over a hole); they remove nothing", what,
+                    int((~ok).sum()), len(idx))
+    return h

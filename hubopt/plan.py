@@ -25,16 +25,18 @@ import numpy as np
 import shapely
 import trimesh
 
-from .contact import Plane, plane_frames, solve_contact
+from .contact import MeshSurface, Plane, plane_frames, solve_contact
 from .errors import InputError, SolveError
 from .face import Face, FaceRule, select_face
 from .params import MoveParams, ProcessParams, _TomlMixin, choice, spec
 from .passes import CellPath, Pass, SurfaceLifter, cell_levels, cell_passes, is_contact_move, cell_ends, zigzag
+from .refine import FeedRefinement, feed_model, refine_feed
 from .removal import footprint
 from .segmentation import Arcs, Cell, Lines, Segmentation, segment
 from .sequencing import METHODS, MoveModel, Sequence, sequence
 from .spacing import (SLOWEST_FEED_MM_S, DepthStats, ProfileTable, Run, SpacingModel, SpacingPlan, cross_profile,
                       plan_global, plan_greedy, profile_function, zero_tails)
+from .simulate import face_cloud, simulate
 from .surface import Surface, load_surface
 from .trajectory import Timing, Trajectory, build_trajectory, time_parameterise
 
@@ -83,6 +85,12 @@ class PlanConfig(_TomlMixin):
                          "subdivision until its facets meet max_facet_deg")
     min_cell_mm2: float = spec(50.0, "mm^2", "sub-regions smaller than this get no passes (their neighbours' "
                                "footprints cover them)", lo=0.0, lo_open=False)
+    refine: str = choice("face", ("face", "off"), "feed refinement: plan the feed of every contact waypoint of "
+                         "the built trajectory again for an even depth over the whole face (hubopt.refine), or off")
+    refine_spacing_mm: float = spec(2.0, "mm", "spacing of the face points of the feed refinement", lo=0.0)
+    refine_step_mm: float = spec(1.0, "mm", "pose step along the trajectory of the feed refinement's model", lo=0.0)
+    refine_time_weight: float = spec(0.01, "um^2/s", "weight of the grinding time in the feed refinement, against "
+                                     "the mean squared depth error", lo=0.0, lo_open=False)
     sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
     sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.0)
     seed: int = spec(0, "1", "seed of every random choice", lo=0, lo_open=False)
@@ -335,7 +343,6 @@ def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, pr
 def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: SurfaceLifter, prediction: DepthPrediction,
               params: ProcessParams, cfg: PlanConfig, plane_profile, reach_mm: float) -> tuple[CellPlan, bool]:
     """Spacing and dwell of one sub-region by the configured planner; and whether its passes are closed."""
-    from .contact import MeshSurface
     # The NLPs aim at wanted + aim; the over-grind limit stays at wanted + over-grind.
     aimed = dataclasses.replace(params, target_depth_um=params.target_depth_um + cfg.aim_um,
                                 max_over_um=max(params.max_over_um - cfg.aim_um, 0.0))
@@ -430,6 +437,7 @@ class Planned:
     timing: Timing = field(repr=False)
     prediction: DepthPrediction = field(repr=False)
     stage_s: dict = field(default_factory=dict)
+    refinement: FeedRefinement | None = field(default=None, repr=False)
 
 
 def facet_angle_deg(mesh: trimesh.Trimesh) -> float:
@@ -524,6 +532,14 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     traj = build_trajectory(list(paths), seq, p, config.moves, lifter)
     timing = time_parameterise(traj, p)
     stage["sequencing_and_trajectory_s"] = time.perf_counter() - t0
+    refinement = None
+    if cfg.refine == "face":
+        t0 = time.perf_counter()
+        cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
+        model_ = feed_model(traj, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm)
+        traj, refinement = refine_feed(traj, timing, model_, p, cfg.aim_um, cfg.refine_time_weight)
+        timing = time_parameterise(traj, p)
+        stage["refine_s"] = time.perf_counter() - t0
     planned_cells = sorted(cell_plans)
     pos = {c: k for k, c in enumerate(planned_cells)}          # cell index -> position in Plan.cells
     order = np.array([pos[idx[k]] for k in seq.order], int)
@@ -533,14 +549,12 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
                 time.perf_counter() - t_all)
     log.info("plan: %d sub-regions, %d passes, %d lifts, %.0f s grinding + %.0f s moves", len(idx),
              sum(len(c.levels_mm) for c in plan.cells), seq.lifts, timing.contact_s, timing.air_s)
-    return Planned(plan, surface, face, seg, paths, seq, timing, prediction, stage)
+    return Planned(plan, surface, face, seg, paths, seq, timing, prediction, stage, refinement)
 
 
 def simulate_plan(planned: Planned, progress: bool = False, spacing_mm: float | None = None,
                   step_mm: float | None = None):
     """The simulated depth map of a plan over the whole face (:func:`hubopt.simulate.simulate`)."""
-    from .contact import MeshSurface
-    from .simulate import face_cloud, simulate
     cfg = planned.plan.config.plan
     cloud = face_cloud(planned.face.region, SurfaceLifter(planned.face.mesh), spacing_mm or cfg.sim_spacing_mm)
     bar = _progress(progress, 1, "simulation")
@@ -569,6 +583,14 @@ def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
         "grinding_s": tm.contact_s, "air_s": tm.air_s, "total_s": tm.total_s,
         "waypoints": len(traj), "planning_s": plan.planning_s, **planned.stage_s,
     }
+    ref = planned.refinement
+    if ref is not None:
+        out["refine"] = {"status": ref.status, "iterations": ref.iterations, "wall_s": ref.wall_s,
+                         "model_points": len(ref.model.points_mm), "model_poses": ref.model.poses,
+                         "model_within_tol_before": ref.before.within_tol,
+                         "model_within_tol_after": ref.after.within_tol,
+                         "model_rms_um_before": ref.before.rms_um, "model_rms_um_after": ref.after.rms_um,
+                         "model_grinding_s_before": ref.before.time_s, "model_grinding_s_after": ref.after.time_s}
     if depth_map is not None:
         s = depth_map.stats
         out.update({"mr_um": s.mr_um, "rms_um": s.rms_um, "within_tol": s.within_tol, "max_over_um": s.max_over_um,

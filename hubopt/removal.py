@@ -46,6 +46,13 @@ def rate_at(points: np.ndarray, frames: ToolFrames, h_mm: float, params: Process
     return np.where(rho <= params.disc_radius_mm, preston_rate(p, v, params), 0.0)
 
 
+def patch_reach_mm(h_mm, params: ProcessParams):
+    """How far from the disc centre [mm] a ground point can be: under the disc (rho <= R_d) and pressed
+    (gap < h); a point above the disc plane (gap < 0, the pad squeezed by more than h) counts up to the pad's
+    thickness.  On a curved face the patch can lie far from the contact point; this bound holds anyway."""
+    return np.sqrt(params.disc_radius_mm ** 2 + (np.maximum(h_mm, 0.0) + params.pad_thickness_mm) ** 2)
+
+
 @dataclass(frozen=True)
 class Footprint:
     """The depth rate around one tool position, on a grid in the tangent plane of {c}.
@@ -136,7 +143,7 @@ def removal_matrix(frames: list[ToolFrames], h_mm: np.ndarray, points: np.ndarra
     tree = cKDTree(pts)
     rows, cols, vals = [], [], []
     for i, fr in enumerate(frames):
-        reach = params.disc_radius_mm + max(float(h[i]), 0.0) + 0.5 * params.ds_mm + 1e-6
+        reach = patch_reach_mm(float(h[i]), params) + 0.5 * params.ds_mm + 1e-6
         idx = np.asarray(tree.query_ball_point(fr.disc_centre, reach), dtype=int)
         if idx.size == 0:
             continue

@@ -18,14 +18,13 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from .contact import DiscGrid, GapSurface, Plane, ToolFrames, approach_many, element_points, plane_frames, \
-    solve_contact, tool_frames
+from .contact import DiscGrid, GapSurface, Plane, ToolFrames, approach_along, approach_many, tool_frames
 from .errors import InputError
 from .params import ProcessParams
 from .passes import SurfaceLifter
-from .removal import rate_at
+from .removal import patch_reach_mm, rate_at
 from .spacing import DepthStats, depth_stats
-from .trajectory import Timing, Trajectory
+from .trajectory import Timing, Trajectory, contact_poses
 
 log = logging.getLogger(__name__)
 
@@ -72,36 +71,12 @@ class DepthMap:
 
 
 def _poses(traj: Trajectory, timing: Timing, step_mm: float):
-    """Pose samples of the contact moves: (points, normals, directions, dt [s]) with the midpoint rule."""
-    P, N, D, T = [], [], [], []
-    a = traj.points_mm
-    for k in np.flatnonzero(traj.contact_moves):
-        seg = a[k + 1] - a[k]
-        L = float(np.linalg.norm(seg))
-        if L <= 0:
-            continue
-        m = max(int(np.ceil(L / step_mm)), 1)
-        u = (np.arange(m) + 0.5) / m
-        v0, v1 = timing.speed_mm_s[k], timing.speed_mm_s[k + 1]
-        v = np.sqrt(v0 ** 2 + (v1 ** 2 - v0 ** 2) * u)          # constant acceleration: v^2 linear in s
-        n = traj.normals[k] * (1 - u)[:, None] + traj.normals[k + 1] * u[:, None]
-        P.append(a[k] + u[:, None] * seg)
-        N.append(n / np.linalg.norm(n, axis=1, keepdims=True))
-        D.append(np.tile(seg / L, (m, 1)))
-        T.append((L / m) / v)
-    if not P:
-        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
-    return np.vstack(P), np.vstack(N), np.vstack(D), np.concatenate(T)
-
-
-def contact_reach_mm(params: ProcessParams, margin: float = 1.25) -> float:
-    """How far from the contact point [mm] (in the wheel plane) the patch reaches on a plane, times
-    ``margin`` plus 2 mm (curvature and partial contact can widen it); the disc radius at most."""
-    fr = plane_frames(params)
-    c = solve_contact(fr, Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), params, DiscGrid(30, 180))
-    pts = element_points(fr, params, DiscGrid(30, 180))[0][c.in_contact]
-    r = float(np.max(np.linalg.norm(pts[:, :2], axis=1))) if len(pts) else params.disc_radius_mm
-    return min(r * margin + 2.0, 2 * params.disc_radius_mm)
+    """Pose samples of the contact moves: (points, normals, directions, dt [s]) with the midpoint rule; the
+    speed at a pose is that of constant acceleration along its move (v^2 linear in the arc length)."""
+    ps = contact_poses(traj, step_mm)
+    v0, v1 = timing.speed_mm_s[ps.move], timing.speed_mm_s[ps.move + 1]
+    v = np.sqrt(v0 ** 2 + (v1 ** 2 - v0 ** 2) * ps.u)
+    return ps.points_mm, ps.normals, ps.dirs, ps.length_mm / v
 
 
 def simulate(traj: Trajectory, timing: Timing, cloud: FaceCloud, params: ProcessParams,
@@ -122,23 +97,17 @@ def simulate(traj: Trajectory, timing: Timing, cloud: FaceCloud, params: Process
         h_plane = approach_many(frames[:1], Plane(P[0], N[0]), params, grid)[0] if len(P) else 0.0
         h = np.full(len(P), h_plane)
     else:
-        idx = (np.unique(np.concatenate([np.arange(0, len(P), max(h_every, 1)), [len(P) - 1]])) if len(P)
-               else np.zeros(0, int))
-        hs = approach_many([frames[i] for i in idx], surface, params, grid)
-        ok = np.isfinite(hs)
-        h = np.interp(np.arange(len(P)), idx[ok], hs[ok]) if ok.any() else np.full(len(P), np.nan)
-        h[idx[~ok]] = np.nan
-        if (~ok).any():
-            log.warning("simulation: %d of %d solved poses touch nothing (patch over a hole); they remove nothing",
-                        int((~ok).sum()), len(idx))
+        h = approach_along(frames, surface, params, grid, h_every, what="simulation")
     depth = np.zeros(len(cloud))
     if len(P):
-        tree = cKDTree(cloud.points_mm[:, :2])
-        centres = P[:, :2]
-        reach = contact_reach_mm(params)
+        # Every point that the disc can press on (patch_reach_mm from the disc centre), however far the
+        # curved face puts the patch from the contact point.
+        tree = cKDTree(cloud.points_mm)
+        centres = np.array([f.disc_centre for f in frames])
+        reach = patch_reach_mm(np.nan_to_num(h, nan=0.0), params) + 1e-6
         chunk = 2000
         for s in range(0, len(P), chunk):
-            near = tree.query_ball_point(centres[s:s + chunk], reach)
+            near = tree.query_ball_point(centres[s:s + chunk], reach[s:s + chunk])
             for j, ids in enumerate(near):
                 if ids and np.isfinite(h[s + j]):
                     ids = np.asarray(ids)

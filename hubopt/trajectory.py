@@ -191,3 +191,43 @@ def acceleration(traj: Trajectory, timing: Timing) -> np.ndarray:
     v = timing.speed_mm_s
     a = np.where(ds > 0, (v[1:] ** 2 - v[:-1] ** 2) / (2 * np.where(ds > 0, ds, 1.0)), 0.0)
     return np.where(traj.contact_moves, a, 0.0)
+
+
+@dataclass(frozen=True)
+class PoseSamples:
+    """Tool poses sampled along the contact moves of a trajectory, by the midpoint rule.
+
+    points_mm (k, 3), normals (k, 3) (interpolated between the move's ends), dirs (k, 3): the move's unit
+    direction; move (k,) int: the index k of the move k -> k + 1 that holds the pose; u (k,): its place along
+    the move (0 at waypoint k, 1 at k + 1); length_mm (k,): the length of the move that the pose stands for.
+    """
+
+    points_mm: np.ndarray = field(repr=False)
+    normals: np.ndarray = field(repr=False)
+    dirs: np.ndarray = field(repr=False)
+    move: np.ndarray = field(repr=False)
+    u: np.ndarray = field(repr=False)
+    length_mm: np.ndarray = field(repr=False)
+
+    def __len__(self) -> int:
+        return len(self.move)
+
+
+def contact_poses(traj: Trajectory, step_mm: float) -> PoseSamples:
+    """Poses every ``step_mm`` [mm] (at most) along the contact moves of ``traj``, at the midpoints of equal
+    parts of each move."""
+    if not step_mm > 0:
+        raise InputError(f"pose step = {step_mm!r} mm: expected a positive step")
+    a = traj.points_mm
+    k = np.flatnonzero(traj.contact_moves)
+    seg = a[k + 1] - a[k]
+    L = np.linalg.norm(seg, axis=1)
+    k, seg, L = k[L > 0], seg[L > 0], L[L > 0]
+    m = np.maximum(np.ceil(L / step_mm).astype(int), 1)
+    move = np.repeat(k, m)
+    first = np.repeat(np.cumsum(m) - m, m)
+    u = (np.arange(len(move)) - first + 0.5) / np.repeat(m, m)
+    n = traj.normals[move] * (1 - u)[:, None] + traj.normals[move + 1] * u[:, None]
+    d = np.repeat(seg / L[:, None], m, axis=0)
+    return PoseSamples(a[move] + u[:, None] * (a[move + 1] - a[move]), n / np.linalg.norm(n, axis=1, keepdims=True),
+                       d, move, u, np.repeat(L / m, m))

@@ -132,9 +132,10 @@ def test_waypoint_csv(planned, tmp_path):
 def test_simulator_agrees_with_the_optimiser_on_a_flat_plate():
     """Where both apply (a flat face, 30 mm in from its edges and 30 mm from where the tool lands or lifts,
     which the optimiser's profile model leaves out), the simulator's depth and the optimiser's own prediction
-    agree within 8 um RMS with a mean difference under 2 um."""
+    agree within 8 um RMS with a mean difference under 2 um.  (The feed refinement is off: it replans the feed
+    on the whole face, and its own model is checked against the simulator below.)"""
     from scipy.spatial import cKDTree
-    cfg = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, sim_spacing_mm=2.0))
+    cfg = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, sim_spacing_mm=2.0, refine="off"))
     pl = plan_hub(surface=surface_from_mesh(plate(40.0, 130.0), "plate"), config=cfg)
     dm = simulate_plan(pl)
     pts = dm.cloud.points_mm
@@ -148,6 +149,22 @@ def test_simulator_agrees_with_the_optimiser_on_a_flat_plate():
     err = dm.depth_um[both] - pl.prediction.depth(pts[both, :2])
     assert np.sqrt(np.mean(err ** 2)) < 8.0
     assert abs(np.mean(err)) < 2.0
+
+
+def test_refined_feed_agrees_with_the_simulator_and_improves_the_face(planned, depth_map):
+    """The feed refinement's own model (2 mm points, 1 mm poses, slowness linear along a move) against the
+    simulator (its cloud and pose step) over the whole small hub: mean within 2 um, RMS within 10 um (on the
+    default hub the measured figures are -0.1 um and 9.1 um).  And the refined feed puts more of the simulated
+    face within tolerance than the spacing stage's own feed, with a smaller RMS."""
+    ref = planned.refinement
+    assert ref is not None and ref.after.rms_um < ref.before.rms_um
+    err = depth_map.depth_um - ref.depth_at(depth_map.cloud.points_mm[:, :2])
+    assert abs(np.mean(err)) < 2.0
+    assert np.sqrt(np.mean(err ** 2)) < 10.0
+    off = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, refine="off"))
+    unrefined = simulate_plan(plan_hub(surface=planned.surface, config=off))
+    assert depth_map.stats.within_tol > unrefined.stats.within_tol
+    assert depth_map.stats.rms_um < unrefined.stats.rms_um
 
 
 def test_summary_and_report(planned, depth_map, tmp_path):

@@ -1,0 +1,204 @@
+"""Feed refinement over the whole face: the dwell plan of the executed trajectory, as one Ipopt NLP.
+
+The spacing stage plans each sub-region in its own strip coordinates, from cross profiles measured at a few
+stations.  What the tool removes is the sum, over the whole trajectory, of the Preston rate at its true
+poses: neighbouring sub-regions overlap, the patch changes shape where it hangs over a window's edge, and the
+curved face moves it away from the path.  This stage takes the trajectory as built (passes, hops, landings
+and lifts fixed) and plans again the feed at every contact waypoint, so that the depth over the whole face
+comes close to the aimed depth.  It is the paper's dwell-time planning (Eq. 5-7) applied to the whole
+trajectory at once, on the face itself.
+
+The model is linear in the slowness sigma_k = 1 / v_k [s/mm] at the contact waypoints: a pose at fraction u
+of the move k -> k + 1 stands for its share l of the move's length and dwells l ((1 - u) sigma_k +
+u sigma_{k+1}) [s] (the executed speed has v^2 linear along a move; the two differ in the second order of the
+speed change over one move, under 1 mm).  The Preston rate at the face points under each pose
+(:func:`hubopt.removal.removal_matrix`, h solved on the face mesh) gives ``depth = A sigma`` [um] with a sparse A
+(points x waypoints).  The NLP::
+
+    min  mean_i (depth_i - aim)^2 + time_weight * T(sigma)
+    s.t. depth = A sigma,  1 / V_max <= sigma_k <= 1 / (0.2 mm/s),
+         |1 / sigma_{k+1}^2 - 1 / sigma_k^2| <= 2 A_max l_k   on every contact move (the limit of
+         :func:`hubopt.trajectory.time_parameterise`, so the executed speeds are the planned ones)
+
+where T is the grinding time plus that of the ramps flown at a run's first and last speed.
+Penalties on the depth outside the tolerance band were tried on the default hub: with weight 10 on the squared
+excess each side the share of the face within tolerance was 81.2 % against 86.0 % with the mean square alone
+(it spends the feed on a few points that cannot be mended), so the objective is the mean square.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from .contact import DiscGrid, GapSurface, approach_along, tool_frames
+from .errors import InputError
+from .params import ProcessParams
+from .removal import removal_matrix, to_casadi_sparse
+from .spacing import SLOWEST_FEED_MM_S, DepthStats, depth_stats
+from .trajectory import Trajectory, Timing, contact_poses
+
+log = logging.getLogger(__name__)
+
+@dataclass(frozen=True)
+class FeedModel:
+    """The linear removal model of a trajectory's feed: ``depth = A @ sigma``.
+
+    A (m, n) sparse [um mm/s]: depth at m face points per unit slowness at the n contact waypoints;
+    waypoints (n,) int: their indices in the trajectory; half_mm (n,): half the length of the contact moves
+    on either side of each (the grinding time is ``half_mm @ sigma`` [s]); ramp_mm (n,): the length of the
+    landing or lift ramp at a contact run's first or last waypoint, flown at its speed (0 elsewhere);
+    points_mm (m, 3): the face points; poses: how many poses the model sampled.
+    """
+
+    A: sp.csr_matrix = field(repr=False)
+    waypoints: np.ndarray = field(repr=False)
+    half_mm: np.ndarray = field(repr=False)
+    ramp_mm: np.ndarray = field(repr=False)
+    points_mm: np.ndarray = field(repr=False)
+    poses: int
+
+    def depth(self, sigma_s_mm: np.ndarray) -> np.ndarray:
+        """Depth (m,) [um] at the face points for slowness (n,) [s/mm] at the contact waypoints."""
+        return np.asarray(self.A @ np.asarray(sigma_s_mm, float)).ravel()
+
+
+def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, params: ProcessParams,
+               step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90), h_every: int = 2) -> FeedModel:
+    """The :class:`FeedModel` of ``traj`` at face points (m, 3) [mm]: poses every ``step_mm`` along the contact
+    moves, h solved on ``surface`` at every ``h_every``-th pose and interpolated between."""
+    ps = contact_poses(traj, step_mm)
+    frames = [tool_frames(p, n, d, params) for p, n, d in zip(ps.points_mm, ps.normals, ps.dirs)]
+    h = approach_along(frames, surface, params, grid, h_every, what="feed model")
+    ok = np.isfinite(h)
+    R = removal_matrix([f for f, k in zip(frames, ok) if k], h[ok], points_mm, params, substeps=1)
+    waypoints = np.flatnonzero(traj.contact)
+    col = np.full(len(traj), -1)
+    col[waypoints] = np.arange(len(waypoints))
+    move, u, share = ps.move[ok], ps.u[ok], ps.length_mm[ok]
+    rows = np.tile(np.arange(len(move)), 2)
+    B = sp.csr_matrix((np.concatenate([share * (1 - u), share * u]),
+                       (rows, np.concatenate([col[move], col[move + 1]]))), shape=(len(move), len(waypoints)))
+    A = sp.csr_matrix(R.T @ B)
+    length = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1) * traj.contact_moves
+    half = np.zeros(len(traj))
+    half[:-1] += length / 2
+    half[1:] += length / 2
+    step = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    c = traj.contact
+    ramp = np.zeros(len(traj))
+    ramp[1:] += np.where(c[1:] & ~c[:-1], step, 0.0)          # the landing arrives at the run's first speed
+    ramp[:-1] += np.where(c[:-1] & ~c[1:], step, 0.0)         # the lift leaves at its last
+    return FeedModel(A, waypoints, half[waypoints], ramp[waypoints], np.asarray(points_mm, float), len(ps))
+
+
+@dataclass(frozen=True)
+class FeedRefinement:
+    """What the refinement did: the refined speeds (n,) [mm/s] at the contact waypoints ``model.waypoints``,
+    the model's depth (m,) [um] at its points before and after, their statistics (the model's own figures,
+    not the simulator's), and Ipopt's status, iterations and wall time [s]."""
+
+    model: FeedModel = field(repr=False)
+    speed_mm_s: np.ndarray = field(repr=False)
+    depth_before_um: np.ndarray = field(repr=False)
+    depth_after_um: np.ndarray = field(repr=False)
+    before: DepthStats
+    after: DepthStats
+    status: str
+    iterations: int
+    wall_s: float
+
+    def depth_at(self, xy_mm: np.ndarray) -> np.ndarray:
+        """The refined model's depth [um] at points (k, 2) of the wheel plane: linear between its points,
+        nearest beyond them."""
+        from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
+        pts = self.model.points_mm[:, :2]
+        xy = np.asarray(xy_mm, float)
+        d = LinearNDInterpolator(pts, self.depth_after_um)(xy)
+        bad = ~np.isfinite(d)
+        if bad.any():
+            d[bad] = NearestNDInterpolator(pts, self.depth_after_um)(xy[bad])
+        return d
+
+
+def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
+                time_weight: float = 0.01, max_iter: int = 200) -> tuple[Trajectory, FeedRefinement]:
+    """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
+    the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
+
+    time_weight [um^2/s]: weight of the grinding time against the mean square depth error.  Returns the
+    trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
+    and what was done.  Where Ipopt stops without converging, its last iterate is taken if it keeps the feed
+    and acceleration limits and lowers the objective; otherwise the feed is left as it was.
+    """
+    if not (np.isfinite(time_weight) and time_weight >= 0):
+        raise InputError(f"refine time_weight = {time_weight!r} um^2/s: expected a finite number >= 0")
+    p = params
+    A, n = model.A, len(model.waypoints)
+    reached = np.flatnonzero(np.asarray(A.getnnz(axis=1)) > 0)
+    Ar = sp.csr_matrix(A[reached])
+    k = len(reached)
+    sig0 = 1.0 / timing.speed_mm_s[model.waypoints]
+    before = model.depth(sig0)
+    if n == 0 or k == 0:
+        raise InputError("feed refinement: the trajectory reaches no face point")
+    col = np.full(len(traj), -1)
+    col[model.waypoints] = np.arange(n)
+    moves = np.flatnonzero(traj.contact_moves)
+    length = np.linalg.norm(traj.points_mm[moves + 1] - traj.points_mm[moves], axis=1)
+    moves, length = moves[length > 0], length[length > 0]
+    i0, i1 = col[moves], col[moves + 1]
+
+    aim = p.target_depth_um + aim_um
+    # The mean square (A sigma - aim)^2 / k as a quadratic form: a sparse Hessian A^T A / k over the waypoints
+    # (measured on the default hub: 5.7 s against 17.5 s with the depths as variables, the same optimum).
+    H = sp.csc_matrix(Ar.T @ Ar) / k
+    b = np.asarray(Ar.T @ np.full(k, aim)).ravel() / k
+    time_mm = model.half_mm + model.ramp_mm
+    sig = ca.MX.sym("sigma", n)
+    f = (ca.bilin(to_casadi_sparse(H), sig, sig) - 2 * ca.dot(ca.DM(b), sig) + aim ** 2
+         + time_weight * ca.dot(ca.DM(time_mm), sig))
+    g = (1 / sig[i1] ** 2 - 1 / sig[i0] ** 2) / ca.DM(2 * p.a_max_mm_s2 * length)
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
+            "ipopt.mumps_pivot_order": 0, "ipopt.mu_strategy": "adaptive", "ipopt.tol": 1e-3,
+            "ipopt.max_iter": int(max_iter)}
+    solver = ca.nlpsol("refine", "ipopt", {"x": sig, "f": f, "g": g}, opts)
+    lo = 1.0 / p.v_max_mm_s
+    hi = 1.0 / SLOWEST_FEED_MM_S
+    t0 = time.perf_counter()
+    sol = solver(x0=np.clip(sig0, lo, hi), lbx=lo, ubx=hi, lbg=-1.0, ubg=1.0)
+    wall = time.perf_counter() - t0
+    st = solver.stats()
+    status, iters = st["return_status"], int(st["iter_count"])
+    sig1 = np.clip(np.asarray(sol["x"]).ravel(), lo, hi)
+
+    def objective(s):
+        d = Ar @ s
+        return float(np.mean((d - aim) ** 2) + time_weight * time_mm @ s)
+
+    v1 = 1.0 / sig1
+    a_viol = np.max(np.abs(v1[i1] ** 2 - v1[i0] ** 2) / (2 * p.a_max_mm_s2 * length) - 1.0, initial=0.0)
+    converged = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    if not converged and not (a_viol <= 1e-6 and objective(sig1) < objective(sig0)):
+        log.warning("feed refinement: Ipopt stopped (%s) without a better feed; the feed is left as planned", status)
+        sig1 = sig0
+    elif not converged:
+        log.warning("feed refinement: Ipopt stopped (%s) after %d iterations; its last feed is kept (better)",
+                    status, iters)
+    after = model.depth(sig1)
+    speed = np.array(traj.speed_mm_s, float, copy=True)
+    speed[model.waypoints] = 1.0 / sig1
+    # A ramp leaving a contact run (a lift or a hop) starts at the run's last feed.
+    ends = np.flatnonzero(traj.contact[:-1] & ~traj.contact[1:])
+    speed[ends + 1] = speed[ends]
+    stats = [depth_stats(d, p.target_depth_um, p.max_over_um, float(model.half_mm @ s))
+             for d, s in ((before, sig0), (after, sig1))]
+    log.info("feed refinement: %d waypoints, %d face points, %s in %d iterations, %.1f s; model within tolerance "
+             "%.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall, 100 * stats[0].within_tol,
+             100 * stats[1].within_tol, stats[0].time_s, stats[1].time_s)
+    return (replace(traj, speed_mm_s=speed),
+            FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall))

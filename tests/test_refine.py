@@ -1,0 +1,141 @@
+"""The whole-face feed refinement: its linear model against an exact pass profile and the simulator, its NLP
+against an independent bounded least-squares solver, its limits; and the simulator's reach on a curved face."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.optimize import lsq_linear
+
+from hubopt.contact import DiscGrid, MeshSurface, Plane, approach_along, plane_frames, solve_contact, tool_frames
+from hubopt.params import ProcessParams
+from hubopt.refine import feed_model, refine_feed
+from hubopt.removal import footprint, rate_at
+from hubopt.simulate import FaceCloud, _poses, simulate
+from hubopt.trajectory import Trajectory, time_parameterise
+
+P = ProcessParams()
+PLANE = Plane(np.zeros(3), np.array([0.0, 0.0, 1.0]))
+
+
+def straight_pass(x0: float, x1: float, y: float, feed_mm_s, ds: float = 1.0) -> Trajectory:
+    """One straight pass along +x on the plane z = 0 at the given feed(s) [mm/s], in contact throughout."""
+    x = np.arange(x0, x1 + 1e-9, ds)
+    n = len(x)
+    pts = np.column_stack([x, np.full(n, y), np.zeros(n)])
+    up = np.tile([0.0, 0.0, 1.0], (n, 1))
+    fwd = np.tile([1.0, 0.0, 0.0], (n, 1))
+    return Trajectory(pts, up, fwd, np.broadcast_to(np.asarray(feed_mm_s, float), (n,)).copy(),
+                      np.ones(n, bool), np.zeros(n, int), P.force_n)
+
+
+def test_feed_model_of_a_straight_pass_is_the_pass_profile():
+    """At constant feed, away from the pass's ends, the model's depth across the pass, averaged over the
+    points' place between two poses, is the footprint's pass profile (the footprint integrated along the
+    feed): an exact answer on a plane.  At a single place the rate's jump at the disc's rim, sampled every
+    0.5 mm, makes it up to 6 % of the peak off (measured; 2 % at 0.1 mm); the pipeline's coarser disc grid
+    for h adds 1 %."""
+    v, step = 10.0, 0.5
+    traj = straight_pass(-120.0, 120.0, 0.0, v)
+    fp = footprint(solve_contact(plane_frames(P), PLANE, P), P, 0.25)
+    across = fp.v_mm[::6]
+    phase = np.arange(10) * step / 10
+    X, Y = np.meshgrid(phase, across)
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    model = feed_model(traj, PLANE, pts, P, step_mm=step, grid=DiscGrid())     # h as the footprint's
+    got = model.depth(np.full(len(model.waypoints), 1.0 / v)).reshape(X.shape).mean(axis=1)
+    want = fp.pass_profile(v)[::6]
+    assert want.max() > 10.0
+    np.testing.assert_allclose(got, want, atol=0.01 * want.max())
+    # The grinding time is the length over the feed.
+    assert model.half_mm @ np.full(len(model.waypoints), 1.0 / v) == pytest.approx(240.0 / v, rel=1e-9)
+
+
+def test_feed_model_agrees_with_the_simulator_on_a_varying_feed():
+    """A feed that speeds up and slows down under the acceleration limit: at the same pose step the model
+    (slowness linear along a move) and the simulator (v^2 linear) give the same depth within 0.5 %."""
+    x = np.arange(-100.0, 100.0 + 1e-9, 1.0)
+    traj = straight_pass(-100.0, 100.0, 0.0, 8.0 + 6.0 * np.sin(x / 15.0))
+    timing = time_parameterise(traj, P)
+    ys = np.linspace(-30, 30, 13)
+    xs = np.linspace(-40, 40, 9)
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    model = feed_model(traj, PLANE, pts, P, step_mm=0.5)
+    got = model.depth(1.0 / timing.speed_mm_s[model.waypoints])
+    sim = simulate(traj, timing, FaceCloud(pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), 1.0), P, None, 0.5)
+    assert sim.depth_um.max() > 10.0
+    np.testing.assert_allclose(got, sim.depth_um, atol=0.005 * sim.depth_um.max())
+
+
+def test_refinement_matches_bounded_least_squares_and_keeps_the_limits():
+    """With a loose acceleration limit and no time term, the refinement is a bounded least-squares problem:
+    Ipopt reaches the optimum of scipy's lsq_linear (an independent solver) to 0.1 %.  With the paper's
+    acceleration limit the refined speeds are ones that the time parameterisation leaves as they are."""
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    timing = time_parameterise(traj, P)
+    xs = np.arange(-60.0, 60.1, 4.0)
+    pts = np.column_stack([xs, np.full(len(xs), 8.0), np.zeros(len(xs))])
+    model = feed_model(traj, PLANE, pts, P)
+    aim = P.target_depth_um + 5.0
+    loose = dataclasses.replace(P, a_max_mm_s2=1e6)
+    _, ref = refine_feed(traj, timing, model, loose, aim_um=5.0, time_weight=0.0)
+    A = model.A.toarray()
+    lsq = lsq_linear(A, np.full(len(pts), aim), bounds=(1.0 / P.v_max_mm_s, 1.0 / 0.2), tol=1e-12)
+    best = np.mean((A @ lsq.x - aim) ** 2)
+    got = np.mean((ref.depth_after_um - aim) ** 2)
+    assert got <= best * 1.001 + 1e-9
+    assert ref.after.rms_um < ref.before.rms_um
+
+    refined, ref = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0)
+    executed = time_parameterise(refined, P)
+    np.testing.assert_allclose(executed.speed_mm_s, refined.speed_mm_s, rtol=1e-6)
+    assert np.all(refined.speed_mm_s <= P.v_max_mm_s * (1 + 1e-9))
+    assert np.mean((ref.depth_after_um - aim) ** 2) < np.mean((ref.depth_before_um - aim) ** 2)
+
+
+def heightfield(f, x: np.ndarray, y: np.ndarray) -> trimesh.Trimesh:
+    """The surface z = f(x, y) [mm] as a triangle mesh on the grid x (nx,) by y (ny,)."""
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    v = np.column_stack([X.ravel(), Y.ravel(), f(X.ravel(), Y.ravel())])
+    i = np.arange(len(x) - 1)[:, None] * len(y) + np.arange(len(y) - 1)[None, :]
+    i = i.ravel()
+    faces = np.vstack([np.column_stack([i, i + len(y), i + 1]), np.column_stack([i + 1, i + len(y), i + len(y) + 1])])
+    return trimesh.Trimesh(v, faces, process=False)
+
+
+def test_simulator_counts_the_whole_patch_on_a_curved_face():
+    """On a face that curves up along the feed (a trough, radius 150 mm) the tilted disc presses on it far
+    from the contact point (here more than 30 mm); the simulator's depth equals the sum of the rate over every
+    face point at every pose (no reach cut-off)."""
+    rc = 150.0
+
+    def z(x, y):
+        return x ** 2 / (2 * rc)
+
+    surf = MeshSurface(heightfield(z, np.arange(-150.0, 150.1, 2.0), np.arange(-100.0, 100.1, 2.0)))
+    x = np.arange(-20.0, 20.1, 1.0)
+    n = len(x)
+    pts = np.column_stack([x, np.zeros(n), z(x, 0)])
+    nrm = np.column_stack([-x / rc, np.zeros(n), np.ones(n)])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    fwd = np.column_stack([np.ones(n), np.zeros(n), x / rc])
+    traj = Trajectory(pts, nrm, fwd / np.linalg.norm(fwd, axis=1, keepdims=True), np.full(n, 10.0),
+                      np.ones(n, bool), np.zeros(n, int), P.force_n)
+    X, Y = np.meshgrid(np.arange(-100.0, 100.1, 2.0), np.arange(-40.0, 40.1, 2.0))
+    cx, cy = X.ravel(), Y.ravel()
+    cn = np.column_stack([-cx / rc, np.zeros_like(cx), np.ones_like(cx)])
+    cloud = FaceCloud(np.column_stack([cx, cy, z(cx, cy)]), cn / np.linalg.norm(cn, axis=1, keepdims=True), 2.0)
+    timing = time_parameterise(traj, P)
+    dm = simulate(traj, timing, cloud, P, surf, step_mm=0.5, h_every=1)
+    Pp, N, D, dt = _poses(traj, timing, 0.5)
+    frames = [tool_frames(p, nn, d, P) for p, nn, d in zip(Pp, N, D)]
+    h = approach_along(frames, surf, P, DiscGrid(20, 90), 1)
+    rates = np.array([rate_at(cloud.points_mm, fr, hh, P) for fr, hh in zip(frames, h)])
+    full = dt @ rates
+    assert full.max() > 5.0
+    j, k = np.nonzero(rates > 0)
+    assert np.max(np.linalg.norm(cloud.points_mm[k, :2] - Pp[j, :2], axis=1)) > 30.0
+    np.testing.assert_allclose(dm.depth_um, full, rtol=1e-9, atol=1e-9)
