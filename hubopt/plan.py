@@ -25,7 +25,7 @@ import numpy as np
 import shapely
 import trimesh
 
-from .contact import MeshSurface, Plane, plane_frames, solve_contact
+from .contact import DiscGrid, MeshSurface, Plane, plane_frames, solve_contact
 from .errors import InputError, SolveError
 from .face import Face, FaceRule, select_face
 from .params import MoveParams, ProcessParams, _TomlMixin, choice, spec
@@ -43,6 +43,9 @@ from .trajectory import Timing, Trajectory, build_trajectory, time_parameterise
 log = logging.getLogger(__name__)
 
 SPACING_METHODS = ("greedy", "paper_greedy", "global")
+REFINE_GRID = DiscGrid(12, 60)
+"""The disc grid on which the feed refinement solves h: 720 elements, 2.5 x fewer rays than the simulator's
+1,800; on 2,000 poses of the default hub h is within 1.0 % of it (median), 5.5 % (99th percentile)."""
 
 
 @dataclass(frozen=True)
@@ -70,7 +73,7 @@ class PlanConfig(_TomlMixin):
                                "per um of mean depth", lo=0.0, lo_open=False)
     profile_station_mm: float = spec(8.0, "mm", "spacing along an open sub-region's passes of the stations at "
                                      "which its cross profiles are measured on the face", lo=0.0)
-    profile_step_mm: float = spec(2.0, "mm", "spacing of the levels at which each sub-region's cross profiles are "
+    profile_step_mm: float = spec(4.0, "mm", "spacing of the levels at which each sub-region's cross profiles are "
                                   "measured on the face", lo=0.0)
     fit_weight: float = spec(0.05, "1/um", "pull of the spacing NLPs towards an even depth: um of MR per um^2 of "
                              "mean squared deviation from the aimed depth", lo=0.0, lo_open=False)
@@ -88,7 +91,8 @@ class PlanConfig(_TomlMixin):
     refine: str = choice("face", ("face", "off"), "feed refinement: plan the feed of every contact waypoint of "
                          "the built trajectory again for an even depth over the whole face (hubopt.refine), or off")
     refine_spacing_mm: float = spec(2.0, "mm", "spacing of the face points of the feed refinement", lo=0.0)
-    refine_step_mm: float = spec(1.0, "mm", "pose step along the trajectory of the feed refinement's model", lo=0.0)
+    refine_step_mm: float = spec(1.5, "mm", "pose step along the trajectory of the feed refinement's model (1.5: "
+                                 "one pose per 1 mm move)", lo=0.0)
     refine_time_weight: float = spec(0.01, "um^2/s", "weight of the grinding time in the feed refinement, against "
                                      "the mean squared depth error", lo=0.0, lo_open=False)
     sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
@@ -535,10 +539,13 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     refinement = None
     if cfg.refine == "face":
         t0 = time.perf_counter()
+        bar = _progress(progress, 1, "feed refinement")
         cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
-        model_ = feed_model(traj, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm)
-        traj, refinement = refine_feed(traj, timing, model_, p, cfg.aim_um, cfg.refine_time_weight)
+        removal = feed_model(traj, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm, REFINE_GRID)
+        traj, refinement = refine_feed(traj, timing, removal, p, cfg.aim_um, cfg.refine_time_weight)
         timing = time_parameterise(traj, p)
+        bar.update(1)
+        bar.close()
         stage["refine_s"] = time.perf_counter() - t0
     planned_cells = sorted(cell_plans)
     pos = {c: k for k, c in enumerate(planned_cells)}          # cell index -> position in Plan.cells

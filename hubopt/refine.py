@@ -18,7 +18,9 @@ speed change over one move, under 1 mm).  The Preston rate at the face points un
     min  mean_i (depth_i - aim)^2 + time_weight * T(sigma)
     s.t. depth = A sigma,  1 / V_max <= sigma_k <= 1 / (0.2 mm/s),
          |1 / sigma_{k+1}^2 - 1 / sigma_k^2| <= 2 A_max l_k   on every contact move (the limit of
-         :func:`hubopt.trajectory.time_parameterise`, so the executed speeds are the planned ones)
+         :func:`hubopt.trajectory.time_parameterise`)
+
+solved in the squared speeds w = 1 / sigma^2, in which the acceleration rows are linear
 
 where T is the grinding time plus that of the ramps flown at a run's first and last speed.
 Penalties on the depth outside the tolerance band were tried on the default hub: with weight 10 on the squared
@@ -40,7 +42,7 @@ from .errors import InputError
 from .params import ProcessParams
 from .removal import removal_matrix, to_casadi_sparse
 from .spacing import SLOWEST_FEED_MM_S, DepthStats, depth_stats
-from .trajectory import Trajectory, Timing, contact_poses
+from .trajectory import Timing, Trajectory, contact_poses, time_parameterise
 
 log = logging.getLogger(__name__)
 
@@ -132,8 +134,9 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
 
     time_weight [um^2/s]: weight of the grinding time against the mean square depth error.  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
-    and what was done.  Where Ipopt stops without converging, its last iterate is taken if it keeps the feed
-    and acceleration limits and lowers the objective; otherwise the feed is left as it was.
+    and what was done; the figures are those of the executed speeds (the time parameterisation of the
+    result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
+    was.
     """
     if not (np.isfinite(time_weight) and time_weight >= 0):
         raise InputError(f"refine time_weight = {time_weight!r} um^2/s: expected a finite number >= 0")
@@ -159,46 +162,49 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     H = sp.csc_matrix(Ar.T @ Ar) / k
     b = np.asarray(Ar.T @ np.full(k, aim)).ravel() / k
     time_mm = model.half_mm + model.ramp_mm
-    sig = ca.MX.sym("sigma", n)
+    # The variables are the squared speeds w = v^2 = 1 / sigma^2: the acceleration limit |w1 - w0| <= 2 A_max l
+    # is then linear, and the depth A w^(-1/2) convex in w.  (With sigma as the variables the limit is a
+    # nonconvex row, in quotient or polynomial form, and Ipopt stalled at 200 iterations on some plans of the
+    # default hub.)
+    v0 = np.clip(1.0 / sig0, SLOWEST_FEED_MM_S, p.v_max_mm_s)
+    w_ref = float(np.median(v0 ** 2))                           # variables w / w_ref, of order 1
+    w = ca.MX.sym("w", n)
+    sig = (w * w_ref) ** -0.5
     f = (ca.bilin(to_casadi_sparse(H), sig, sig) - 2 * ca.dot(ca.DM(b), sig) + aim ** 2
          + time_weight * ca.dot(ca.DM(time_mm), sig))
-    g = (1 / sig[i1] ** 2 - 1 / sig[i0] ** 2) / ca.DM(2 * p.a_max_mm_s2 * length)
+    g = (w[i1] - w[i0]) * w_ref / ca.DM(2 * p.a_max_mm_s2 * length)
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
             "ipopt.mumps_pivot_order": 0, "ipopt.mu_strategy": "adaptive", "ipopt.tol": 1e-3,
-            "ipopt.max_iter": int(max_iter)}
-    solver = ca.nlpsol("refine", "ipopt", {"x": sig, "f": f, "g": g}, opts)
-    lo = 1.0 / p.v_max_mm_s
-    hi = 1.0 / SLOWEST_FEED_MM_S
-    t0 = time.perf_counter()
-    sol = solver(x0=np.clip(sig0, lo, hi), lbx=lo, ubx=hi, lbg=-1.0, ubg=1.0)
-    wall = time.perf_counter() - t0
-    st = solver.stats()
-    status, iters = st["return_status"], int(st["iter_count"])
-    sig1 = np.clip(np.asarray(sol["x"]).ravel(), lo, hi)
+            "ipopt.max_iter": int(max_iter), "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes"}
+    solver = ca.nlpsol("refine", "ipopt", {"x": w, "f": f, "g": g}, opts)
+    v_lo, v_hi = SLOWEST_FEED_MM_S, p.v_max_mm_s
 
     def objective(s):
         d = Ar @ s
         return float(np.mean((d - aim) ** 2) + time_weight * time_mm @ s)
 
-    v1 = 1.0 / sig1
-    a_viol = np.max(np.abs(v1[i1] ** 2 - v1[i0] ** 2) / (2 * p.a_max_mm_s2 * length) - 1.0, initial=0.0)
-    converged = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-    if not converged and not (a_viol <= 1e-6 and objective(sig1) < objective(sig0)):
-        log.warning("feed refinement: Ipopt stopped (%s) without a better feed; the feed is left as planned", status)
-        sig1 = sig0
-    elif not converged:
-        log.warning("feed refinement: Ipopt stopped (%s) after %d iterations; its last feed is kept (better)",
-                    status, iters)
-    after = model.depth(sig1)
+    t0 = time.perf_counter()
+    sol = solver(x0=v0 ** 2 / w_ref, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
+    st = solver.stats()
+    status, iters = st["return_status"], int(st["iter_count"])
+    sig1 = 1.0 / np.sqrt(np.clip(np.asarray(sol["x"]).ravel() * w_ref, v_lo ** 2, v_hi ** 2))
+    wall = time.perf_counter() - t0
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        log.warning("feed refinement: Ipopt stopped (%s) after %d iterations", status, iters)
+    # The executed speeds (the time parameterisation of the result, which keeps the limit to Ipopt's tolerance).
     speed = np.array(traj.speed_mm_s, float, copy=True)
     speed[model.waypoints] = 1.0 / sig1
-    # A ramp leaving a contact run (a lift or a hop) starts at the run's last feed.
     ends = np.flatnonzero(traj.contact[:-1] & ~traj.contact[1:])
-    speed[ends + 1] = speed[ends]
+    speed[ends + 1] = speed[ends]             # a ramp leaving a contact run (a lift or a hop) starts at its speed
+    refined = replace(traj, speed_mm_s=speed)
+    sig1 = 1.0 / time_parameterise(refined, p).speed_mm_s[model.waypoints]
+    if objective(sig1) >= objective(sig0):
+        log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
+        sig1, refined = sig0, traj
+    after = model.depth(sig1)
     stats = [depth_stats(d, p.target_depth_um, p.max_over_um, float(model.half_mm @ s))
              for d, s in ((before, sig0), (after, sig1))]
-    log.info("feed refinement: %d waypoints, %d face points, %s in %d iterations, %.1f s; model within tolerance "
-             "%.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall, 100 * stats[0].within_tol,
-             100 * stats[1].within_tol, stats[0].time_s, stats[1].time_s)
-    return (replace(traj, speed_mm_s=speed),
-            FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall))
+    log.info("feed refinement: %d waypoints, %d face points, %s in %d iterations, %.1f s; model within "
+             "tolerance %.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall,
+             100 * stats[0].within_tol, 100 * stats[1].within_tol, stats[0].time_s, stats[1].time_s)
+    return refined, FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall)

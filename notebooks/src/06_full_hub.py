@@ -24,7 +24,8 @@ spec = HubSpec(outer_radius_mm=120, flange_width_mm=25, hub_radius_mm=50, bore_r
                window_corner_mm=6, lug_holes=0, lug_circle_mm=35, lug_radius_mm=5, sections=128)
 surface = surface_from_mesh(build_hub(spec), "small hub")
 config = Config(plan=PlanConfig(r_mm=2.0, station_mm=12.0, row_mm=3.0, sim_spacing_mm=2.5, sim_step_mm=1.0))
-print(config.process)"""),
+p = config.process
+print(p)"""),
 ("md", """## Plan
 `plan_hub` selects the face, segments it by arcs, plans every sub-region (exact-gradient greedy here; set
 `PlanConfig(spacing="global")` for the global NLP), sequences the sub-regions and times the trajectory."""),
@@ -36,12 +37,21 @@ plot_segmentation(planned.segmentation, list(planned.paths), [(m.a, m.b) for m i
     feed = 1 / c.dwell_per_mm if len(c.levels_mm) else np.zeros((0, 1))
     print(f"sub-region {c.cell}: {len(c.levels_mm)} passes at {np.round(c.levels_mm, 1)} mm, "
           f"feed {feed.min() if feed.size else 0:.1f}-{feed.max() if feed.size else 0:.1f} mm/s, {c.status}")"""),
+("md", """## Feed refinement over the whole face
+The sub-regions are planned one by one in their own strip coordinates. Once the trajectory is built, the
+feed refinement (`hubopt.refine`, on by default: `PlanConfig(refine="face")`) plans the feed of every
+contact waypoint again, for an even depth over the whole face: one Ipopt NLP on the true poses (h solved on
+the face mesh), under the feed and acceleration limits. Its own model's depth before and after:"""),
+("code", """ref = planned.refinement
+print(f"{ref.status} in {ref.iterations} iterations; within tolerance {ref.before.within_tol:.1%} -> "
+      f"{ref.after.within_tol:.1%}, RMS {ref.before.rms_um:.1f} -> {ref.after.rms_um:.1f} um (the model's own)")
+plot_face_depth(ref.model.points_mm, ref.depth_before_um, p.target_depth_um, p.max_over_um, \"model, before\")
+plot_face_depth(ref.model.points_mm, ref.depth_after_um, p.target_depth_um, p.max_over_um, \"model, refined\")"""),
 ("md", """## Simulated result
 The simulator replays the executed trajectory (feed and acceleration limits, ramps into and out of contact)
 over a point cloud of the whole face, solving the contact against the face mesh at every pose. Its figures,
 not the optimiser's own, are the ones to trust."""),
 ("code", """depth_map = simulate_plan(planned)
-p = config.process
 plot_face_depth(depth_map.cloud.points_mm, depth_map.depth_um, p.target_depth_um, p.max_over_um)"""),
 ("code", """plot_depth_histogram(depth_map.depth_um, p.target_depth_um, p.max_over_um)"""),
 ("code", """s = summary(planned, depth_map)
