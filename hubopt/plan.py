@@ -25,7 +25,7 @@ import numpy as np
 import shapely
 import trimesh
 
-from .contact import DiscGrid, MeshSurface, Plane, plane_frames, solve_contact
+from .contact import MeshSurface, Plane, plane_frames, solve_contact
 from .errors import InputError, SolveError
 from .face import Face, FaceRule, select_face
 from .params import MoveParams, ProcessParams, _TomlMixin, choice, spec
@@ -43,9 +43,6 @@ from .trajectory import Timing, Trajectory, build_trajectory, time_parameterise
 log = logging.getLogger(__name__)
 
 SPACING_METHODS = ("greedy", "paper_greedy", "global")
-REFINE_GRID = DiscGrid(12, 60)
-"""The disc grid on which the feed refinement solves h: 720 elements, 2.5 x fewer rays than the simulator's
-1,800; on 2,000 poses of the default hub h is within 1.0 % of it (median), 5.5 % (99th percentile)."""
 
 
 @dataclass(frozen=True)
@@ -541,7 +538,7 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
         t0 = time.perf_counter()
         bar = _progress(progress, 1, "feed refinement")
         cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
-        removal = feed_model(traj, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm, REFINE_GRID)
+        removal = feed_model(traj, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm)
         traj, refinement = refine_feed(traj, timing, removal, p, cfg.aim_um, cfg.refine_time_weight)
         timing = time_parameterise(traj, p)
         bar.update(1)
