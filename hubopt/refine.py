@@ -145,10 +145,10 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     reached = np.flatnonzero(np.asarray(A.getnnz(axis=1)) > 0)
     Ar = sp.csr_matrix(A[reached])
     k = len(reached)
-    sig0 = 1.0 / timing.speed_mm_s[model.waypoints]
-    before = model.depth(sig0)
     if n == 0 or k == 0:
         raise InputError("feed refinement: the trajectory reaches no face point")
+    sig0 = 1.0 / timing.speed_mm_s[model.waypoints]
+    before = model.depth(sig0)
     col = np.full(len(traj), -1)
     col[model.waypoints] = np.arange(n)
     moves = np.flatnonzero(traj.contact_moves)
@@ -157,8 +157,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     i0, i1 = col[moves], col[moves + 1]
 
     aim = p.target_depth_um + aim_um
-    # The mean square (A sigma - aim)^2 / k as a quadratic form: a sparse Hessian A^T A / k over the waypoints
-    # (measured on the default hub: 5.7 s against 17.5 s with the depths as variables, the same optimum).
+    # The mean square (A sigma - aim)^2 / k as a quadratic form in sigma, A^T A / k sparse over the waypoints
+    # (measured on the default hub, in sigma: 5.7 s against 17.5 s with the depths as variables, same optimum).
     H = sp.csc_matrix(Ar.T @ Ar) / k
     b = np.asarray(Ar.T @ np.full(k, aim)).ravel() / k
     time_mm = model.half_mm + model.ramp_mm
