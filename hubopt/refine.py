@@ -128,11 +128,12 @@ class FeedRefinement:
 
 
 def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
-                time_weight: float = 0.01, max_iter: int = 200) -> tuple[Trajectory, FeedRefinement]:
+                time_weight: float = 0.01, max_iter: int = 300) -> tuple[Trajectory, FeedRefinement]:
     """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
     the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
 
-    time_weight [um^2/s]: weight of the grinding time against the mean square depth error.  Returns the
+    time_weight [um^2/s]: weight of the grinding time against the mean square depth error; max_iter: Ipopt's
+    iteration limit (hub5: 65-90 iterations; hub6_swept: 199).  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
