@@ -20,9 +20,8 @@ speed change over one move, under 1 mm).  The Preston rate at the face points un
          |1 / sigma_{k+1}^2 - 1 / sigma_k^2| <= 2 A_max l_k   on every contact move (the limit of
          :func:`hubopt.trajectory.time_parameterise`)
 
-solved in the squared speeds w = 1 / sigma^2, in which the acceleration rows are linear
-
-where T is the grinding time plus that of the ramps flown at a run's first and last speed.
+where T is the grinding time plus that of the ramps flown at a run's first and last speed.  It is solved in
+the squared speeds w = 1 / sigma^2, in which the acceleration rows are linear.
 Penalties on the depth outside the tolerance band were tried on the default hub: with weight 10 on the squared
 excess each side the share of the face within tolerance was 81.2 % against 86.0 % with the mean square alone
 (it spends the feed on a few points that cannot be mended), so the objective is the mean square.
@@ -86,11 +85,11 @@ def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, par
     B = sp.csr_matrix((np.concatenate([share * (1 - u), share * u]),
                        (rows, np.concatenate([col[move], col[move + 1]]))), shape=(len(move), len(waypoints)))
     A = sp.csr_matrix(R.T @ B)
-    length = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1) * traj.contact_moves
+    step = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    length = step * traj.contact_moves
     half = np.zeros(len(traj))
     half[:-1] += length / 2
     half[1:] += length / 2
-    step = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
     c = traj.contact
     ramp = np.zeros(len(traj))
     ramp[1:] += np.where(c[1:] & ~c[:-1], step, 0.0)          # the landing arrives at the run's first speed
