@@ -8,8 +8,9 @@ the footprint's reach to its highest plus the reach.  The shortfall (MR) counts 
 the over-grind limit holds on every face point of the run, and the depth that sub-regions planned before left
 there (their footprints reach across the border) is the run's base depth.  So borders are neither skipped nor
 ground twice: the later sub-region tops up what the earlier one left, and may not push it over the limit.
-The passes then follow the planned levels exactly, with the feed of every path point interpolated from the
-dwell at the stations.
+A closed (ring) sub-region's levels come from a discrete search over its cross profiles
+(:func:`ring_levels`, ``level_search = "closed"``) instead of the greedy.  The passes then follow the planned
+levels exactly, with the feed of every path point interpolated from the dwell at the stations.
 """
 from __future__ import annotations
 
@@ -29,13 +30,14 @@ from .contact import MeshSurface, Plane, plane_frames, solve_contact
 from .errors import InputError, SolveError
 from .face import Face, FaceRule, select_face
 from .params import MoveParams, ProcessParams, _TomlMixin, choice, spec
+from .levels import search_levels
 from .passes import CellPath, Pass, SurfaceLifter, cell_levels, cell_passes, is_contact_move, cell_ends, zigzag
 from .refine import FeedRefinement, feed_model, refine_feed
 from .removal import footprint
 from .segmentation import Arcs, Cell, Lines, Segmentation, segment
 from .sequencing import METHODS, MoveModel, Sequence, sequence
 from .spacing import (SLOWEST_FEED_MM_S, DepthStats, ProfileTable, Run, SpacingModel, SpacingPlan, cross_profile,
-                      plan_global, plan_greedy, profile_function, zero_tails)
+                      plan_from_levels, plan_global, plan_greedy, profile_function, zero_tails)
 from .simulate import face_cloud, simulate
 from .surface import Surface, load_surface
 from .trajectory import Timing, Trajectory, build_trajectory, time_parameterise
@@ -85,6 +87,9 @@ class PlanConfig(_TomlMixin):
                          "subdivision until its facets meet max_facet_deg")
     min_cell_mm2: float = spec(50.0, "mm^2", "sub-regions smaller than this get no passes (their neighbours' "
                                "footprints cover them)", lo=0.0, lo_open=False)
+    level_search: str = choice("closed", ("closed", "off"), "pass levels of a closed (ring) sub-region: chosen by "
+                               "discrete search over its cross profiles (hubopt.levels), or by the spacing planner")
+    level_grid_mm: float = spec(2.0, "mm", "spacing of the candidate levels of the level search", lo=0.0)
     refine: str = choice("face", ("face", "off"), "feed refinement: plan the feed of every contact waypoint of "
                          "the built trajectory again for an even depth over the whole face (hubopt.refine), or off")
     refine_spacing_mm: float = spec(2.0, "mm", "spacing of the face points of the feed refinement", lo=0.0)
@@ -357,9 +362,13 @@ def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: Surface
                           cfg.profile_step_mm)
     model = SpacingModel(run, table, aimed)
     try:
-        sp: SpacingPlan = plan_greedy(model, "paper" if cfg.spacing == "paper_greedy" else "gradient")
+        if closed and cfg.level_search == "closed":
+            sp: SpacingPlan = ring_levels(model, table, t_mid, (lo, hi), params, cfg)
+        else:
+            sp = plan_greedy(model, "paper" if cfg.spacing == "paper_greedy" else "gradient")
         if cfg.spacing == "global":
-            if len(sp.levels_mm) < run.paths:       # the greedy stopped early: plan that many paths globally
+            if len(sp.levels_mm) != run.paths:      # the greedy stopped early, or the level search chose another
+                # count: plan that many paths globally
                 run = dataclasses.replace(run, paths=len(sp.levels_mm))
                 model = SpacingModel(run, table, aimed)
             sp = plan_global(model, sp)
@@ -380,6 +389,38 @@ def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: Surface
     ext = np.full((len(levels), 2), np.nan)
     return CellPlan(cell.index, levels, run.t, t_ref, sp.dwell_per_mm, ext, sp.method, sp.status, sp.wall_s,
                     sp.stats, table), closed
+
+
+def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_range: tuple[float, float],
+                params: ProcessParams, cfg: PlanConfig) -> SpacingPlan:
+    """The spacing plan of a closed sub-region by :func:`hubopt.levels.search_levels`: levels every
+    ``level_grid_mm`` over the sub-region's range, at most one pass more than its nominal count, each at a
+    uniform feed, chosen on the cross-section at the profile's station (the base depth averaged along the
+    ring); counted within tolerance against the wanted depth (``params``), aimed at the run's target."""
+    t0 = time.perf_counter()
+    run = model.run
+    P = profile_function(table)
+    lo, hi = level_range
+    grid = np.linspace(lo, hi, max(int(round((hi - lo) / cfg.level_grid_mm)) + 1, 2))
+    own = run.own_points.any(axis=0)
+    if not own.any():
+        raise SolveError("level search: the sub-region has no own points", "no own points")
+    phi = np.asarray(run.phi, float)[own]
+    arcs = run.family == "arcs"
+    cols = np.array([P(L, phi - L, t_mid) * (L / phi if arcs else 1.0) for L in grid])
+    mat = run.own_points[:, own]
+    base = np.where(mat, run.base_um[:, own], 0.0).sum(axis=0) / np.maximum(mat.sum(axis=0), 1)
+    band = (params.target_depth_um - 10.0, params.target_depth_um + params.max_over_um)
+    choice = search_levels(cols, grid, run.target_um[0, own], band,
+                           (1.0 / params.v_max_mm_s, 1.0 / SLOWEST_FEED_MM_S), run.paths + 1,
+                           (cfg.gap_min_mm, cfg.gap_max_mm), base)
+    Q = np.tile(choice.dwell_per_mm[:, None], (1, len(run.t)))
+    levels = choice.levels_mm
+    status = (f"{choice.tried} level sets tried; cross-section {100 * choice.within_tol:.1f} % within tolerance, "
+              f"RMS {choice.rms_um:.1f} um")
+    log.info("level search: levels %s mm, feeds %s mm/s; %s", np.round(levels, 1).tolist(),
+             np.round(1.0 / choice.dwell_per_mm, 1).tolist(), status)
+    return plan_from_levels(model, levels, Q, "level_search", time.perf_counter() - t0, status)
 
 
 def attach_feed(cp: CellPlan, passes: list[Pass], family, params: ProcessParams, closed: bool

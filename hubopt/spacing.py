@@ -611,6 +611,14 @@ def _result(model: SpacingModel, x, Q, method, wall, status, phi0: float | None 
     return SpacingPlan(np.asarray(x, float), levels, np.asarray(Q, float), depth, stats, method, wall, status)
 
 
+def plan_from_levels(model: SpacingModel, levels_mm: np.ndarray, dwell_per_mm: np.ndarray, method: str,
+                     wall_s: float, status: str) -> SpacingPlan:
+    """The :class:`SpacingPlan` of given levels (k,) [mm] and dwell (k, na) [s/mm] (chosen elsewhere), with the
+    model's depth and figures."""
+    levels = np.asarray(levels_mm, float)
+    return _result(model, np.diff(levels), np.asarray(dwell_per_mm, float), method, wall_s, status, float(levels[0]))
+
+
 def plan_greedy(model: SpacingModel, method: Literal["paper", "gradient"] = "gradient",
                 x0_mm: float | None = None) -> SpacingPlan:
     """Greedy spacing: paths placed one after another, each new gap chosen for the new strip alone.
