@@ -36,8 +36,8 @@ from .refine import FeedRefinement, feed_model, refine_feed
 from .removal import footprint
 from .segmentation import Arcs, Cell, Lines, Segmentation, segment
 from .sequencing import METHODS, MoveModel, Sequence, sequence
-from .spacing import (SLOWEST_FEED_MM_S, DepthStats, ProfileTable, Run, SpacingModel, SpacingPlan, cross_profile,
-                      plan_from_levels, plan_global, plan_greedy, profile_function, zero_tails)
+from .spacing import (BELOW_TOL_UM, SLOWEST_FEED_MM_S, DepthStats, ProfileTable, Run, SpacingModel, SpacingPlan,
+                      cross_profile, plan_from_levels, plan_global, plan_greedy, profile_function, zero_tails)
 from .simulate import face_cloud, simulate
 from .surface import Surface, load_surface
 from .trajectory import Timing, Trajectory, build_trajectory, time_parameterise
@@ -410,7 +410,7 @@ def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_ra
     cols = np.array([P(L, phi - L, t_mid) * (L / phi if arcs else 1.0) for L in grid])
     mat = run.own_points[:, own]
     base = np.where(mat, run.base_um[:, own], 0.0).sum(axis=0) / np.maximum(mat.sum(axis=0), 1)
-    band = (params.target_depth_um - 10.0, params.target_depth_um + params.max_over_um)
+    band = (params.target_depth_um - BELOW_TOL_UM, params.target_depth_um + params.max_over_um)
     choice = search_levels(cols, grid, run.target_um[0, own], band,
                            (1.0 / params.v_max_mm_s, 1.0 / SLOWEST_FEED_MM_S), run.paths + 1,
                            (cfg.gap_min_mm, cfg.gap_max_mm), base)

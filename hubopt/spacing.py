@@ -66,8 +66,12 @@ class DepthStats:
     time_s: float
 
 
+BELOW_TOL_UM = 10.0
+"""The tolerance band's lower side: a point counts as within tolerance down to this far below wanted [um]."""
+
+
 def depth_stats(depth_um: np.ndarray, target_um: np.ndarray, over_um: float, time_s: float = 0.0,
-                below_um: float = 10.0) -> DepthStats:
+                below_um: float = BELOW_TOL_UM) -> DepthStats:
     """The figures of :class:`DepthStats` for depth and wanted depth arrays of the same shape [um]."""
     d = np.asarray(depth_um, float).ravel()
     t = np.broadcast_to(np.asarray(target_um, float), np.shape(depth_um)).ravel()
