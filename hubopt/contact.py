@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import casadi as ca
@@ -41,6 +42,12 @@ log = logging.getLogger(__name__)
 
 SMOOTHING_MM = 1e-4
 """eps of the smooth max(0, x) [mm] in the symbolic model."""
+
+JUMP_MM = 0.01
+"""Along a sequence of poses, h is interpolated between two solved poses only where they differ by at most
+this [mm]; elsewhere every pose is solved (on the default hub: about 1,000 more solves than 11,700, and h
+within 0.01 mm of solving every pose).  Interpolating across a jump (a pass landing with its disc over a
+window: h 22.8 mm, its neighbour 1.6 mm) put a pose's h at 12 mm and ground 160 um where the face got 85."""
 
 RAY_BACKOFF_MM = 50.0
 """Rays for gaps start this far behind the disc along +z_d, so that a disc already cutting into a concave
@@ -237,6 +244,13 @@ class MeshSurface:
 
     mesh: object
 
+    @cached_property
+    def _planes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(first vertex, unit normal) (m, 3) of every triangle, read once: trimesh hashes the whole mesh to
+        check its cache on every ``face_normals`` access (5 s of the default hub's spacing stage)."""
+        m = self.mesh
+        return np.asarray(m.vertices[m.faces[:, 0]], float), np.asarray(m.face_normals, float)
+
     def distances(self, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """Distances along ``direction`` (3,), or one direction per origin (k, 3), to the first hit [mm]."""
         o = np.asarray(origins, float)
@@ -246,8 +260,7 @@ class MeshSurface:
         out = np.full(len(o), np.inf)
         if len(idx_ray):
             # Embree hits are float32: recompute each hit on its triangle's plane in float64.
-            v0 = self.mesh.vertices[self.mesh.faces[tri, 0]]
-            n = self.mesh.face_normals[tri]
+            v0, n = self._planes[0][tri], self._planes[1][tri]
             t = np.einsum("ij,ij->i", v0 - o[idx_ray], n) / np.einsum("ij,ij->i", n, d[idx_ray])
             np.minimum.at(out, idx_ray, np.where(t > 0, t, np.inf))
         return out - RAY_BACKOFF_MM
@@ -439,18 +452,32 @@ def approach_many(frames: list[ToolFrames], surface: GapSurface, params: Process
 
 
 def approach_along(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams,
-                   grid: DiscGrid = DiscGrid(20, 90), every: int = 1, what: str = "poses") -> np.ndarray:
+                   grid: DiscGrid = DiscGrid(20, 90), every: int = 1, what: str = "poses",
+                   jump_mm: float = JUMP_MM) -> np.ndarray:
     """h(F) (k,) [mm] along a sequence of poses: solved (:func:`approach_many`) at every ``every``-th pose and
-    the last, linearly interpolated between; nan where a solved pose touches nothing (logged, with ``what``)."""
+    the last, linearly interpolated between where the two solved neighbours agree within ``jump_mm``; where
+    they do not (a pass landing at the face's edge, a patch reaching over a hole, the jump from one pass to
+    the next in the sequence), or where one touches nothing, every pose between them is solved.  nan where a
+    solved pose touches nothing (logged, with ``what``)."""
     k = len(frames)
     if k == 0:
         return np.zeros(0)
     idx = np.unique(np.concatenate([np.arange(0, k, max(int(every), 1)), [k - 1]]))
-    hs = approach_many([frames[i] for i in idx], surface, params, grid)
-    ok = np.isfinite(hs)
-    h = np.interp(np.arange(k), idx[ok], hs[ok]) if ok.any() else np.full(k, np.nan)
-    h[idx[~ok]] = np.nan
-    if (~ok).any():
+    h = np.full(k, np.nan)
+    h[idx] = approach_many([frames[i] for i in idx], surface, params, grid)
+    a, b = idx[:-1], idx[1:]
+    with np.errstate(invalid="ignore"):
+        smooth = np.abs(h[b] - h[a]) <= jump_mm             # False where either is nan
+    rest = np.concatenate([np.arange(i + 1, j) for i, j in zip(a[~smooth], b[~smooth])] + [np.zeros(0, int)])
+    if len(rest):
+        h[rest] = approach_many([frames[i] for i in rest], surface, params, grid)
+    solved = np.union1d(idx, rest)
+    fin = solved[np.isfinite(h[solved])]
+    if len(fin):              # the poses left are inside smooth intervals, whose ends are solved and finite
+        between = np.setdiff1d(np.arange(k), solved)
+        h[between] = np.interp(between, fin, h[fin])
+    miss = int(np.isnan(h[solved]).sum())
+    if miss:
         log.warning("%s: %d of %d solved poses touch nothing (patch over a hole); they remove nothing", what,
-                    int((~ok).sum()), len(idx))
+                    miss, len(solved))
     return h

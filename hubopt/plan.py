@@ -9,7 +9,8 @@ the over-grind limit holds on every face point of the run, and the depth that su
 there (their footprints reach across the border) is the run's base depth.  So borders are neither skipped nor
 ground twice: the later sub-region tops up what the earlier one left, and may not push it over the limit.
 A closed (ring) sub-region's levels come from a discrete search over its cross profiles
-(:func:`ring_levels`, ``level_search = "closed"``) instead of the greedy.  The passes then follow the planned
+(:func:`ring_levels`, ``level_search = "closed"``) instead of the greedy, in both modes (the global NLP plans
+the open sub-regions; ``"polish"`` lets it move the searched ring levels too).  The passes then follow the planned
 levels exactly, with the feed of every path point interpolated from the dwell at the stations.
 """
 from __future__ import annotations
@@ -40,7 +41,7 @@ from .spacing import (BELOW_TOL_UM, SLOWEST_FEED_MM_S, DepthStats, ProfileTable,
                       cross_profile, plan_from_levels, plan_global, plan_greedy, profile_function, zero_tails)
 from .simulate import face_cloud, simulate
 from .surface import Surface, load_surface
-from .trajectory import Timing, Trajectory, build_trajectory, time_parameterise
+from .trajectory import Timing, Trajectory, build_trajectory, drop_bottomed, time_parameterise
 
 log = logging.getLogger(__name__)
 
@@ -87,8 +88,12 @@ class PlanConfig(_TomlMixin):
                          "subdivision until its facets meet max_facet_deg")
     min_cell_mm2: float = spec(50.0, "mm^2", "sub-regions smaller than this get no passes (their neighbours' "
                                "footprints cover them)", lo=0.0, lo_open=False)
-    level_search: str = choice("closed", ("closed", "off"), "pass levels of a closed (ring) sub-region: chosen by "
-                               "discrete search over its cross profiles (hubopt.levels), or by the spacing planner")
+    level_search: str = choice("closed", ("closed", "polish", "off"), "pass levels of a closed (ring) "
+                               "sub-region: chosen by discrete search over its cross profiles (hubopt.levels) and "
+                               "kept in every mode (the global NLP then plans the open sub-regions only); "
+                               "'polish': searched, then moved by the global NLP when spacing = global (default "
+                               "hub: 89.9 % of the face within tolerance against 93.8 % kept); or 'off': by the "
+                               "spacing planner")
     level_grid_mm: float = spec(2.0, "mm", "spacing of the candidate levels of the level search", lo=0.0)
     refine: str = choice("face", ("face", "off"), "feed refinement: plan the feed of every contact waypoint of "
                          "the built trajectory again for an even depth over the whole face (hubopt.refine), or off")
@@ -362,11 +367,11 @@ def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: Surface
                           cfg.profile_step_mm)
     model = SpacingModel(run, table, aimed)
     try:
-        if closed and cfg.level_search == "closed":
+        if closed and cfg.level_search != "off":
             sp: SpacingPlan = ring_levels(model, table, t_mid, (lo, hi), params, cfg)
         else:
             sp = plan_greedy(model, "paper" if cfg.spacing == "paper_greedy" else "gradient")
-        if cfg.spacing == "global":
+        if cfg.spacing == "global" and not (closed and cfg.level_search == "closed"):
             if len(sp.levels_mm) != run.paths:      # the greedy stopped early, or the level search chose another
                 # count: plan that many paths globally
                 run = dataclasses.replace(run, paths=len(sp.levels_mm))
@@ -572,6 +577,7 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     seq = sequence(ends, mm, cfg.sequencing, seed=cfg.seed)
     paths = tuple(zigzag(cell_passes_[idx[k]], int(seq.types[k])) for k in seq.order)
     traj = build_trajectory(list(paths), seq, p, config.moves, lifter)
+    traj, _ = drop_bottomed(traj, MeshSurface(face.mesh), p)
     timing = time_parameterise(traj, p)
     stage["sequencing_and_trajectory_s"] = time.perf_counter() - t0
     refinement = None
@@ -640,6 +646,7 @@ def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
         s = depth_map.stats
         out.update({"mr_um": s.mr_um, "rms_um": s.rms_um, "within_tol": s.within_tol, "max_over_um": s.max_over_um,
                     "cloud_points": len(depth_map.cloud), "poses": depth_map.poses,
-                    "h_min_mm": depth_map.h_range_mm[0], "h_max_mm": depth_map.h_range_mm[1]})
+                    "h_min_mm": depth_map.h_range_mm[0], "h_max_mm": depth_map.h_range_mm[1],
+                    "bottomed_poses": depth_map.bottomed_poses})
     return out
 

@@ -69,12 +69,16 @@ class FeedModel:
 
 
 def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, params: ProcessParams,
-               step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90), h_every: int = 2) -> FeedModel:
+               step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90), h_every: int = 2,
+               jump_mm: float = 0.05) -> FeedModel:
     """The :class:`FeedModel` of ``traj`` at face points (m, 3) [mm]: poses every ``step_mm`` along the contact
-    moves, h solved on ``surface`` at every ``h_every``-th pose and interpolated between."""
+    moves, h solved on ``surface`` at every ``h_every``-th pose and interpolated between where its solved
+    neighbours differ by at most ``jump_mm`` (:func:`~hubopt.contact.approach_along`; the simulator holds h to
+    0.01 mm, which at this model's 3 mm between solved poses doubled its build, 12 -> 25 s on the default
+    hub)."""
     ps = contact_poses(traj, step_mm)
     frames = [tool_frames(p, n, d, params) for p, n, d in zip(ps.points_mm, ps.normals, ps.dirs)]
-    h = approach_along(frames, surface, params, grid, h_every, what="feed model")
+    h = approach_along(frames, surface, params, grid, h_every, what="feed model", jump_mm=jump_mm)
     ok = np.isfinite(h)
     R = removal_matrix([f for f, k in zip(frames, ok) if k], h[ok], points_mm, params, substeps=1)
     waypoints = np.flatnonzero(traj.contact)
@@ -132,7 +136,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
 
     time_weight [um^2/s]: weight of the grinding time against the mean square depth error; max_iter: Ipopt's
-    iteration limit (hub5: 65-90 iterations; hub6_swept: 199).  Returns the
+    iteration limit (hub5 greedy: 50 iterations).  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
@@ -173,8 +177,11 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     f = (ca.bilin(to_casadi_sparse(H), sig, sig) - 2 * ca.dot(ca.DM(b), sig) + aim ** 2
          + time_weight * ca.dot(ca.DM(time_mm), sig))
     g = (w[i1] - w[i0]) * w_ref / ca.DM(2 * p.a_max_mm_s2 * length)
+    # The start (the spacing stage's feed) is close: a monotone barrier from mu = 1e-3.  (On the default hub's
+    # greedy plan: 50 iterations, 17 s; the adaptive barrier wandered, the objective 636 -> 2369 -> 91, and
+    # took 197, 87 s, to the same optimum.)
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
-            "ipopt.mumps_pivot_order": 0, "ipopt.mu_strategy": "adaptive", "ipopt.tol": 1e-3,
+            "ipopt.mumps_pivot_order": 0, "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-3, "ipopt.tol": 1e-3,
             "ipopt.max_iter": int(max_iter), "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes"}
     solver = ca.nlpsol("refine", "ipopt", {"x": w, "f": f, "g": g}, opts)
     v_lo, v_hi = SLOWEST_FEED_MM_S, p.v_max_mm_s

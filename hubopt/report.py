@@ -17,6 +17,7 @@ SUMMARY_ROWS = (("sub_regions", "sub-regions", "{:d}"), ("passes", "passes", "{:
                 ("rms_um", "RMS [um]", "{:.2f}"),
                 ("within_tol", "share within tolerance", "{:.1%}"),
                 ("max_over_um", "largest over-grind [um]", "{:.2f}"),
+                ("bottomed_poses", "poses with the pad bottomed out", "{:d}"),
                 ("planning_s", "planning wall time [s]", "{:.1f}"))
 
 

@@ -309,8 +309,15 @@ class Cell:
         return self.segments[-1].curve
 
     def polygon(self, r_mm: float) -> shapely.Geometry:
-        """The cell's area: each segment widened to a band of the sweep spacing (flat ends) [mm]."""
-        return shapely.union_all([LineString(s.line).buffer(r_mm / 2, cap_style="flat") for s in self.segments])
+        """The cell's area: each segment widened to a band of the sweep spacing (flat ends) [mm].
+
+        Computed once per r_mm and kept on the cell (the planner, its log and the layout plot all ask): the
+        default hub's outer ring, 42 circles of 2,400 vertices, takes 4.5 s (one buffer of the multi-line;
+        the union of 42 buffers took 12.8 s, the same area)."""
+        cache = self.__dict__.setdefault("_polygons", {})      # a frozen dataclass: its fields stay as they are
+        if r_mm not in cache:
+            cache[r_mm] = shapely.MultiLineString([s.line for s in self.segments]).buffer(r_mm / 2, cap_style="flat")
+        return cache[r_mm]
 
 
 @dataclass(frozen=True)

@@ -15,16 +15,19 @@ the same way forwards.  Between two ramps the tool travels in the air at the tra
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .contact import tool_frames
+from .contact import DiscGrid, GapSurface, approach_many, tool_frames
 from .errors import InputError
 from .params import MoveParams, ProcessParams
 from .passes import CellPath, Pass, SurfaceLifter, polyline_on_surface
 from .sequencing import Sequence
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -156,6 +159,52 @@ def build_trajectory(paths: list[CellPath], seq: Sequence, params: ProcessParams
     pts = np.vstack(P)
     return Trajectory(pts, np.vstack(N), np.vstack(D), np.concatenate(V), np.concatenate(C), np.concatenate(K),
                       params.force_n)
+
+
+def drop_bottomed(traj: Trajectory, surface: GapSurface, params: ProcessParams, grid: DiscGrid = DiscGrid(20, 90),
+                  batch: int = 4) -> tuple[Trajectory, int]:
+    """The trajectory without the contact waypoints at the ends of its contact runs where the pad would
+    bottom out, and how many were dropped.
+
+    Where a pass starts (or ends) at the face's edge, the tilted disc lies behind the contact point, over the
+    window or past the rim, and only a sliver of the pad touches: holding the normal force there takes an
+    approach h(F) above the pad's thickness H (22.8 mm against H = 10 mm at spoke pass starts on the default
+    hub).  No pad compresses beyond its thickness; its backing plate would strike the edge, and the contact
+    model, taken past H, grinds the edge 170 um deep.  Such a run now touches down (or lifts off) at its
+    first (last) waypoint where h <= H; the ramp from the air reaches it directly.  A run with no such
+    waypoint is dropped whole.  h is solved at the run ends only, ``batch`` waypoints at a time.
+    """
+    keep = np.ones(len(traj), bool)
+    c = np.asarray(traj.contact, bool)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], c.astype(int), [0]])))
+    runs = list(zip(edges[::2], edges[1::2] - 1))               # [first, last] contact waypoint of each run
+
+    def bottomed(ks: np.ndarray) -> np.ndarray:
+        fr = [tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], params) for k in ks]
+        h = approach_many(fr, surface, params, grid)
+        return ~(h <= params.pad_thickness_mm)                  # nan (touching nothing) counts as bottomed
+
+    # Walk in from both ends of every run, ``batch`` waypoints a round for the ends not yet settled.
+    fronts = [(a, b, 1) for a, b in runs] + [(b, a, -1) for a, b in runs]     # (first, last, step)
+    todo = {i: f[0] for i, f in enumerate(fronts)}              # front -> next waypoint to look at
+    while todo:
+        looks = {i: np.arange(k, fronts[i][1] + fronts[i][2], fronts[i][2])[:batch] for i, k in todo.items()}
+        bad = bottomed(np.concatenate(list(looks.values())))
+        at, todo = 0, {}
+        for i, ks in looks.items():
+            b = bad[at:at + len(ks)]
+            at += len(ks)
+            n_bad = len(b) if b.all() else int(np.argmax(~b))
+            keep[ks[:n_bad]] = False
+            if b.all() and ks[-1] != fronts[i][1]:
+                todo[i] = int(ks[-1]) + fronts[i][2]
+    dropped = int((~keep).sum())
+    if dropped:
+        log.info("trajectory: %d contact waypoints dropped at run ends where the pad would bottom out (h > %.1f mm)",
+                 dropped, params.pad_thickness_mm)
+    out = Trajectory(traj.points_mm[keep], traj.normals[keep], traj.feed_dir[keep], traj.speed_mm_s[keep],
+                     traj.contact[keep], traj.cell[keep], traj.force_n)
+    return out, dropped
 
 
 def time_parameterise(traj: Trajectory, params: ProcessParams) -> Timing:

@@ -67,6 +67,14 @@ def test_every_face_point_is_ground(depth_map):
     assert depth_map.depth_um.min() > 0.0
 
 
+def test_the_pad_never_bottoms_out(depth_map):
+    """No simulated pose of the plan has h(F) above the pad's thickness.  (On this small hub h stays below
+    3.6 mm and no waypoint is dropped; the drop itself is tested on a plate's edge in test_pass_ends.py, and
+    on the default hub it removes the spoke passes' first waypoints, where h reached 22.8 mm.)"""
+    assert depth_map.bottomed_poses == 0
+    assert depth_map.h_range_mm[1] <= FAST.process.pad_thickness_mm
+
+
 def test_feed_and_acceleration_within_limits(planned):
     p = planned.plan.config.process
     t, tm = planned.plan.trajectory, planned.timing
@@ -178,6 +186,21 @@ def test_summary_and_report(planned, depth_map, tmp_path):
     for n in names:
         assert (tmp_path / n).stat().st_size > 500
     assert "share within tolerance" in (tmp_path / "report.html").read_text()
+
+
+@pytest.mark.parametrize("level_search", ["closed", "polish"])
+def test_global_mode_plans_rings_by_the_level_search(planned, level_search):
+    """spacing = "global": the open sub-regions' passes come from the global NLP; the closed ones' from the
+    level search, kept with "closed" and moved by the global NLP with "polish"."""
+    cfg = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, spacing="global", refine="off",
+                                                             level_search=level_search))
+    g = plan_hub(surface=planned.surface, config=cfg)
+    rings = {c.cell for c in planned.plan.cells if c.method == "level_search"}
+    spokes = {c.cell for c in planned.plan.cells if len(c.levels_mm) and c.method != "level_search"}
+    assert rings and spokes                              # the small hub has both kinds
+    method = {c.cell: c.method for c in g.plan.cells}
+    assert all(method[i] == ("level_search" if level_search == "closed" else "global") for i in rings)
+    assert all(method[i] == "global" for i in spokes)
 
 
 def test_same_input_and_seed_give_the_same_plan(small_hub, planned):

@@ -1,0 +1,71 @@
+"""Where a pass meets the face's edge: the tilted disc lies behind its contact point, over the void, and only
+a sliver of the pad touches, so h(F) jumps.  h along poses must not be interpolated across the jump, and the
+trajectory must not keep a waypoint where the pad would bottom out (h above its thickness)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from hubopt.contact import JUMP_MM, DiscGrid, MeshSurface, approach_along, approach_many, tool_frames
+from hubopt.params import ProcessParams
+from hubopt.trajectory import Trajectory, drop_bottomed
+
+P = ProcessParams()
+GRID = DiscGrid(20, 90)
+
+
+@pytest.fixture(scope="module")
+def plate() -> MeshSurface:
+    """A plate 200 x 200 mm, 10 mm thick, top face z = 0 over x in [0, 200], y in [-100, 100]: its edge x = 0."""
+    box = trimesh.creation.box(extents=(200.0, 200.0, 10.0))
+    box.apply_translation([100.0, 0.0, -5.0])
+    return MeshSurface(box)
+
+
+def frames_along(x: np.ndarray, direction: float = 1.0):
+    up, fwd = np.array([0.0, 0.0, 1.0]), np.array([direction, 0.0, 0.0])
+    return [tool_frames(np.array([xi, 0.0, 0.0]), up, fwd, P) for xi in x]
+
+
+def test_h_is_not_interpolated_across_the_edge_jump(plate):
+    """Poses every 0.5 mm from the edge inwards: solved every second pose, h must agree with solving every
+    pose; where two solved neighbours differ by more than JUMP_MM, the poses between are solved, and
+    elsewhere a pose's h lies between its neighbours'."""
+    x = np.arange(0.75, 60.0, 0.5)
+    fr = frames_along(x)
+    exact = approach_along(fr, plate, P, GRID, every=1)
+    assert exact[0] > P.pad_thickness_mm > 3 * exact[-1]      # the case has the jump it is about
+    h = approach_along(fr, plate, P, GRID, every=2)
+    solved = np.isclose(h, exact, rtol=0, atol=1e-12)
+    for i in np.flatnonzero(~solved):
+        a, b = h[i - 1], h[i + 1]                            # every=2: the neighbours were solved
+        assert abs(b - a) <= JUMP_MM
+        assert min(a, b) - 1e-12 <= h[i] <= max(a, b) + 1e-12
+    assert np.max(np.abs(h - exact)) <= JUMP_MM
+
+
+def test_bottomed_waypoints_are_dropped_at_run_ends_only(plate):
+    """A run landing at the edge loses exactly its leading waypoints with h > H (the first kept one has
+    h <= H, the one before it h > H); a run wholly on the plate, and the run's inner end, are kept."""
+    n1 = np.arange(0.0, 60.1, 1.0)                            # lands at the edge, feeds inwards
+    n2 = np.arange(120.0, 180.1, 1.0)                         # wholly on the plate
+    air = lambda x: np.array([[x, 0.0, 5.0]])                # noqa: E731
+    pts = np.vstack([air(-5.0), np.column_stack([n1, 0 * n1, 0 * n1]), air(65.0), air(115.0),
+                     np.column_stack([n2, 0 * n2, 0 * n2]), air(185.0)])
+    k = len(pts)
+    contact = np.r_[False, np.ones(len(n1), bool), False, False, np.ones(len(n2), bool), False]
+    traj = Trajectory(pts, np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([1.0, 0.0, 0.0], (k, 1)), np.full(k, 10.0),
+                      contact, np.zeros(k, int), P.force_n)
+    h_run1 = approach_many(frames_along(n1), plate, P, GRID)
+    first_ok = int(np.argmax(h_run1 <= P.pad_thickness_mm))
+    assert first_ok >= 1                                     # the edge waypoint bottoms out
+    out, dropped = drop_bottomed(traj, plate, P, GRID, batch=2)
+    assert dropped == first_ok
+    np.testing.assert_array_equal(out.points_mm, np.delete(pts, np.arange(1, 1 + first_ok), axis=0))
+    kept = out.points_mm[out.contact]
+    h_kept = approach_many(frames_along(kept[:, 0]), plate, P, GRID)
+    assert np.all(h_kept <= P.pad_thickness_mm)
+    # Nothing to drop: the same trajectory back.
+    again, none = drop_bottomed(out, plate, P, GRID)
+    assert none == 0 and len(again) == len(out)
