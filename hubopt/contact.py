@@ -45,9 +45,10 @@ SMOOTHING_MM = 1e-4
 
 JUMP_MM = 0.01
 """Along a sequence of poses, h is interpolated between two solved poses only where they differ by at most
-this [mm]; elsewhere every pose is solved (on the default hub: about 1,000 more solves than 11,700, and h
-within 0.01 mm of solving every pose).  Interpolating across a jump (a pass landing with its disc over a
-window: h 22.8 mm, its neighbour 1.6 mm) put a pose's h at 12 mm and ground 160 um where the face got 85."""
+this [mm]; elsewhere every pose between them is solved (the default hub's simulation, 23,371 poses solved
+every 4th: 5,844 solves + 2,422, h within 0.0097 mm of solving every pose).  Interpolating across a jump
+(a pass landing with its disc over a window: h 22.8 mm, its neighbour 1.6 mm) put a pose's h at 12 mm and
+ground 160 um where the face got 85."""
 
 RAY_BACKOFF_MM = 50.0
 """Rays for gaps start this far behind the disc along +z_d, so that a disc already cutting into a concave
