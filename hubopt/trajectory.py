@@ -12,6 +12,9 @@ Landings and lifts are ramps: the tool descends onto a cell path's first point a
 from ``lift_mm`` above and ``lift_mm`` behind it, at the path's first feed, so it touches down already
 moving (a tool that landed at rest would dwell, and over-grind, where it touched); it leaves the last point
 the same way forwards.  Between two ramps the tool travels in the air at the travel speed.
+
+A run that lands (or lifts) at the face's edge with the disc over a window would have the pad bottom out
+there; :func:`drop_bottomed` moves its touch-down to the first waypoint where h(F) stays within the pad.
 """
 from __future__ import annotations
 

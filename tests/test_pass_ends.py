@@ -50,9 +50,10 @@ def test_bottomed_waypoints_are_dropped_at_run_ends_only(plate):
     h <= H, the one before it h > H); a run wholly on the plate, and the run's inner end, are kept."""
     n1 = np.arange(0.0, 60.1, 1.0)                            # lands at the edge, feeds inwards
     n2 = np.arange(120.0, 180.1, 1.0)                         # wholly on the plate
-    air = lambda x: np.array([[x, 0.0, 5.0]])                # noqa: E731
-    pts = np.vstack([air(-5.0), np.column_stack([n1, 0 * n1, 0 * n1]), air(65.0), air(115.0),
-                     np.column_stack([n2, 0 * n2, 0 * n2]), air(185.0)])
+    def on_plate(x):
+        return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    pts = np.vstack([[[-5.0, 0.0, 5.0]], on_plate(n1), [[65.0, 0.0, 5.0]], [[115.0, 0.0, 5.0]], on_plate(n2),
+                     [[185.0, 0.0, 5.0]]])                    # in the air 5 mm above, between the runs
     k = len(pts)
     contact = np.r_[False, np.ones(len(n1), bool), False, False, np.ones(len(n2), bool), False]
     traj = Trajectory(pts, np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([1.0, 0.0, 0.0], (k, 1)), np.full(k, 10.0),
