@@ -467,8 +467,7 @@ def approach_along(frames: list[ToolFrames], surface: GapSurface, params: Proces
     h = np.full(k, np.nan)
     h[idx] = approach_many([frames[i] for i in idx], surface, params, grid)
     a, b = idx[:-1], idx[1:]
-    with np.errstate(invalid="ignore"):
-        smooth = np.abs(h[b] - h[a]) <= jump_mm             # False where either is nan
+    smooth = np.abs(h[b] - h[a]) <= jump_mm                 # False where either is nan
     rest = np.concatenate([np.arange(i + 1, j) for i, j in zip(a[~smooth], b[~smooth])] + [np.zeros(0, int)])
     if len(rest):
         h[rest] = approach_many([frames[i] for i in rest], surface, params, grid)

@@ -162,7 +162,7 @@ def test_simulator_agrees_with_the_optimiser_on_a_flat_plate():
 def test_refined_feed_agrees_with_the_simulator_and_improves_the_face(planned, depth_map):
     """The feed refinement's own model (2 mm points, 1.5 mm poses, slowness linear along a move) against the
     simulator (its cloud and pose step) over the whole small hub: mean within 2 um, RMS within 10 um (on the
-    default hub the measured figures are -1.5 um and 6.2 um standard deviation).  And the refined feed puts
+    default hub the measured figures are -0.7 um and 5.1 um standard deviation).  And the refined feed puts
     more of the simulated face within tolerance than the spacing stage's own feed, with a smaller RMS."""
     ref = planned.refinement
     assert ref is not None and ref.after.rms_um < ref.before.rms_um
