@@ -413,10 +413,16 @@ class SpacingModel:
 
     # -------------------------------------------------------------------- the NLP
     def build(self, free_paths: list[int], free_gaps: list[int], time_weight: float | None = None,
-              name: str = "spacing", ipopt_options: dict | None = None, scaled_dwell: bool = False
-              ) -> "SpacingNLP":
+              name: str = "spacing", ipopt_options: dict | None = None, scaled_dwell: bool = False,
+              paths_in: int | None = None) -> "SpacingNLP":
         """An NLP over the dwell of ``free_paths`` and the gaps ``free_gaps`` (indices into x); the other
         gaps and dwells, and the area over which MR counts, are parameters of each solve.
+
+        The fixed paths whose levels no free variable moves (before the first free gap, the first level
+        fixed) enter as one depth parameter, computed once per solve, instead of symbolically.  paths_in :
+        only the first ``paths_in`` paths are in the NLP (the greedy's step: the paths after it have zero
+        dwell, and :meth:`SpacingNLP.solve` refuses a dwell there).  Measured on the default hub's greedy
+        spacing: see the commit that brought it.
 
         scaled_dwell : for arcs, the free paths' dwell variables are w = q L / dwell_ref (see
             :attr:`dwell_ref_mm`) instead of q: the grinding time, the stations' dwell times and the depth
@@ -426,14 +432,14 @@ class SpacingModel:
             (w, L).  Off by default: on a greedy step whose strip is already covered (time alone to
             minimise) Ipopt wandered to its iteration limit in that form."""
         return SpacingNLP(self, free_paths, free_gaps, TIME_WEIGHT if time_weight is None else time_weight, name,
-                          ipopt_options, scaled_dwell)
+                          ipopt_options, scaled_dwell, paths_in)
 
 
 class SpacingNLP:
     """One Ipopt NLP of the spacing problem (see :meth:`SpacingModel.build`); built once, solved many times."""
 
     def __init__(self, model: SpacingModel, free_paths, free_gaps, time_weight, name, ipopt_options=None,
-                 scaled_dwell: bool = False):
+                 scaled_dwell: bool = False, paths_in: int | None = None):
         run, p = model.run, model.params
         self.model = model
         self.free_paths, self.free_gaps = list(free_paths), list(free_gaps)
@@ -459,11 +465,18 @@ class SpacingNLP:
         self.own = own
         w = ca.MX.sym("w", len(own))                     # 1 where MR counts (own points, column-major), else 0
         active = sorted(set(self.free_paths))
-        depth = ca.DM(np.asarray(run.base_um, float))
-        for i in range(run.paths):
+        self.paths_in = run.paths if paths_in is None else int(paths_in)
+        if not set(active) <= set(range(self.paths_in)):
+            raise InputError(f"SpacingNLP: free paths {active} outside the first {self.paths_in} paths")
+        first_free_gap = min(self.free_gaps) if self.free_gaps else m
+        self.frozen = [] if self.free_l0 else [i for i in range(min(first_free_gap + 1, self.paths_in))
+                                                if i not in active]
+        D_par = ca.MX.sym("D_par", model.na, model.nb if self.frozen else 0)   # the frozen paths' depth [um]
+        depth = ca.DM(np.asarray(run.base_um, float)) + (D_par if self.frozen else 0.0)
+        for i in range(self.paths_in):
             if i in active:
                 depth = depth + model.sym_path_depth(levels[i], Q[:, self.free_paths.index(i)], self.scaled)
-            else:
+            elif i not in self.frozen:
                 depth = depth + model.sym_path_depth(levels[i], Q_par[:, i])
         dvec = ca.vec(depth)                             # column-major (na * nb)
         target = np.asarray(run.target_um, float).ravel(order="F")
@@ -511,9 +524,9 @@ class SpacingNLP:
             f = f + run.fit_weight * ca.dot(w, dev * dev) / ca.fmax(ca.sum1(w), 1.0)
         z = ca.vertcat(ca.vec(Q), xg, l0, s, o)
         self.nQ, self.nx, self.ns = na * len(self.free_paths), len(self.free_gaps) + int(self.free_l0), len(own)
-        self._f = ca.Function(f"{name}_f", [z, x_par, Q_par, w, l0_par], [f])
-        self._g = ca.Function(f"{name}_g", [z, x_par, Q_par, w, l0_par], [ca.vertcat(*g)])
-        nlp = {"x": z, "p": ca.vertcat(x_par, ca.vec(Q_par), w, l0_par), "f": f, "g": ca.vertcat(*g)}
+        self._f = ca.Function(f"{name}_f", [z, x_par, Q_par, w, l0_par, D_par], [f])
+        self._g = ca.Function(f"{name}_g", [z, x_par, Q_par, w, l0_par, D_par], [ca.vertcat(*g)])
+        nlp = {"x": z, "p": ca.vertcat(x_par, ca.vec(Q_par), w, l0_par, ca.vec(D_par)), "f": f, "g": ca.vertcat(*g)}
         # MUMPS's AMD ordering (pivot order 0): measured on a whole sub-region, 0.08 s per Ipopt iteration
         # against 0.13 s with its default (METIS); the gap columns are dense.
         opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-6,
@@ -537,8 +550,17 @@ class SpacingNLP:
                                    [b0[1]] * self.free_l0, np.full(self.ns + self.no, np.inf)])
 
     def functions(self) -> tuple[ca.Function, ca.Function]:
-        """(f(z, x, Q, w, l0), g(z, x, Q, w, l0)) CasADi Functions of the NLP, for derivative checks."""
+        """(f(z, x, Q, w, l0, D), g(z, x, Q, w, l0, D)) CasADi Functions of the NLP, for derivative checks
+        (D: :meth:`frozen_depth`)."""
         return self._f, self._g
+
+    def frozen_depth(self, x_all: np.ndarray, Q_all: np.ndarray, phi0: float | None = None) -> np.ndarray:
+        """The frozen paths' depth (na, nb) [um] (an (na, 0) array when none is frozen)."""
+        model = self.model
+        if not self.frozen:
+            return np.zeros((model.na, 0))
+        levels = levels_of(model.run, x_all, phi0)
+        return sum(model.path_depth(float(levels[i]), np.asarray(Q_all[i], float)) for i in self.frozen)
 
     def _w_per_q(self, levels: np.ndarray) -> np.ndarray:
         """w / q of the free paths at ``levels`` [mm]: L / dwell_ref when scaled, else 1."""
@@ -568,8 +590,11 @@ class SpacingNLP:
         x_all = np.array(x_all, float, copy=True)
         Q_all = np.array(Q_all, float, copy=True)
         w = np.asarray(area, float).ravel(order="F")[self.own]
+        if np.any(Q_all[self.paths_in:]):
+            raise InputError(f"SpacingNLP.solve: a dwell on paths {self.paths_in}.. that this NLP leaves out")
+        D = self.frozen_depth(x_all, Q_all, phi0).ravel(order="F")
         sol = self.solver(x0=self.start(x_all, Q_all, phi0),
-                          p=np.concatenate([x_all, Q_all.T.ravel(order="F"), w, [phi0]]),
+                          p=np.concatenate([x_all, Q_all.T.ravel(order="F"), w, [phi0], D]),
                           lbx=self.lbz, ubx=self.ubz, lbg=self.lbg, ubg=self.ubg)
         st = self.solver.stats()
         z = np.asarray(sol["x"]).ravel()
@@ -653,7 +678,7 @@ def plan_greedy(model: SpacingModel, method: Literal["paper", "gradient"] = "gra
         Q_try[k + 1:] = 0.0
         free_gap = [k - 1] if k >= 1 else []
         if method == "paper" and free_gap:
-            inner = model.build([k], [], name=f"greedy_dwell_{k}")       # built once, solved per gap
+            inner = model.build([k], [], name=f"greedy_dwell_{k}", paths_in=k + 1)   # built once, solved per gap
 
             def mr_of_gap(gap):
                 nonlocal evaluations
@@ -673,7 +698,7 @@ def plan_greedy(model: SpacingModel, method: Literal["paper", "gradient"] = "gra
             strip = _strip_area(run, levels_of(run, x_try, phi0), k, model)
             x_try, Q_try, status, _, phi0 = inner.solve(x_try, Q_try, strip, phi0)
         else:
-            nlp = model.build([k], free_gap, name=f"greedy_{k}")
+            nlp = model.build([k], free_gap, name=f"greedy_{k}", paths_in=k + 1)
             try:
                 x_try, Q_try, status, _, phi0 = nlp.solve(x_try, Q_try,
                                                           _strip_area(run, levels_of(run, x_try, phi0), k, model), phi0)

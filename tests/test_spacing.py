@@ -70,7 +70,8 @@ def test_global_derivatives_match_finite_differences(profile, free_first, arcs):
     rng = np.random.default_rng(0)
     z0 = nlp.start(np.array([15.0, 17.0]), np.full((3, model.na), 0.2))
     z0 += rng.uniform(0, 0.01, z0.size)
-    args = (np.array([15.0, 17.0]), np.full((model.na, 3), 0.2), np.ones(nlp.ns), run.phi0_mm)
+    args = (np.array([15.0, 17.0]), np.full((model.na, 3), 0.2), np.ones(nlp.ns), run.phi0_mm,
+            nlp.frozen_depth(np.array([15.0, 17.0]), np.full((3, model.na), 0.2)))
     z = ca.MX.sym("z", z0.size)
     J = ca.Function("J", [z], [ca.jacobian(g(z, *args), z)])
     Jz = np.array(J(z0).full())
@@ -88,6 +89,32 @@ def test_global_derivatives_match_finite_differences(profile, free_first, arcs):
         e[k] = h
         fd = (float(f(z0 + e, *args)) - float(f(z0 - e, *args))) / (2 * h)
         assert gz[k] == pytest.approx(fd, rel=1e-5, abs=1e-9)
+
+
+def test_greedy_step_nlp_takes_the_fixed_paths_depth_as_a_parameter(profile):
+    """A greedy step's NLP (path 2 and the gap before it free, path 3 left out) holds the depth of paths 0
+    and 1, whose levels no variable moves, as one parameter: its rows must equal the numeric depth model of
+    all paths, at random gaps and dwells, and a dwell on a left-out path is refused."""
+    run = _strip(4, 60.0, base=5.0)
+    model = SpacingModel(run, profile, P)
+    nlp = model.build([2], [1], name="step", paths_in=3)
+    assert nlp.frozen == [0, 1]
+    g = nlp.functions()[1]
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        x = rng.uniform(4.0, 30.0, 3)
+        Q = rng.uniform(1.0 / P.v_max_mm_s, 0.2, (4, model.na))
+        Q[3] = 0.0
+        z = nlp.start(x, Q)
+        rows = np.asarray(g(z, x, Q.T, np.ones(nlp.ns), run.phi0_mm, nlp.frozen_depth(x, Q))).ravel()
+        depth = model.depth(levels_of(run, x), Q).ravel(order="F")
+        own = np.isin(nlp.mat, nlp.own)
+        s = z[nlp.nQ + nlp.nx:nlp.nQ + nlp.nx + nlp.ns]
+        expect = np.concatenate([depth[nlp.mat[own]] + s, depth[nlp.mat[~own]]])
+        assert np.allclose(rows[:len(expect)], expect, rtol=1e-12, atol=1e-9)
+    Q[3] = 0.1
+    with pytest.raises(InputError, match="leaves out"):
+        nlp.solve(x, Q, np.ones((model.na, model.nb), bool))
 
 
 def test_plans_meet_limits_and_global_is_never_worse(profile):
