@@ -39,7 +39,7 @@ from .segmentation import Arcs, Cell, Lines, Segmentation, segment
 from .sequencing import METHODS, MoveModel, Sequence, sequence
 from .spacing import (BELOW_TOL_UM, SLOWEST_FEED_MM_S, DepthStats, ProfileTable, Run, SpacingModel, SpacingPlan,
                       cross_profile, plan_from_levels, plan_global, plan_greedy, profile_function, zero_tails)
-from .simulate import face_cloud, simulate
+from .simulate import edge_cloud, face_cloud, simulate
 from .surface import Surface, load_surface
 from .trajectory import Timing, Trajectory, build_trajectory, drop_bottomed, time_parameterise
 
@@ -102,6 +102,12 @@ class PlanConfig(_TomlMixin):
                                  "one pose per 1 mm move)", lo=0.0)
     refine_time_weight: float = spec(0.01, "um^2/s", "weight of the grinding time in the feed refinement, against "
                                      "the mean squared depth error", lo=0.0, lo_open=False)
+    refine_over_weight: float = spec(10.0, "1", "weight of the squared depth above wanted + over-grind - "
+                                     "refine_over_margin_um in the feed refinement, against the mean squared "
+                                     "error (0: the mean square alone)", lo=0.0, lo_open=False)
+    refine_over_margin_um: float = spec(3.0, "um", "the feed refinement holds the depth this far under wanted + "
+                                        "over-grind (the model's points are 2 mm apart, and it differs from "
+                                        "the simulation)", lo=0.0, lo_open=False)
     sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
     sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.0)
     seed: int = spec(0, "1", "seed of every random choice", lo=0, lo_open=False)
@@ -585,8 +591,11 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
         t0 = time.perf_counter()
         bar = _progress(progress, 1, "feed refinement")
         cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
-        removal = feed_model(traj, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm)
-        traj, refinement = refine_feed(traj, timing, removal, p, cfg.aim_um, cfg.refine_time_weight)
+        edge = edge_cloud(face.region, lifter, cfg.refine_spacing_mm / 2)
+        removal = feed_model(traj, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm,
+                             edge_mm=edge.points_mm)
+        traj, refinement = refine_feed(traj, timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
+                                       over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um)
         timing = time_parameterise(traj, p)
         bar.update(1)
         bar.close()
@@ -637,7 +646,12 @@ def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
     ref = planned.refinement
     if ref is not None:
         out["refine"] = {"status": ref.status, "iterations": ref.iterations, "wall_s": ref.wall_s,
-                         "model_points": len(ref.model.points_mm), "model_poses": ref.model.poses,
+                         "model_points": int(ref.model.area_mask.sum()),
+                         "model_edge_points": int((~ref.model.area_mask).sum()), "model_poses": ref.model.poses,
+                         "model_max_over_um_after": ref.after.max_over_um,
+                         "model_max_over_um_edges_after": float(max(np.max(
+                             ref.depth_after_um[~ref.model.area_mask], initial=0.0)
+                             - plan.config.process.target_depth_um - plan.config.process.max_over_um, 0.0)),
                          "model_within_tol_before": ref.before.within_tol,
                          "model_within_tol_after": ref.after.within_tol,
                          "model_rms_um_before": ref.before.rms_um, "model_rms_um_after": ref.after.rms_um,

@@ -25,6 +25,18 @@ the squared speeds w = 1 / sigma^2, in which the acceleration rows are linear.
 Penalties on the depth outside the tolerance band were tried on the default hub: with weight 10 on the squared
 excess each side the share of the face within tolerance was 81.2 % against 86.0 % with the mean square alone
 (it spends the feed on a few points that cannot be mended), so the objective is the mean square.
+
+The mean square leaves the face's edges over-ground: where the pad hangs over a window's or the rim's edge its
+pressure rises, and the depth is steepest right at the edge, between the grid's points (on the default hub,
+at the mean square's optimum, 38 % of points 0.1 mm inside the edges lay above wanted + over-grind, up to 131
+um).  So the model also holds points along the edges (``edge_mm``, counted by no mean square and no
+statistic), and a second solve, from the first one's optimum, adds ``over_weight`` times the mean squared
+excess over wanted + over-grind - ``over_margin_um`` at the points (grid and edge) that the first solve left
+within OVER_BAND_UM of that limit or above it.  Measured on the default hub (greedy, simulated): weight 10,
+margin 3 um gave 90.6 % within tolerance and a largest over-grind of 5.1 um over 0.11 % of the face, against
+94.6 %, 19.2 um and 1.3 % with the mean square alone; weight 100 gave 88.9 %, 5.1 um and 0.06 %; the same
+penalty on the under side too (weight 10, held above wanted - 8 um) made both worse, in the model 89.8 % and
+18.9 um.
 """
 from __future__ import annotations
 
@@ -45,6 +57,10 @@ from .trajectory import Timing, Trajectory, contact_poses, time_parameterise
 
 log = logging.getLogger(__name__)
 
+OVER_BAND_UM = 3.0
+"""The over-grind stage penalises the points that the mean-square optimum leaves within this much of the
+limit (less the margin) or above it, and those that each round brings there [um]."""
+
 @dataclass(frozen=True)
 class FeedModel:
     """The linear removal model of a trajectory's feed: ``depth = A @ sigma``.
@@ -53,7 +69,9 @@ class FeedModel:
     waypoints (n,) int: their indices in the trajectory; half_mm (n,): half the length of the contact moves
     on either side of each (the grinding time is ``half_mm @ sigma`` [s]); ramp_mm (n,): the length of the
     landing or lift ramp at a contact run's first or last waypoint, flown at its speed (0 elsewhere);
-    points_mm (m, 3): the face points; poses: how many poses the model sampled.
+    points_mm (m, 3): the face points; poses: how many poses the model sampled; in_area (m,) bool: the points
+    of the area grid (the mean square and the statistics count these; the others, on the face's edges, are
+    held under the over-grind limit only).
     """
 
     A: sp.csr_matrix = field(repr=False)
@@ -62,6 +80,12 @@ class FeedModel:
     ramp_mm: np.ndarray = field(repr=False)
     points_mm: np.ndarray = field(repr=False)
     poses: int
+    in_area: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def area_mask(self) -> np.ndarray:
+        """(m,) bool: the points of the area grid (all when ``in_area`` is None)."""
+        return np.ones(len(self.points_mm), bool) if self.in_area is None else np.asarray(self.in_area, bool)
 
     def depth(self, sigma_s_mm: np.ndarray) -> np.ndarray:
         """Depth (m,) [um] at the face points for slowness (n,) [s/mm] at the contact waypoints."""
@@ -70,8 +94,9 @@ class FeedModel:
 
 def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, params: ProcessParams,
                step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90), h_every: int = 2,
-               jump_mm: float = 0.05) -> FeedModel:
-    """The :class:`FeedModel` of ``traj`` at face points (m, 3) [mm]: poses every ``step_mm`` along the contact
+               jump_mm: float = 0.05, edge_mm: np.ndarray | None = None) -> FeedModel:
+    """The :class:`FeedModel` of ``traj`` at face points (m, 3) [mm] (and at ``edge_mm`` (e, 3), points on the
+    face's edges, held under the over-grind limit only): poses every ``step_mm`` along the contact
     moves, h solved on ``surface`` at every ``h_every``-th pose and interpolated between where its solved
     neighbours differ by at most ``jump_mm`` (:func:`~hubopt.contact.approach_along`; the simulator holds h to
     0.01 mm, which at this model's 3 mm between solved poses doubled its build, 12 -> 25 s on the default
@@ -80,6 +105,9 @@ def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, par
     frames = [tool_frames(p, n, d, params) for p, n, d in zip(ps.points_mm, ps.normals, ps.dirs)]
     h = approach_along(frames, surface, params, grid, h_every, what="feed model", jump_mm=jump_mm)
     ok = np.isfinite(h)
+    area = np.asarray(points_mm, float).reshape(-1, 3)
+    edge = np.zeros((0, 3)) if edge_mm is None else np.asarray(edge_mm, float).reshape(-1, 3)
+    points_mm = np.vstack([area, edge])
     R = removal_matrix([f for f, k in zip(frames, ok) if k], h[ok], points_mm, params, substeps=1)
     waypoints = np.flatnonzero(traj.contact)
     col = np.full(len(traj), -1)
@@ -98,7 +126,8 @@ def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, par
     ramp = np.zeros(len(traj))
     ramp[1:] += np.where(c[1:] & ~c[:-1], step, 0.0)          # the landing arrives at the run's first speed
     ramp[:-1] += np.where(c[:-1] & ~c[1:], step, 0.0)         # the lift leaves at its last
-    return FeedModel(A, waypoints, half[waypoints], ramp[waypoints], np.asarray(points_mm, float), len(ps))
+    in_area = np.concatenate([np.ones(len(area), bool), np.zeros(len(edge), bool)])
+    return FeedModel(A, waypoints, half[waypoints], ramp[waypoints], points_mm, len(ps), in_area)
 
 
 @dataclass(frozen=True)
@@ -131,12 +160,15 @@ class FeedRefinement:
 
 
 def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
-                time_weight: float = 0.01, max_iter: int = 300) -> tuple[Trajectory, FeedRefinement]:
+                time_weight: float = 0.01, max_iter: int = 300, over_weight: float = 0.0,
+                over_margin_um: float = 0.0, over_rounds: int = 1) -> tuple[Trajectory, FeedRefinement]:
     """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
     the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
 
     time_weight [um^2/s]: weight of the grinding time against the mean square depth error; max_iter: Ipopt's
-    iteration limit (hub5 greedy: 50 iterations).  Returns the
+    iteration limit (hub5 greedy: 50 iterations); over_weight, over_margin_um [um]: the over-grind stage
+    (see the module; 0: none), over_rounds: how many times it adds the points that the last solve brought
+    near the limit.  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
@@ -144,10 +176,18 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     """
     if not (np.isfinite(time_weight) and time_weight >= 0):
         raise InputError(f"refine time_weight = {time_weight!r} um^2/s: expected a finite number >= 0")
+    if not (np.isfinite(over_weight) and over_weight >= 0):
+        raise InputError(f"refine over_weight = {over_weight!r}: expected a finite number >= 0")
+    if not (np.isfinite(over_margin_um) and 0 <= over_margin_um <= params.max_over_um):
+        raise InputError(f"refine over_margin_um = {over_margin_um!r} um: expected 0 .. the over-grind limit "
+                         f"{params.max_over_um:g} um")
     p = params
     A, n = model.A, len(model.waypoints)
-    reached = np.flatnonzero(np.asarray(A.getnnz(axis=1)) > 0)
+    hit = np.asarray(A.getnnz(axis=1)) > 0
+    area = model.area_mask
+    reached = np.flatnonzero(hit & area)
     Ar = sp.csr_matrix(A[reached])
+    Ao = sp.csr_matrix(A[np.flatnonzero(hit)])          # all reached points: the over-grind limit's rows
     k = len(reached)
     if n == 0 or k == 0:
         raise InputError("feed refinement: the trajectory reaches no face point")
@@ -188,13 +228,33 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
 
     def objective(s):
         d = Ar @ s
-        return float(np.mean((d - aim) ** 2) + time_weight * time_mm @ s)
+        over = np.maximum(Ao[rows] @ s - lim, 0.0) if rows.size else np.zeros(0)
+        return float(np.mean((d - aim) ** 2) + time_weight * time_mm @ s + over_weight * over @ over / k)
 
     t0 = time.perf_counter()
     sol = solver(x0=v0 ** 2 / w_ref, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
     st = solver.stats()
     status, iters = st["return_status"], int(st["iter_count"])
-    sig1 = 1.0 / np.sqrt(np.clip(np.asarray(sol["x"]).ravel() * w_ref, v_lo ** 2, v_hi ** 2))
+    w1 = np.asarray(sol["x"]).ravel()
+    lim = p.target_depth_um + p.max_over_um - over_margin_um
+    rows = np.zeros(0, int)
+    for _ in range(over_rounds if over_weight > 0 else 0):
+        d1 = Ao @ (1.0 / np.sqrt(np.clip(w1 * w_ref, v_lo ** 2, v_hi ** 2)))
+        new = np.setdiff1d(np.flatnonzero(d1 > lim - OVER_BAND_UM), rows)
+        if not new.size:
+            break
+        rows = np.union1d(rows, new).astype(int)
+        # The squared excess, max(0, d - lim)^2: once differentiable, which Ipopt takes (its second derivative
+        # jumps at the limit).
+        excess = ca.fmax(ca.mtimes(to_casadi_sparse(Ao[rows]), sig) - lim, 0.0)
+        f2 = f + over_weight * ca.sumsqr(excess) / k
+        solver2 = ca.nlpsol("refine_over", "ipopt", {"x": w, "f": f2, "g": g}, opts)
+        sol = solver2(x0=w1, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
+        st = solver2.stats()
+        status, iters = st["return_status"], iters + int(st["iter_count"])
+        w1 = np.asarray(sol["x"]).ravel()
+        log.info("feed refinement: over-grind rows %d, %s, %d iterations in all", len(rows), status, iters)
+    sig1 = 1.0 / np.sqrt(np.clip(w1 * w_ref, v_lo ** 2, v_hi ** 2))
     wall = time.perf_counter() - t0
     if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         log.warning("feed refinement: Ipopt stopped (%s) after %d iterations", status, iters)
@@ -209,7 +269,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
         sig1, refined = sig0, traj
     after = model.depth(sig1)
-    stats = [depth_stats(d, p.target_depth_um, p.max_over_um, float(model.half_mm @ s))
+    stats = [depth_stats(d[area], p.target_depth_um, p.max_over_um, float(model.half_mm @ s))
              for d, s in ((before, sig0), (after, sig1))]
     log.info("feed refinement: %d waypoints, %d face points, %s in %d iterations, %.1f s; model within "
              "tolerance %.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall,

@@ -59,6 +59,19 @@ def face_cloud(region: shapely.Geometry, lifter: SurfaceLifter, spacing_mm: floa
     return FaceCloud(pts[hit], nrm[hit], float(spacing_mm))
 
 
+def edge_cloud(region: shapely.Geometry, lifter: SurfaceLifter, spacing_mm: float, inset_mm: float = 0.1
+               ) -> FaceCloud:
+    """Points every ``spacing_mm`` (at most) along the edges of the face's projection, ``inset_mm`` inside
+    them, lifted onto the face mesh: where the pad's pressure rises over a window's or the rim's edge, the
+    depth is steepest right at the edge, between the points of a grid."""
+    if not spacing_mm > 0 or not inset_mm > 0:
+        raise InputError(f"edge cloud spacing = {spacing_mm!r} mm, inset = {inset_mm!r} mm: expected positive values")
+    rings = shapely.segmentize(region.buffer(-inset_mm).boundary, spacing_mm)
+    xy = shapely.get_coordinates(rings)
+    pts, nrm, hit = lifter.lift(xy)
+    return FaceCloud(pts[hit], nrm[hit], float(spacing_mm))
+
+
 @dataclass(frozen=True)
 class DepthMap:
     """Simulated depth (k,) [um] at the cloud's points, its statistics over the face, and how it was made:

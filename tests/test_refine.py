@@ -10,6 +10,7 @@ import trimesh
 from scipy.optimize import lsq_linear
 
 from hubopt.contact import DiscGrid, MeshSurface, Plane, approach_along, plane_frames, solve_contact, tool_frames
+from hubopt.errors import InputError
 from hubopt.params import ProcessParams
 from hubopt.refine import feed_model, refine_feed
 from hubopt.removal import footprint, rate_at
@@ -94,6 +95,38 @@ def test_refinement_matches_bounded_least_squares_and_keeps_the_limits():
     np.testing.assert_allclose(executed.speed_mm_s, refined.speed_mm_s, rtol=1e-6)
     assert np.all(refined.speed_mm_s <= P.v_max_mm_s * (1 + 1e-9))
     assert np.mean((ref.depth_after_um - aim) ** 2) < np.mean((ref.depth_before_um - aim) ** 2)
+
+
+def test_over_grind_stage_holds_every_point_under_the_limit():
+    """Face points across one straight pass, and a row of edge points along it that the mean square does not
+    count: the mean square alone leaves the pass's flat top above wanted + over-grind and the edge points far
+    above it; the over-grind stage (weight 1000, margin 2 um) holds every point, the edge points too, under
+    the limit less the margin (to 0.2 um: the penalty is no hard row), at a mean square no better than the
+    mean square's own optimum.  The statistics count the area's points only."""
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    timing = time_parameterise(traj, P)
+    xs, ys = np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0)
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    edge = np.column_stack([xs + 2.0, np.full(len(xs), 1.0), np.zeros(len(xs))])
+    model = feed_model(traj, PLANE, pts, P, edge_mm=edge)
+    area = model.area_mask
+    assert area.sum() == len(pts) and (~area).sum() == len(edge)
+    lim = P.target_depth_um + P.max_over_um
+    _, ls = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0)
+    assert ls.depth_after_um[area].max() > lim + 5.0
+    assert ls.depth_after_um[~area].max() > lim + 20.0
+    assert ls.after.max_over_um == pytest.approx(ls.depth_after_um[area].max() - lim)
+    refined, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=1000.0,
+                                over_margin_um=2.0)
+    assert held.depth_after_um.max() <= lim - 2.0 + 0.2
+    assert held.after.max_over_um == 0.0
+    aim = P.target_depth_um + 5.0
+    assert (np.mean((held.depth_after_um[area] - aim) ** 2)
+            >= np.mean((ls.depth_after_um[area] - aim) ** 2) - 1e-9)
+    np.testing.assert_allclose(time_parameterise(refined, P).speed_mm_s, refined.speed_mm_s, rtol=1e-6)
+    with pytest.raises(InputError, match="over_margin_um"):
+        refine_feed(traj, timing, model, P, over_weight=1.0, over_margin_um=P.max_over_um + 1.0)
 
 
 def heightfield(f, x: np.ndarray, y: np.ndarray) -> trimesh.Trimesh:
