@@ -34,7 +34,8 @@ statistic), and a second solve, from the first one's optimum, adds ``over_weight
 excess over wanted + over-grind - ``over_margin_um`` at the points (grid and edge) that the first solve left
 within OVER_BAND_UM of that limit or above it.  Measured on the default hub (greedy, simulated): weight 10,
 margin 3 um gave 90.6 % within tolerance and a largest over-grind of 5.1 um over 0.11 % of the face, against
-94.6 %, 19.2 um and 1.3 % with the mean square alone; weight 100 gave 88.9 %, 5.1 um and 0.06 %; the same
+94.6 %, 19.2 um and 1.3 % with the mean square alone; weight 3: 91.7 %, 7.2 um, 0.23 %; weight 1: 92.8 %,
+9.5 um, 0.37 %; weight 100 (three rounds of adding points): 88.9 %, 5.1 um and 0.06 %; the same
 penalty on the under side too (weight 10, held above wanted - 8 um) made both worse, in the model 89.8 % and
 18.9 um.
 """
@@ -60,6 +61,7 @@ log = logging.getLogger(__name__)
 OVER_BAND_UM = 3.0
 """The over-grind stage penalises the points that the mean-square optimum leaves within this much of the
 limit (less the margin) or above it, and those that each round brings there [um]."""
+
 
 @dataclass(frozen=True)
 class FeedModel:
@@ -251,8 +253,12 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         solver2 = ca.nlpsol("refine_over", "ipopt", {"x": w, "f": f2, "g": g}, opts)
         sol = solver2(x0=w1, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
         st = solver2.stats()
-        status, iters = st["return_status"], iters + int(st["iter_count"])
-        w1 = np.asarray(sol["x"]).ravel()
+        iters += int(st["iter_count"])
+        if st["return_status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            log.warning("feed refinement: the over-grind stage stopped (%s); the mean square's feed is kept",
+                        st["return_status"])
+            break
+        status, w1 = st["return_status"], np.asarray(sol["x"]).ravel()
         log.info("feed refinement: over-grind rows %d, %s, %d iterations in all", len(rows), status, iters)
     sig1 = 1.0 / np.sqrt(np.clip(w1 * w_ref, v_lo ** 2, v_hi ** 2))
     wall = time.perf_counter() - t0
