@@ -421,8 +421,10 @@ class SpacingModel:
         The fixed paths whose levels no free variable moves (before the first free gap, the first level
         fixed) enter as one depth parameter, computed once per solve, instead of symbolically.  paths_in :
         only the first ``paths_in`` paths are in the NLP (the greedy's step: the paths after it have zero
-        dwell, and :meth:`SpacingNLP.solve` refuses a dwell there).  Measured on the default hub's greedy
-        spacing: see the commit that brought it.
+        dwell, and :meth:`SpacingNLP.solve` refuses a dwell there).  Measured on the default hub, under
+        cProfile: the greedy spacing of its 12 sub-regions took 17 s against 57 s with every path symbolic
+        (the same 74 Ipopt solves; the whole plan, with first-hit gaps too, simulated at 94.61 % within
+        tolerance against 94.59 % before).
 
         scaled_dwell : for arcs, the free paths' dwell variables are w = q L / dwell_ref (see
             :attr:`dwell_ref_mm`) instead of q: the grinding time, the stations' dwell times and the depth
