@@ -35,7 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog, minimize
 
-from .errors import InfeasibleTarget, InputError, SolveError
+from .errors import IPOPT_SOLVED, InfeasibleTarget, InputError, SolveError
 from .params import ProcessParams
 from .removal import to_casadi_sparse
 
@@ -277,7 +277,7 @@ class DwellPlanner:
         st = self._solver.stats()
         status = st["return_status"]
         dt = np.asarray(sol["x"]).ravel()
-        ok = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        ok = status in IPOPT_SOLVED
         if not ok:
             raise SolveError("Ipopt did not solve the dwell NLP", status, dt)
         plan = self._plan(dt, t, "ipopt", status, ok, int(st["iter_count"]), wall, lp.lp_bound)

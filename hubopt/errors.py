@@ -9,6 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 
+IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+"""Ipopt's return statuses that count as solved."""
+
+
 class InputError(ValueError):
     """Bad input: a field, file or value that hubopt cannot use (the message says which and why)."""
 

@@ -646,12 +646,11 @@ def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
     ref = planned.refinement
     if ref is not None:
         out["refine"] = {"status": ref.status, "iterations": ref.iterations, "wall_s": ref.wall_s,
-                         "model_points": int(ref.model.area_mask.sum()),
-                         "model_edge_points": int((~ref.model.area_mask).sum()), "model_poses": ref.model.poses,
+                         "model_points": int(ref.model.in_area.sum()),
+                         "model_edge_points": int((~ref.model.in_area).sum()), "model_poses": ref.model.poses,
                          "model_max_over_um_after": ref.after.max_over_um,
-                         "model_max_over_um_edges_after": float(max(np.max(
-                             ref.depth_after_um[~ref.model.area_mask], initial=0.0)
-                             - plan.config.process.target_depth_um - plan.config.process.max_over_um, 0.0)),
+                         "model_max_over_um_edges_after": (ref.edges_after.max_over_um
+                                                           if ref.edges_after is not None else 0.0),
                          "model_within_tol_before": ref.before.within_tol,
                          "model_within_tol_after": ref.after.within_tol,
                          "model_rms_um_before": ref.before.rms_um, "model_rms_um_after": ref.after.rms_um,

@@ -50,7 +50,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .contact import DiscGrid, GapSurface, approach_along, tool_frames
-from .errors import InputError
+from .errors import IPOPT_SOLVED, InputError
 from .params import ProcessParams
 from .removal import removal_matrix, to_casadi_sparse
 from .spacing import SLOWEST_FEED_MM_S, DepthStats, depth_stats
@@ -82,12 +82,7 @@ class FeedModel:
     ramp_mm: np.ndarray = field(repr=False)
     points_mm: np.ndarray = field(repr=False)
     poses: int
-    in_area: np.ndarray | None = field(default=None, repr=False)
-
-    @property
-    def area_mask(self) -> np.ndarray:
-        """(m,) bool: the points of the area grid (all when ``in_area`` is None)."""
-        return np.ones(len(self.points_mm), bool) if self.in_area is None else np.asarray(self.in_area, bool)
+    in_area: np.ndarray = field(repr=False)
 
     def depth(self, sigma_s_mm: np.ndarray) -> np.ndarray:
         """Depth (m,) [um] at the face points for slowness (n,) [s/mm] at the contact waypoints."""
@@ -135,8 +130,9 @@ def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, par
 @dataclass(frozen=True)
 class FeedRefinement:
     """What the refinement did: the refined speeds (n,) [mm/s] at the contact waypoints ``model.waypoints``,
-    the model's depth (m,) [um] at its points before and after, their statistics (the model's own figures,
-    not the simulator's), and Ipopt's status, iterations and wall time [s]."""
+    the model's depth (m,) [um] at its points before and after, their statistics over the area's points and
+    (None without edge points) after over the edge points (the model's own figures, not the simulator's),
+    and Ipopt's status, iterations and wall time [s]."""
 
     model: FeedModel = field(repr=False)
     speed_mm_s: np.ndarray = field(repr=False)
@@ -147,6 +143,7 @@ class FeedRefinement:
     status: str
     iterations: int
     wall_s: float
+    edges_after: DepthStats | None = None
 
     def depth_at(self, xy_mm: np.ndarray) -> np.ndarray:
         """The refined model's depth [um] at points (k, 2) of the wheel plane: linear between its points,
@@ -186,7 +183,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     p = params
     A, n = model.A, len(model.waypoints)
     hit = np.asarray(A.getnnz(axis=1)) > 0
-    area = model.area_mask
+    area = np.asarray(model.in_area, bool)
     reached = np.flatnonzero(hit & area)
     Ar = sp.csr_matrix(A[reached])
     Ao = sp.csr_matrix(A[np.flatnonzero(hit)])          # all reached points: the over-grind limit's rows
@@ -233,6 +230,10 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         over = np.maximum(Ao[rows] @ s - lim, 0.0) if rows.size else np.zeros(0)
         return float(np.mean((d - aim) ** 2) + time_weight * time_mm @ s + over_weight * over @ over / k)
 
+    def slowness(w_scaled):
+        """sigma [s/mm] of the scaled squared speeds w / w_ref, held within the feed limits."""
+        return 1.0 / np.sqrt(np.clip(w_scaled * w_ref, v_lo ** 2, v_hi ** 2))
+
     t0 = time.perf_counter()
     sol = solver(x0=v0 ** 2 / w_ref, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
     st = solver.stats()
@@ -241,7 +242,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     lim = p.target_depth_um + p.max_over_um - over_margin_um
     rows = np.zeros(0, int)
     for _ in range(over_rounds if over_weight > 0 else 0):
-        d1 = Ao @ (1.0 / np.sqrt(np.clip(w1 * w_ref, v_lo ** 2, v_hi ** 2)))
+        d1 = Ao @ slowness(w1)
         new = np.setdiff1d(np.flatnonzero(d1 > lim - OVER_BAND_UM), rows)
         if not new.size:
             break
@@ -254,15 +255,15 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         sol = solver2(x0=w1, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
         st = solver2.stats()
         iters += int(st["iter_count"])
-        if st["return_status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        if st["return_status"] not in IPOPT_SOLVED:
             log.warning("feed refinement: the over-grind stage stopped (%s); the mean square's feed is kept",
                         st["return_status"])
             break
         status, w1 = st["return_status"], np.asarray(sol["x"]).ravel()
         log.info("feed refinement: over-grind rows %d, %s, %d iterations in all", len(rows), status, iters)
-    sig1 = 1.0 / np.sqrt(np.clip(w1 * w_ref, v_lo ** 2, v_hi ** 2))
+    sig1 = slowness(w1)
     wall = time.perf_counter() - t0
-    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+    if status not in IPOPT_SOLVED:
         log.warning("feed refinement: Ipopt stopped (%s) after %d iterations", status, iters)
     # The executed speeds (the time parameterisation of the result, which keeps the limit to Ipopt's tolerance).
     speed = np.array(traj.speed_mm_s, float, copy=True)
@@ -280,4 +281,6 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     log.info("feed refinement: %d waypoints, %d face points, %s in %d iterations, %.1f s; model within "
              "tolerance %.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall,
              100 * stats[0].within_tol, 100 * stats[1].within_tol, stats[0].time_s, stats[1].time_s)
-    return refined, FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall)
+    edges = (depth_stats(after[~area], p.target_depth_um, p.max_over_um) if (~area).any() else None)
+    return refined, FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall,
+                                   edges)

@@ -63,7 +63,8 @@ def edge_cloud(region: shapely.Geometry, lifter: SurfaceLifter, spacing_mm: floa
                ) -> FaceCloud:
     """Points every ``spacing_mm`` (at most) along the edges of the face's projection, ``inset_mm`` inside
     them, lifted onto the face mesh: where the pad's pressure rises over a window's or the rim's edge, the
-    depth is steepest right at the edge, between the points of a grid."""
+    depth is steepest right at the edge, between the points of a grid.  A :class:`FaceCloud` of e points:
+    points (e, 3) [mm] and normals (e, 3), in the order of the edges' rings; ``spacing_mm`` its spacing."""
     if not spacing_mm > 0 or not inset_mm > 0:
         raise InputError(f"edge cloud spacing = {spacing_mm!r} mm, inset = {inset_mm!r} mm: expected positive values")
     rings = shapely.segmentize(region.buffer(-inset_mm).boundary, spacing_mm)

@@ -35,7 +35,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from .dwell import accel_limit_parts
-from .errors import InputError, SolveError
+from .errors import IPOPT_SOLVED, InputError, SolveError
 from .params import ProcessParams
 from .removal import Footprint
 
@@ -600,7 +600,7 @@ class SpacingNLP:
                           lbx=self.lbz, ubx=self.ubz, lbg=self.lbg, ubg=self.ubg)
         st = self.solver.stats()
         z = np.asarray(sol["x"]).ravel()
-        if st["return_status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        if st["return_status"] not in IPOPT_SOLVED:
             raise SolveError("Ipopt did not solve the spacing NLP", st["return_status"], z)
         W = z[:self.nQ].reshape((self.model.na, len(self.free_paths)), order="F").T
         ng = len(self.free_gaps)

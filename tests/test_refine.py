@@ -110,17 +110,18 @@ def test_over_grind_stage_holds_every_point_under_the_limit():
     pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
     edge = np.column_stack([xs + 2.0, np.full(len(xs), 1.0), np.zeros(len(xs))])
     model = feed_model(traj, PLANE, pts, P, edge_mm=edge)
-    area = model.area_mask
+    area = model.in_area
     assert area.sum() == len(pts) and (~area).sum() == len(edge)
     lim = P.target_depth_um + P.max_over_um
     _, ls = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0)
     assert ls.depth_after_um[area].max() > lim + 5.0
     assert ls.depth_after_um[~area].max() > lim + 20.0
     assert ls.after.max_over_um == pytest.approx(ls.depth_after_um[area].max() - lim)
+    assert ls.edges_after.max_over_um == pytest.approx(ls.depth_after_um[~area].max() - lim)
     refined, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=1000.0,
                                 over_margin_um=2.0)
     assert held.depth_after_um.max() <= lim - 2.0 + 0.2
-    assert held.after.max_over_um == 0.0
+    assert held.after.max_over_um == 0.0 and held.edges_after.max_over_um == 0.0
     aim = P.target_depth_um + 5.0
     assert (np.mean((held.depth_after_um[area] - aim) ** 2)
             >= np.mean((ls.depth_after_um[area] - aim) ** 2) - 1e-9)
