@@ -102,12 +102,14 @@ class PlanConfig(_TomlMixin):
                                  "one pose per 1 mm move)", lo=0.0)
     refine_time_weight: float = spec(0.01, "um^2/s", "weight of the grinding time in the feed refinement, against "
                                      "the mean squared depth error", lo=0.0, lo_open=False)
-    refine_over_weight: float = spec(10.0, "1", "weight of the squared depth above wanted + over-grind - "
+    refine_knot_mm: float = spec(3.0, "mm", "the feed refinement plans the feed at contact waypoints this far "
+                                 "apart (the nearest whole number of path steps; v^2 linear between)", lo=0.0)
+    refine_over_weight: float = spec(100.0, "1", "weight of the squared depth above wanted + over-grind - "
                                      "refine_over_margin_um in the feed refinement, against the mean squared "
                                      "error (0: the mean square alone)", lo=0.0, lo_open=False)
-    refine_over_margin_um: float = spec(3.0, "um", "the feed refinement holds the depth this far under wanted + "
-                                        "over-grind (the model's points are 2 mm apart, and it differs from "
-                                        "the simulation)", lo=0.0, lo_open=False)
+    refine_over_margin_um: float = spec(6.0, "um", "the feed refinement holds the depth this far under wanted + "
+                                        "over-grind (its model differs from the simulation by up to 6 um at a "
+                                        "few points of the default hub)", lo=0.0, lo_open=False)
     sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
     sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.0)
     seed: int = spec(0, "1", "seed of every random choice", lo=0, lo_open=False)
@@ -592,10 +594,12 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
         bar = _progress(progress, 1, "feed refinement")
         cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
         edge = edge_cloud(face.region, lifter, cfg.refine_spacing_mm / 2)
+        dense = face_cloud(face.region, lifter, cfg.sim_spacing_mm)
         removal = feed_model(traj, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm,
-                             edge_mm=edge.points_mm)
+                             held_mm=np.vstack([edge.points_mm, dense.points_mm]))
         traj, refinement = refine_feed(traj, timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
-                                       over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um)
+                                       over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
+                                       knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)))
         timing = time_parameterise(traj, p)
         bar.update(1)
         bar.close()
@@ -647,10 +651,10 @@ def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
     if ref is not None:
         out["refine"] = {"status": ref.status, "iterations": ref.iterations, "wall_s": ref.wall_s,
                          "model_points": int(ref.model.in_area.sum()),
-                         "model_edge_points": int((~ref.model.in_area).sum()), "model_poses": ref.model.poses,
+                         "model_held_points": int((~ref.model.in_area).sum()), "model_poses": ref.model.poses,
                          "model_max_over_um_after": ref.after.max_over_um,
-                         "model_max_over_um_edges_after": (ref.edges_after.max_over_um
-                                                           if ref.edges_after is not None else 0.0),
+                         "model_max_over_um_held_after": (ref.held_after.max_over_um
+                                                           if ref.held_after is not None else 0.0),
                          "model_within_tol_before": ref.before.within_tol,
                          "model_within_tol_after": ref.after.within_tol,
                          "model_rms_um_before": ref.before.rms_um, "model_rms_um_after": ref.after.rms_um,

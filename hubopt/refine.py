@@ -8,20 +8,38 @@ and lifts fixed) and plans again the feed at every contact waypoint, so that the
 comes close to the aimed depth.  It is the paper's dwell-time planning (Eq. 5-7) applied to the whole
 trajectory at once, on the face itself.
 
-The model is linear in the slowness sigma_k = 1 / v_k [s/mm] at the contact waypoints: a pose at fraction u
-of the move k -> k + 1 stands for its share l of the move's length and dwells l ((1 - u) sigma_k +
-u sigma_{k+1}) [s] (the executed speed has v^2 linear along a move; the two differ in the second order of the
-speed change over one move, under 1 mm).  The Preston rate at the face points under each pose
-(:func:`hubopt.removal.removal_matrix`, h solved on the face mesh) gives ``depth = A sigma`` [um] with a sparse A
-(points x waypoints).  The NLP::
+The model is linear in the slowness s_p [s/mm] of the poses sampled along the contact moves.  The executed
+speed has v^2 linear along a move, so over a pose's share l of the move k -> k + 1, from fraction u_a to
+u_b, the tool dwells l s_p [s] with s_p = 2 / (v(u_a) + v(u_b)) exactly, v(u)^2 = (1 - u) v_k^2 +
+u v_{k+1}^2.  The Preston rate at the face points under each pose, averaged over its share of the move
+(:func:`hubopt.removal.removal_matrix` with the exact sweep, h solved on the face mesh), gives
+``depth = A s`` [um] with a sparse A (points x poses).  The feed is planned at knots, every 3rd contact
+waypoint of a run and the run's ends, with v^2 linear in the arc length between (constant acceleration).
+The NLP, in the squared speeds w at the knots::
 
-    min  mean_i (depth_i - aim)^2 + time_weight * T(sigma)
-    s.t. depth = A sigma,  1 / V_max <= sigma_k <= 1 / (0.2 mm/s),
-         |1 / sigma_{k+1}^2 - 1 / sigma_k^2| <= 2 A_max l_k   on every contact move (the limit of
+    min  mean_i (depth_i - aim)^2 + time_weight * T
+    s.t. depth = A s,  s_p = 2 / (sqrt(w(u_a)) + sqrt(w(u_b))),  w at the poses' shares' ends linear in w,
+         V_min^2 <= w_j <= V_max^2,  |w_{j+1} - w_j| <= 2 A_max L_j  between neighbouring knots (the limit of
          :func:`hubopt.trajectory.time_parameterise`)
 
-where T is the grinding time plus that of the ramps flown at a run's first and last speed.  It is solved in
-the squared speeds w = 1 / sigma^2, in which the acceleration rows are linear.
+where T is the grinding time ``sum_p l_p s_p`` plus that of the ramps flown at a run's first and last
+speed.  The depth is convex in w.
+
+Measured on the default hub (greedy; the model against the simulator on 3,883 face points):
+
+- Slowness linear along a move (the earlier form, depth = A sigma over the waypoints) is off by up to 2.3
+  times where the speed changes much within one move: at 0.3 % of the poses, where a slow run end or spot
+  meets the acceleration limit.  It put 41 of the 3,883 points more than 5 um, up to 38 um, off the
+  simulator; with v^2 linear, 4 points, up to 5.7 um.
+- Poses every 1.5 mm sampled the rate's jump at the disc's rim: the model was 5.6 um (standard deviation)
+  off the simulator at the face's hottest points; with each pose's rate averaged over its share (the exact
+  sweep), 0.4 um.
+- The exact form with a variable at every waypoint: 122 s for the two solves (CasADi's Hessian, 0.6 s an
+  iteration).  A linear map in sigma scaled to be exact at the start (a quadratic NLP, 75 s) left the
+  model's largest over-grind at 3.8-10.9 um: the optimiser slowed run ends to the slowest feed, where the
+  map is far off.  Knots every 2nd waypoint, exact: 130 s at weight 100; every 3rd (the default): 53 s,
+  94.1 % of the model's points within tolerance, none over the limit; every 4th: 48 s, 93.9 %.
+
 Penalties on the depth outside the tolerance band were tried on the default hub: with weight 10 on the squared
 excess each side the share of the face within tolerance was 81.2 % against 86.0 % with the mean square alone
 (it spends the feed on a few points that cannot be mended), so the objective is the mean square.
@@ -29,15 +47,16 @@ excess each side the share of the face within tolerance was 81.2 % against 86.0 
 The mean square leaves the face's edges over-ground: where the pad hangs over a window's or the rim's edge its
 pressure rises, and the depth is steepest right at the edge, between the grid's points (on the default hub,
 at the mean square's optimum, 38 % of points 0.1 mm inside the edges lay above wanted + over-grind, up to 131
-um).  So the model also holds points along the edges (``edge_mm``, counted by no mean square and no
-statistic), and a second solve, from the first one's optimum, adds ``over_weight`` times the mean squared
-excess over wanted + over-grind - ``over_margin_um`` at the points (grid and edge) that the first solve left
-within OVER_BAND_UM of that limit or above it.  Measured on the default hub (greedy, simulated): weight 10,
-margin 3 um gave 90.6 % within tolerance and a largest over-grind of 5.1 um over 0.11 % of the face, against
-94.6 %, 19.2 um and 1.3 % with the mean square alone; weight 3: 91.7 %, 7.2 um, 0.23 %; weight 1: 92.8 %,
-9.5 um, 0.37 %; weight 100 (three rounds of adding points): 88.9 %, 5.1 um and 0.06 %; the same
-penalty on the under side too (weight 10, held above wanted - 8 um) made both worse, in the model 89.8 % and
-18.9 um.
+um).  So the model also holds points along the edges and on the simulator's 1 mm cloud, between the 2 mm
+grid's points (``held_mm``, counted by no mean square and no statistic), and a second solve, from the
+first one's optimum, adds ``over_weight`` times the mean squared excess over wanted + over-grind -
+``over_margin_um`` at the points (area and held) that the first solve left
+within OVER_BAND_UM of that limit or above it.  Measured on the default hub's model (greedy, knots every 3rd
+waypoint, margin 3 um, before the held 1 mm cloud): weight 100, one round: 94.1 % within tolerance, no model
+point over the limit, 53 s; weight 30, two rounds: 94.2 %, 2.0 um over.  Simulated, with the 1 mm cloud
+held: margin 3 um, 94.1 % and 2.0 um over (3 points); 5 um, 92.8 % and 0.24 um; 6 um (the default), 91.9 %
+and none.  (Before the exact sweep and time, in session 7, the simulated
+figures were: weight 10, 90.6 %, 5.1 um; weight 100, 88.9 %, 5.1 um; mean square alone, 94.6 %, 19.2 um.)
 """
 from __future__ import annotations
 
@@ -65,35 +84,54 @@ limit (less the margin) or above it, and those that each round brings there [um]
 
 @dataclass(frozen=True)
 class FeedModel:
-    """The linear removal model of a trajectory's feed: ``depth = A @ sigma``.
+    """The removal model of a trajectory's feed: ``depth = A @ s`` with s the slowness at the poses.
 
-    A (m, n) sparse [um mm/s]: depth at m face points per unit slowness at the n contact waypoints;
-    waypoints (n,) int: their indices in the trajectory; half_mm (n,): half the length of the contact moves
-    on either side of each (the grinding time is ``half_mm @ sigma`` [s]); ramp_mm (n,): the length of the
-    landing or lift ramp at a contact run's first or last waypoint, flown at its speed (0 elsewhere);
-    points_mm (m, 3): the face points; poses: how many poses the model sampled; in_area (m,) bool: the points
-    of the area grid (the mean square and the statistics count these; the others, on the face's edges, are
-    held under the over-grind limit only).
+    A (m, q) sparse [um mm/s]: depth at m face points per unit slowness at q poses along the contact moves
+    (the rate, averaged over each pose's share of its move, times that share); Wa, Wb (q, n) sparse: the
+    squared speed at the start and end of each pose's share from that at the n contact waypoints,
+    ``Wa @ v^2`` (v^2 linear along a move), so that the pose's mean slowness is exactly
+    ``2 / (sqrt(Wa v^2) + sqrt(Wb v^2))``; pose_mm (q,): the poses' shares [mm] (the grinding time is
+    ``pose_mm @ s`` [s]); waypoints (n,) int: the
+    contact waypoints' indices in the trajectory; ramp_mm (n,): the length of the landing or lift ramp at a
+    contact run's first or last waypoint, flown at its speed (0 elsewhere); points_mm (m, 3): the face
+    points; in_area (m,) bool: the points of the area grid (the mean square and the statistics count these;
+    the others, on the face's edges and between the grid's points, are held under the over-grind limit only).
     """
 
     A: sp.csr_matrix = field(repr=False)
+    Wa: sp.csr_matrix = field(repr=False)
+    Wb: sp.csr_matrix = field(repr=False)
+    pose_mm: np.ndarray = field(repr=False)
     waypoints: np.ndarray = field(repr=False)
-    half_mm: np.ndarray = field(repr=False)
     ramp_mm: np.ndarray = field(repr=False)
     points_mm: np.ndarray = field(repr=False)
-    poses: int
     in_area: np.ndarray = field(repr=False)
+
+    @property
+    def poses(self) -> int:
+        """How many poses the model samples."""
+        return len(self.pose_mm)
+
+    def pose_slowness(self, sigma_s_mm: np.ndarray) -> np.ndarray:
+        """Mean slowness (q,) [s/mm] over the poses' shares for slowness (n,) [s/mm] at the contact waypoints."""
+        w = np.asarray(sigma_s_mm, float) ** -2.0
+        return 2.0 / (np.sqrt(self.Wa @ w) + np.sqrt(self.Wb @ w))
 
     def depth(self, sigma_s_mm: np.ndarray) -> np.ndarray:
         """Depth (m,) [um] at the face points for slowness (n,) [s/mm] at the contact waypoints."""
-        return np.asarray(self.A @ np.asarray(sigma_s_mm, float)).ravel()
+        return np.asarray(self.A @ self.pose_slowness(sigma_s_mm)).ravel()
+
+    def grinding_s(self, sigma_s_mm: np.ndarray) -> float:
+        """Time [s] in contact for slowness (n,) [s/mm] at the contact waypoints (ramps not counted)."""
+        return float(self.pose_mm @ self.pose_slowness(sigma_s_mm))
 
 
 def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, params: ProcessParams,
                step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90), h_every: int = 2,
-               jump_mm: float = 0.05, edge_mm: np.ndarray | None = None) -> FeedModel:
-    """The :class:`FeedModel` of ``traj`` at face points (m, 3) [mm] (and at ``edge_mm`` (e, 3), points on the
-    face's edges, held under the over-grind limit only): poses every ``step_mm`` along the contact
+               jump_mm: float = 0.05, held_mm: np.ndarray | None = None) -> FeedModel:
+    """The :class:`FeedModel` of ``traj`` at face points (m, 3) [mm] (and at ``held_mm`` (e, 3), points held
+    under the over-grind limit only: on the face's edges, between the grid's points): poses every ``step_mm``
+    along the contact
     moves, h solved on ``surface`` at every ``h_every``-th pose and interpolated between where its solved
     neighbours differ by at most ``jump_mm`` (:func:`~hubopt.contact.approach_along`; the simulator holds h to
     0.01 mm, which at this model's 3 mm between solved poses doubled its build, 12 -> 25 s on the default
@@ -103,35 +141,34 @@ def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, par
     h = approach_along(frames, surface, params, grid, h_every, what="feed model", jump_mm=jump_mm)
     ok = np.isfinite(h)
     area = np.asarray(points_mm, float).reshape(-1, 3)
-    edge = np.zeros((0, 3)) if edge_mm is None else np.asarray(edge_mm, float).reshape(-1, 3)
-    points_mm = np.vstack([area, edge])
-    R = removal_matrix([f for f, k in zip(frames, ok) if k], h[ok], points_mm, params, substeps=1)
+    held = np.zeros((0, 3)) if held_mm is None else np.asarray(held_mm, float).reshape(-1, 3)
+    points_mm = np.vstack([area, held])
+    R = removal_matrix([f for f, k in zip(frames, ok) if k], h[ok], points_mm, params, sweep_mm=ps.length_mm[ok])
+    # The poses without contact (h not found) grind nothing: zero columns.
+    keep = np.flatnonzero(ok)
+    S = sp.csr_matrix((ps.length_mm[ok], (keep, np.arange(len(keep)))), shape=(len(ps), len(keep)))
+    A = sp.csr_matrix((S @ R).T)
     waypoints = np.flatnonzero(traj.contact)
     col = np.full(len(traj), -1)
     col[waypoints] = np.arange(len(waypoints))
-    move, u, share = ps.move[ok], ps.u[ok], ps.length_mm[ok]
-    rows = np.tile(np.arange(len(move)), 2)
-    B = sp.csr_matrix((np.concatenate([share * (1 - u), share * u]),
-                       (rows, np.concatenate([col[move], col[move + 1]]))), shape=(len(move), len(waypoints)))
-    A = sp.csr_matrix(R.T @ B)
+    rows = np.tile(np.arange(len(ps)), 2)
+    cols = np.concatenate([col[ps.move], col[ps.move + 1]])
+    Wa, Wb = (sp.csr_matrix((np.concatenate([1 - u, u]), (rows, cols)), shape=(len(ps), len(waypoints)))
+              for u in ps.ends(traj))
     step = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
-    length = step * traj.contact_moves
-    half = np.zeros(len(traj))
-    half[:-1] += length / 2
-    half[1:] += length / 2
     c = traj.contact
     ramp = np.zeros(len(traj))
     ramp[1:] += np.where(c[1:] & ~c[:-1], step, 0.0)          # the landing arrives at the run's first speed
     ramp[:-1] += np.where(c[:-1] & ~c[1:], step, 0.0)         # the lift leaves at its last
-    in_area = np.concatenate([np.ones(len(area), bool), np.zeros(len(edge), bool)])
-    return FeedModel(A, waypoints, half[waypoints], ramp[waypoints], points_mm, len(ps), in_area)
+    in_area = np.concatenate([np.ones(len(area), bool), np.zeros(len(held), bool)])
+    return FeedModel(A, Wa, Wb, np.asarray(ps.length_mm, float), waypoints, ramp[waypoints], points_mm, in_area)
 
 
 @dataclass(frozen=True)
 class FeedRefinement:
     """What the refinement did: the refined speeds (n,) [mm/s] at the contact waypoints ``model.waypoints``,
     the model's depth (m,) [um] at its points before and after, their statistics over the area's points and
-    (None without edge points) after over the edge points (the model's own figures, not the simulator's),
+    (None without held points) after over the held points (the model's own figures, not the simulator's),
     and Ipopt's status, iterations and wall time [s]."""
 
     model: FeedModel = field(repr=False)
@@ -143,7 +180,7 @@ class FeedRefinement:
     status: str
     iterations: int
     wall_s: float
-    edges_after: DepthStats | None = None
+    held_after: DepthStats | None = None
 
     def depth_at(self, xy_mm: np.ndarray) -> np.ndarray:
         """The refined model's depth [um] at points (k, 2) of the wheel plane: linear between its points,
@@ -158,16 +195,51 @@ class FeedRefinement:
         return d
 
 
+def _knots(traj: Trajectory, model: "FeedModel", every: int):
+    """Knots of the feed: every ``every``-th contact waypoint of each contact run and the runs' ends.
+
+    Returns the knots (k,) as indices into ``model.waypoints``, K (n, k) sparse: the squared speed at the
+    waypoints from that at the knots (linear in the arc length between two knots, so the acceleration is
+    constant there), and L (k - 1,): the arc length [mm] from each knot to the next (0 across two runs)."""
+    wp = model.waypoints
+    n = len(wp)
+    linked = traj.contact_moves[wp[:-1]] & (np.diff(wp) == 1)          # waypoint j -> j + 1 is a contact move
+    step = np.where(linked, np.linalg.norm(traj.points_mm[wp[1:]] - traj.points_mm[wp[:-1]], axis=1), 0.0)
+    s = np.concatenate([[0.0], np.cumsum(step)])                        # arc position [mm]
+    first = np.concatenate([[True], ~linked])
+    last = np.concatenate([~linked, [True]])
+    run = np.cumsum(first) - 1
+    place = np.arange(n) - np.flatnonzero(first)[run]
+    knots = np.flatnonzero(first | last | (place % every == 0))
+    a = knots[np.searchsorted(knots, np.arange(n), side="right") - 1]
+    b = knots[np.minimum(np.searchsorted(knots, np.arange(n), side="left"), len(knots) - 1)]
+    span = s[b] - s[a]
+    t = np.where(span > 0, (s - s[a]) / np.where(span > 0, span, 1.0), 0.0)
+    ka, kb = np.searchsorted(knots, a), np.searchsorted(knots, b)
+    K = sp.csr_matrix((np.concatenate([1 - t, t]), (np.tile(np.arange(n), 2), np.concatenate([ka, kb]))),
+                      shape=(n, len(knots)))
+    L = np.where(run[knots[1:]] == run[knots[:-1]], s[knots[1:]] - s[knots[:-1]], 0.0)
+    return knots, K, L
+
+
+def _times(stats: dict) -> str:
+    """Ipopt's iterations and wall times [s] by part, from a casadi solver's stats."""
+    parts = {k[7:]: round(v, 1) for k, v in stats.items() if k.startswith("t_wall_") and v >= 0.05}
+    return f"{stats['return_status']}, {stats['iter_count']} iterations, wall {parts}"
+
+
 def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
                 time_weight: float = 0.01, max_iter: int = 300, over_weight: float = 0.0,
-                over_margin_um: float = 0.0, over_rounds: int = 1) -> tuple[Trajectory, FeedRefinement]:
+                over_margin_um: float = 0.0, over_rounds: int = 1, knot_every: int = 3
+                ) -> tuple[Trajectory, FeedRefinement]:
     """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
     the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
 
     time_weight [um^2/s]: weight of the grinding time against the mean square depth error; max_iter: Ipopt's
     iteration limit (hub5 greedy: 50 iterations); over_weight, over_margin_um [um]: the over-grind stage
     (see the module; 0: none), over_rounds: how many times it adds the points that the last solve brought
-    near the limit.  Returns the
+    near the limit; knot_every: the feed is planned at every knot_every-th contact waypoint of each run (and
+    its ends), v^2 linear in the arc length between (see the module).  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
@@ -192,76 +264,81 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         raise InputError("feed refinement: the trajectory reaches no face point")
     sig0 = 1.0 / timing.speed_mm_s[model.waypoints]
     before = model.depth(sig0)
-    col = np.full(len(traj), -1)
-    col[model.waypoints] = np.arange(n)
-    moves = np.flatnonzero(traj.contact_moves)
-    length = np.linalg.norm(traj.points_mm[moves + 1] - traj.points_mm[moves], axis=1)
-    moves, length = moves[length > 0], length[length > 0]
-    i0, i1 = col[moves], col[moves + 1]
-
     aim = p.target_depth_um + aim_um
-    # The mean square (A sigma - aim)^2 / k as a quadratic form in sigma, A^T A / k sparse over the waypoints
-    # (measured on the default hub, in sigma: 5.7 s against 17.5 s with the depths as variables, same optimum).
-    H = sp.csc_matrix(Ar.T @ Ar) / k
-    b = np.asarray(Ar.T @ np.full(k, aim)).ravel() / k
-    time_mm = model.half_mm + model.ramp_mm
-    # The variables are the squared speeds w = v^2 = 1 / sigma^2: the acceleration limit |w1 - w0| <= 2 A_max l
-    # is then linear, and the depth A w^(-1/2) convex in w.  (With sigma as the variables the limit is a
-    # nonconvex row, in quotient or polynomial form, and Ipopt stalled at 200 iterations on some plans of the
-    # default hub.)
-    v0 = np.clip(1.0 / sig0, SLOWEST_FEED_MM_S, p.v_max_mm_s)
+    v_lo, v_hi = SLOWEST_FEED_MM_S, p.v_max_mm_s
+    lim = p.target_depth_um + p.max_over_um - over_margin_um
+    rows = np.zeros(0, int)
+    if int(knot_every) != knot_every or knot_every < 1:
+        raise InputError(f"refine knot_every = {knot_every!r}: expected a whole number >= 1")
+    knots, K, L = _knots(traj, model, int(knot_every))
+    nk = len(knots)
+    v0 = np.clip(1.0 / sig0[knots], v_lo, v_hi)
+    # The variables are the squared speeds w = v^2 = 1 / sigma^2 at the knots: the acceleration limit
+    # |w1 - w0| <= 2 A_max L is then linear, the squared speeds at the poses' shares' ends too, and the depth
+    # convex in w.  (With sigma as the variables the limit is a nonconvex row, in quotient or polynomial form,
+    # and Ipopt stalled at 200 iterations on some plans of the default hub.)
     w_ref = float(np.median(v0 ** 2))                           # variables w / w_ref, of order 1
-    w = ca.MX.sym("w", n)
+    w = ca.MX.sym("w", nk)
     sig = (w * w_ref) ** -0.5
-    f = (ca.bilin(to_casadi_sparse(H), sig, sig) - 2 * ca.dot(ca.DM(b), sig) + aim ** 2
-         + time_weight * ca.dot(ca.DM(time_mm), sig))
-    g = (w[i1] - w[i0]) * w_ref / ca.DM(2 * p.a_max_mm_s2 * length)
+    seg = np.flatnonzero(L > 0)
+    g = (w[seg + 1] - w[seg]) * w_ref / ca.DM(2 * p.a_max_mm_s2 * L[seg])
+    ramp = model.ramp_mm[knots]                 # the ramps are at the runs' ends, which are knots
+    sig_p = 2.0 / ca.sqrt(w_ref) / (ca.sqrt(ca.mtimes(to_casadi_sparse(sp.csr_matrix(model.Wa @ K)), w))
+                                    + ca.sqrt(ca.mtimes(to_casadi_sparse(sp.csr_matrix(model.Wb @ K)), w)))
+    # The mean square (A s - aim)^2 / k as a quadratic form in the poses' slowness s, A^T A / k sparse over
+    # the poses (measured on the default hub, in sigma: 5.7 s against 17.5 s with the depths as variables,
+    # same optimum).
+    H = to_casadi_sparse(sp.csc_matrix(Ar.T @ Ar) / k)
+    b = ca.DM(np.asarray(Ar.T @ np.full(k, aim)).ravel() / k)
+    f = (ca.bilin(H, sig_p, sig_p) - 2 * ca.dot(b, sig_p) + aim ** 2
+         + time_weight * (ca.dot(ca.DM(model.pose_mm), sig_p) + ca.dot(ca.DM(ramp), sig)))
     # The start (the spacing stage's feed) is close: a monotone barrier from mu = 1e-3.  (On the default hub's
     # greedy plan: 50 iterations, 17 s; the adaptive barrier wandered, the objective 636 -> 2369 -> 91, and
     # took 197, 87 s, to the same optimum.)
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
             "ipopt.mumps_pivot_order": 0, "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-3, "ipopt.tol": 1e-3,
             "ipopt.max_iter": int(max_iter), "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes"}
-    solver = ca.nlpsol("refine", "ipopt", {"x": w, "f": f, "g": g}, opts)
-    v_lo, v_hi = SLOWEST_FEED_MM_S, p.v_max_mm_s
+
+    def at_waypoints(sig_k):
+        """sigma [s/mm] at the waypoints from sigma at the knots (v^2 linear between)."""
+        return 1.0 / np.sqrt(K @ np.asarray(sig_k, float) ** -2.0)
+
+    def solve(name, objective_, x0):
+        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": objective_, "g": g}, opts)
+        sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
+        st = solver.stats()
+        log.debug("feed refinement: %s %s", name, _times(st))
+        return st["return_status"], int(st["iter_count"]), np.asarray(sol["x"]).ravel()
 
     def objective(s):
-        d = Ar @ s
-        over = np.maximum(Ao[rows] @ s - lim, 0.0) if rows.size else np.zeros(0)
-        return float(np.mean((d - aim) ** 2) + time_weight * time_mm @ s + over_weight * over @ over / k)
+        sp_ = model.pose_slowness(s)
+        over = np.maximum(Ao[rows] @ sp_ - lim, 0.0) if rows.size else np.zeros(0)
+        return float(np.mean((Ar @ sp_ - aim) ** 2) + time_weight * (model.pose_mm @ sp_ + model.ramp_mm @ s)
+                     + over_weight * over @ over / k)
 
     def slowness(w_scaled):
-        """sigma [s/mm] of the scaled squared speeds w / w_ref, held within the feed limits."""
+        """sigma [s/mm] at the knots of the scaled squared speeds w / w_ref, held within the feed limits."""
         return 1.0 / np.sqrt(np.clip(w_scaled * w_ref, v_lo ** 2, v_hi ** 2))
 
     t0 = time.perf_counter()
-    sol = solver(x0=v0 ** 2 / w_ref, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
-    st = solver.stats()
-    status, iters = st["return_status"], int(st["iter_count"])
-    w1 = np.asarray(sol["x"]).ravel()
-    lim = p.target_depth_um + p.max_over_um - over_margin_um
-    rows = np.zeros(0, int)
+    status, iters, w1 = solve("refine", f, v0 ** 2 / w_ref)
     for _ in range(over_rounds if over_weight > 0 else 0):
-        d1 = Ao @ slowness(w1)
+        d1 = Ao @ model.pose_slowness(at_waypoints(slowness(w1)))
         new = np.setdiff1d(np.flatnonzero(d1 > lim - OVER_BAND_UM), rows)
         if not new.size:
             break
         rows = np.union1d(rows, new).astype(int)
         # The squared excess, max(0, d - lim)^2: once differentiable, which Ipopt takes (its second derivative
         # jumps at the limit).
-        excess = ca.fmax(ca.mtimes(to_casadi_sparse(Ao[rows]), sig) - lim, 0.0)
-        f2 = f + over_weight * ca.sumsqr(excess) / k
-        solver2 = ca.nlpsol("refine_over", "ipopt", {"x": w, "f": f2, "g": g}, opts)
-        sol = solver2(x0=w1, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
-        st = solver2.stats()
-        iters += int(st["iter_count"])
-        if st["return_status"] not in IPOPT_SOLVED:
-            log.warning("feed refinement: the over-grind stage stopped (%s); the mean square's feed is kept",
-                        st["return_status"])
+        excess = ca.fmax(ca.mtimes(to_casadi_sparse(sp.csr_matrix(Ao[rows])), sig_p) - lim, 0.0)
+        st_, it_, w2 = solve("refine_over", f + over_weight * ca.sumsqr(excess) / k, w1)
+        iters += it_
+        if st_ not in IPOPT_SOLVED:
+            log.warning("feed refinement: the over-grind stage stopped (%s); the mean square's feed is kept", st_)
             break
-        status, w1 = st["return_status"], np.asarray(sol["x"]).ravel()
+        status, w1 = st_, w2
         log.info("feed refinement: over-grind rows %d, %s, %d iterations in all", len(rows), status, iters)
-    sig1 = slowness(w1)
+    sig1 = at_waypoints(slowness(w1))
     wall = time.perf_counter() - t0
     if status not in IPOPT_SOLVED:
         log.warning("feed refinement: Ipopt stopped (%s) after %d iterations", status, iters)
@@ -276,11 +353,11 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
         sig1, refined = sig0, traj
     after = model.depth(sig1)
-    stats = [depth_stats(d[area], p.target_depth_um, p.max_over_um, float(model.half_mm @ s))
+    stats = [depth_stats(d[area], p.target_depth_um, p.max_over_um, model.grinding_s(s))
              for d, s in ((before, sig0), (after, sig1))]
     log.info("feed refinement: %d waypoints, %d face points, %s in %d iterations, %.1f s; model within "
              "tolerance %.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall,
              100 * stats[0].within_tol, 100 * stats[1].within_tol, stats[0].time_s, stats[1].time_s)
-    edges = (depth_stats(after[~area], p.target_depth_um, p.max_over_um) if (~area).any() else None)
+    held = (depth_stats(after[~area], p.target_depth_um, p.max_over_um) if (~area).any() else None)
     return refined, FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall,
-                                   edges)
+                                   held)

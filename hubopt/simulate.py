@@ -5,8 +5,9 @@ For every contact move of the trajectory, poses are sampled every ``step_mm`` al
 interpolated, feed direction along the move, speed from the time parameterisation with constant
 acceleration); at each pose the approach h is solved from the force balance against the face mesh itself
 (:func:`hubopt.contact.approach_many`, so partial contact at a window's edge or a rim raises the pressure as
-it would on the part), and the Preston rate of :func:`hubopt.removal.rate_at` at every cloud point under
-the disc, times the pose's time share, adds to the depth.  The optimisers use the footprint integrated
+it would on the part), and the Preston rate at every cloud point under the disc, averaged over the pose's
+share of the move (:func:`hubopt.removal.swept_rate`, exact where the disc's rim passes a point), times the
+pose's time share, adds to the depth.  The optimisers use the footprint integrated
 along the feed on a plane; this replays the true poses and contact, so it can catch what they miss.
 """
 from __future__ import annotations
@@ -22,7 +23,7 @@ from .contact import DiscGrid, GapSurface, Plane, ToolFrames, approach_along, ap
 from .errors import InputError
 from .params import ProcessParams
 from .passes import SurfaceLifter
-from .removal import patch_reach_mm, rate_at
+from .removal import patch_reach_mm, swept_rate
 from .spacing import DepthStats, depth_stats
 from .trajectory import Timing, Trajectory, contact_poses
 
@@ -88,12 +89,11 @@ class DepthMap:
 
 
 def _poses(traj: Trajectory, timing: Timing, step_mm: float):
-    """Pose samples of the contact moves: (points, normals, directions, dt [s]) with the midpoint rule; the
-    speed at a pose is that of constant acceleration along its move (v^2 linear in the arc length)."""
+    """Pose samples of the contact moves: (points, normals, directions, share of the move [mm], dt [s]), the
+    time over each pose's share exact for constant acceleration along its move (v^2 linear in the arc
+    length)."""
     ps = contact_poses(traj, step_mm)
-    v0, v1 = timing.speed_mm_s[ps.move], timing.speed_mm_s[ps.move + 1]
-    v = np.sqrt(v0 ** 2 + (v1 ** 2 - v0 ** 2) * ps.u)
-    return ps.points_mm, ps.normals, ps.dirs, ps.length_mm / v
+    return ps.points_mm, ps.normals, ps.dirs, ps.length_mm, ps.dwell_s(traj, timing.speed_mm_s)
 
 
 def simulate(traj: Trajectory, timing: Timing, cloud: FaceCloud, params: ProcessParams,
@@ -111,7 +111,7 @@ def simulate(traj: Trajectory, timing: Timing, cloud: FaceCloud, params: Process
     """
     if not step_mm > 0:
         raise InputError(f"simulation step = {step_mm!r} mm: expected a positive step")
-    P, N, D, dt = _poses(traj, timing, step_mm)
+    P, N, D, L, dt = _poses(traj, timing, step_mm)
     frames: list[ToolFrames] = [tool_frames(p, n, d, params) for p, n, d in zip(P, N, D)]
     if surface is None:
         h_plane = approach_many(frames[:1], Plane(P[0], N[0]), params, grid)[0] if len(P) else 0.0
@@ -124,14 +124,15 @@ def simulate(traj: Trajectory, timing: Timing, cloud: FaceCloud, params: Process
         # curved face puts the patch from the contact point.
         tree = cKDTree(cloud.points_mm)
         centres = np.array([f.disc_centre for f in frames])
-        reach = patch_reach_mm(np.nan_to_num(h, nan=0.0), params) + 1e-6
+        reach = patch_reach_mm(np.nan_to_num(h, nan=0.0), params) + 0.5 * L + 1e-6
         chunk = 2000
         for s in range(0, len(P), chunk):
             near = tree.query_ball_point(centres[s:s + chunk], reach[s:s + chunk])
             for j, ids in enumerate(near):
                 if ids and np.isfinite(h[s + j]):
                     ids = np.asarray(ids)
-                    depth[ids] += rate_at(cloud.points_mm[ids], frames[s + j], h[s + j], params) * dt[s + j]
+                    depth[ids] += swept_rate(cloud.points_mm[ids], frames[s + j], h[s + j], params,
+                                             L[s + j]) * dt[s + j]
             if progress is not None:
                 progress(min(s + chunk, len(P)), len(P))
     stats = depth_stats(depth, params.target_depth_um, params.max_over_um, timing.contact_s)

@@ -261,6 +261,19 @@ class PoseSamples:
     u: np.ndarray = field(repr=False)
     length_mm: np.ndarray = field(repr=False)
 
+    def ends(self, traj: "Trajectory") -> tuple[np.ndarray, np.ndarray]:
+        """The fractions (ua, ub) of its move at which each pose's share begins and ends."""
+        a = traj.points_mm
+        half = 0.5 * self.length_mm / np.linalg.norm(a[self.move + 1] - a[self.move], axis=1)
+        return self.u - half, self.u + half
+
+    def dwell_s(self, traj: "Trajectory", speed_mm_s: np.ndarray) -> np.ndarray:
+        """Time [s] spent over each pose's share with ``speed_mm_s`` (at the waypoints) and v^2 linear along a
+        move (constant acceleration): exactly 2 l / (v_a + v_b), v_a, v_b the speeds at the share's ends."""
+        v0, v1 = speed_mm_s[self.move] ** 2, speed_mm_s[self.move + 1] ** 2
+        ua, ub = self.ends(traj)
+        return 2.0 * self.length_mm / (np.sqrt(v0 + (v1 - v0) * ua) + np.sqrt(v0 + (v1 - v0) * ub))
+
     def __len__(self) -> int:
         return len(self.move)
 

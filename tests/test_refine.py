@@ -9,11 +9,12 @@ import pytest
 import trimesh
 from scipy.optimize import lsq_linear
 
-from hubopt.contact import DiscGrid, MeshSurface, Plane, approach_along, plane_frames, solve_contact, tool_frames
+from hubopt.contact import (DiscGrid, MeshSurface, Plane, approach_along, approach_many, plane_frames, solve_contact,
+                            tool_frames)
 from hubopt.errors import InputError
 from hubopt.params import ProcessParams
 from hubopt.refine import feed_model, refine_feed
-from hubopt.removal import footprint, rate_at
+from hubopt.removal import footprint, rate_at, swept_rate
 from hubopt.simulate import FaceCloud, _poses, simulate
 from hubopt.trajectory import Trajectory, time_parameterise
 
@@ -51,30 +52,42 @@ def test_feed_model_of_a_straight_pass_is_the_pass_profile():
     assert want.max() > 10.0
     np.testing.assert_allclose(got, want, atol=0.01 * want.max())
     # The grinding time is the length over the feed.
-    assert model.half_mm @ np.full(len(model.waypoints), 1.0 / v) == pytest.approx(240.0 / v, rel=1e-9)
+    assert model.grinding_s(np.full(len(model.waypoints), 1.0 / v)) == pytest.approx(240.0 / v, rel=1e-9)
 
 
 def test_feed_model_agrees_with_the_simulator_on_a_varying_feed():
-    """A feed that speeds up and slows down under the acceleration limit: at the same pose step the model
-    (slowness linear along a move) and the simulator (v^2 linear) give the same depth within 0.5 %."""
+    """A feed that slows from 20 to 0.5 mm/s and speeds up again at the acceleration limit (v^2 changes by
+    2 A_max l per move: 9-fold in speed over the slowest 1 mm moves).  The model's time over each pose's
+    share is exact for v^2 linear along a move, so its grinding time is the time parameterisation's to
+    1e-9.  Its depth, one pose per 1 mm move, is within 1.5 % of the peak of the simulator's with poses
+    every 0.125 mm (measured 0.85 %: the rate is averaged evenly over the share, the time is not); slowness
+    linear along a move, the model's earlier form, is more than 5 % off (measured 9.9 %)."""
     x = np.arange(-100.0, 100.0 + 1e-9, 1.0)
-    traj = straight_pass(-100.0, 100.0, 0.0, 8.0 + 6.0 * np.sin(x / 15.0))
+    traj = straight_pass(-100.0, 100.0, 0.0, np.where(np.abs(x) < 10.0, 0.5, 20.0))
     timing = time_parameterise(traj, P)
+    assert timing.speed_mm_s.min() == pytest.approx(0.5) and timing.speed_mm_s.max() == pytest.approx(20.0)
     ys = np.linspace(-30, 30, 13)
-    xs = np.linspace(-40, 40, 9)
+    xs = np.linspace(-40, 40, 41)
     X, Y = np.meshgrid(xs, ys)
     pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
-    model = feed_model(traj, PLANE, pts, P, step_mm=0.5)
-    got = model.depth(1.0 / timing.speed_mm_s[model.waypoints])
-    sim = simulate(traj, timing, FaceCloud(pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), 1.0), P, None, 0.5)
-    assert sim.depth_um.max() > 10.0
-    np.testing.assert_allclose(got, sim.depth_um, atol=0.005 * sim.depth_um.max())
+    model = feed_model(traj, PLANE, pts, P, step_mm=1.0)
+    sigma = 1.0 / timing.speed_mm_s[model.waypoints]
+    assert model.grinding_s(sigma) == pytest.approx(timing.contact_s, rel=1e-9)
+    got = model.depth(sigma)
+    sim = simulate(traj, timing, FaceCloud(pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), 1.0), P, None, 0.125)
+    peak = sim.depth_um.max()
+    assert peak > 100.0
+    np.testing.assert_allclose(got, sim.depth_um, atol=0.015 * peak)
+    sigma_linear = np.asarray(model.A @ (0.5 * (model.Wa + model.Wb) @ sigma)).ravel()
+    assert np.abs(sigma_linear - sim.depth_um).max() > 0.05 * peak
 
 
 def test_refinement_matches_bounded_least_squares_and_keeps_the_limits():
-    """With a loose acceleration limit and no time term, the refinement is a bounded least-squares problem:
-    Ipopt reaches the optimum of scipy's lsq_linear (an independent solver) to 0.1 %.  With the paper's
-    acceleration limit the refined speeds are ones that the time parameterisation leaves as they are."""
+    """With a loose acceleration limit and no time term, the refinement is nearly a bounded least-squares
+    problem in the poses' slowness (its relaxation, each pose free; a lower bound): Ipopt reaches the optimum
+    of scipy's lsq_linear (an independent solver) to 0.1 %, with the feed planned at every 3rd waypoint.
+    With the paper's acceleration limit the refined speeds are ones that the time parameterisation leaves as
+    they are, with v^2 linear between the knots."""
     traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
     timing = time_parameterise(traj, P)
     xs = np.arange(-60.0, 60.1, 4.0)
@@ -93,6 +106,11 @@ def test_refinement_matches_bounded_least_squares_and_keeps_the_limits():
     refined, ref = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0)
     executed = time_parameterise(refined, P)
     np.testing.assert_allclose(executed.speed_mm_s, refined.speed_mm_s, rtol=1e-6)
+    # The feed is planned at knots every 3rd waypoint (1 mm apart here), v^2 linear between: equal steps.
+    steps = np.diff(refined.speed_mm_s ** 2)
+    assert np.ptp(steps) > 1.0
+    for j in range(0, len(steps) - 2, 3):
+        np.testing.assert_allclose(steps[j:j + 3], steps[j], atol=1e-9 * P.v_max_mm_s ** 2)
     assert np.all(refined.speed_mm_s <= P.v_max_mm_s * (1 + 1e-9))
     assert np.mean((ref.depth_after_um - aim) ** 2) < np.mean((ref.depth_before_um - aim) ** 2)
 
@@ -109,7 +127,7 @@ def test_over_grind_stage_holds_every_point_under_the_limit():
     X, Y = np.meshgrid(xs, ys)
     pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
     edge = np.column_stack([xs + 2.0, np.full(len(xs), 1.0), np.zeros(len(xs))])
-    model = feed_model(traj, PLANE, pts, P, edge_mm=edge)
+    model = feed_model(traj, PLANE, pts, P, held_mm=edge)
     area = model.in_area
     assert area.sum() == len(pts) and (~area).sum() == len(edge)
     lim = P.target_depth_um + P.max_over_um
@@ -117,11 +135,11 @@ def test_over_grind_stage_holds_every_point_under_the_limit():
     assert ls.depth_after_um[area].max() > lim + 5.0
     assert ls.depth_after_um[~area].max() > lim + 20.0
     assert ls.after.max_over_um == pytest.approx(ls.depth_after_um[area].max() - lim)
-    assert ls.edges_after.max_over_um == pytest.approx(ls.depth_after_um[~area].max() - lim)
+    assert ls.held_after.max_over_um == pytest.approx(ls.depth_after_um[~area].max() - lim)
     refined, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=1000.0,
                                 over_margin_um=2.0)
     assert held.depth_after_um.max() <= lim - 2.0 + 0.2
-    assert held.after.max_over_um == 0.0 and held.edges_after.max_over_um == 0.0
+    assert held.after.max_over_um == 0.0 and held.held_after.max_over_um == 0.0
     aim = P.target_depth_um + 5.0
     assert (np.mean((held.depth_after_um[area] - aim) ** 2)
             >= np.mean((ls.depth_after_um[area] - aim) ** 2) - 1e-9)
@@ -142,7 +160,7 @@ def heightfield(f, x: np.ndarray, y: np.ndarray) -> trimesh.Trimesh:
 
 def test_simulator_counts_the_whole_patch_on_a_curved_face():
     """On a face that curves up along the feed (a trough, radius 150 mm) the tilted disc presses on it far
-    from the contact point (here more than 30 mm); the simulator's depth equals the sum of the rate over every
+    from the contact point (here more than 30 mm); the simulator's depth equals the sum of the swept rate over every
     face point at every pose (no reach cut-off)."""
     rc = 150.0
 
@@ -164,12 +182,34 @@ def test_simulator_counts_the_whole_patch_on_a_curved_face():
     cloud = FaceCloud(np.column_stack([cx, cy, z(cx, cy)]), cn / np.linalg.norm(cn, axis=1, keepdims=True), 2.0)
     timing = time_parameterise(traj, P)
     dm = simulate(traj, timing, cloud, P, surf, step_mm=0.5, h_every=1)
-    Pp, N, D, dt = _poses(traj, timing, 0.5)
+    Pp, N, D, L, dt = _poses(traj, timing, 0.5)
     frames = [tool_frames(p, nn, d, P) for p, nn, d in zip(Pp, N, D)]
     h = approach_along(frames, surf, P, DiscGrid(20, 90), 1)
-    rates = np.array([rate_at(cloud.points_mm, fr, hh, P) for fr, hh in zip(frames, h)])
+    rates = np.array([swept_rate(cloud.points_mm, fr, hh, P, ll) for fr, hh, ll in zip(frames, h, L)])
     full = dt @ rates
     assert full.max() > 5.0
     j, k = np.nonzero(rates > 0)
     assert np.max(np.linalg.norm(cloud.points_mm[k, :2] - Pp[j, :2], axis=1)) > 30.0
     np.testing.assert_allclose(dm.depth_um, full, rtol=1e-9, atol=1e-9)
+
+
+def test_simulator_depth_does_not_depend_on_its_pose_step():
+    """One straight pass at 10 mm/s, depth at face points spread over one pose step along the feed: the
+    simulator sweeps each pose over its share of the move, so its depth with poses every 1 mm is that with
+    poses every 0.0625 mm to 0.2 % of the peak (measured 0.001 %).  Point samples of the rate every 0.5 mm
+    (the simulator's earlier rule) are more than 2 % off (measured 7.1 %), from the rate's jump where the
+    disc's rim passes a point."""
+    traj = straight_pass(-60.0, 60.0, 0.0, 10.0)
+    timing = time_parameterise(traj, P)
+    X, Y = np.meshgrid(np.linspace(0.0, 1.0, 11), np.linspace(-36.0, 36.0, 37))
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    cloud = FaceCloud(pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), 1.0)
+    coarse, fine = (simulate(traj, timing, cloud, P, None, s).depth_um for s in (1.0, 0.0625))
+    peak = fine.max()
+    assert peak > 10.0
+    np.testing.assert_allclose(coarse, fine, atol=0.002 * peak)
+    Pp, N, D, _, dt = _poses(traj, timing, 0.5)
+    frames = [tool_frames(p, nn, d, P) for p, nn, d in zip(Pp, N, D)]
+    h = approach_many(frames[:1], PLANE, P)[0]
+    sampled = dt @ np.array([rate_at(pts, fr, h, P) for fr in frames])
+    assert np.abs(sampled - fine).max() > 0.02 * peak

@@ -1,11 +1,14 @@
-"""Preston removal: units against a hand calculation, footprint and removal-rate matrix."""
+"""Preston removal: units against a hand calculation, footprint, the swept rate and the removal-rate matrix."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hubopt.contact import DiscGrid, solve_contact, tool_frames
-from hubopt.removal import depth_map, footprint, preston_rate, rate_at, removal_matrix, to_casadi_sparse
+from hubopt.removal import (depth_map, footprint, preston_rate, rate_at, removal_matrix, swept_rate,
+                            to_casadi_sparse)
 
 
 def test_preston_units_by_hand(params):
@@ -67,3 +70,29 @@ def test_removal_matrix_on_a_line_equals_shifted_footprint(params, plane):
     D = to_casadi_sparse(W)
     assert D.nnz() == W.nnz
     assert np.allclose(np.array(D), dense)
+
+
+@settings(max_examples=25, deadline=None)
+@given(nx=st.floats(-0.6, 0.6), ny=st.floats(-0.6, 0.6), heading=st.floats(0.0, 2 * np.pi),
+       h=st.floats(0.3, 4.0), length=st.floats(0.05, 4.0), seed=st.integers(0, 2 ** 16))
+def test_swept_rate_is_the_limit_of_finer_and_finer_sweeps(params, nx, ny, heading, h, length, seed):
+    """The swept rate (the rim's and the pressed region's crossings found exactly, Gauss between) equals the
+    mean of the point rate over 4000 poses spread along the sweep, to 0.1 % of the peak rate (the 4000-pose
+    mean's own error from the rim's jump is about 1 / 4000 of it), on random tilted poses, approaches and
+    sweep lengths; a sweep of length 0 is the point rate."""
+    n = np.array([nx, ny, 1.0]) / np.linalg.norm([nx, ny, 1.0])
+    fr = tool_frames(np.zeros(3), n, np.array([np.cos(heading), np.sin(heading), 0.0]), params)
+    rng = np.random.default_rng(seed)
+    uv = rng.uniform(-45.0, 45.0, size=(3000, 2))
+    pts = uv @ fr.c_axes[:, :2].T + rng.normal(scale=0.3, size=(3000, 1)) * n
+    got = swept_rate(pts, fr, h, params, length)
+    offs = ((np.arange(4000) + 0.5) / 4000 - 0.5) * length
+    fine = np.mean([rate_at(pts, fr.translated(o * fr.c_axes[:, 0]), h, params) for o in offs], axis=0)
+    peak = rate_at(pts, fr, h, params).max()
+    assert peak > 0
+    assert np.abs(got - fine).max() <= 1e-3 * peak
+    assert np.array_equal(swept_rate(pts, fr, h, params, 0.0), rate_at(pts, fr, h, params))
+    # In the removal matrix, per pose.
+    W = removal_matrix([fr, fr], np.array([h, h]), pts, params, sweep_mm=np.array([length, 0.0])).toarray()
+    np.testing.assert_allclose(W[0], got, atol=1e-12)
+    np.testing.assert_allclose(W[1], rate_at(pts, fr, h, params), atol=1e-12)
