@@ -73,7 +73,7 @@ from .errors import IPOPT_SOLVED, InputError
 from .params import ProcessParams
 from .removal import removal_matrix, to_casadi_sparse
 from .spacing import SLOWEST_FEED_MM_S, DepthStats, depth_stats
-from .trajectory import Timing, Trajectory, contact_poses, time_parameterise
+from .trajectory import Timing, Trajectory, contact_poses, share_slowness, time_parameterise
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +115,7 @@ class FeedModel:
     def pose_slowness(self, sigma_s_mm: np.ndarray) -> np.ndarray:
         """Mean slowness (q,) [s/mm] over the poses' shares for slowness (n,) [s/mm] at the contact waypoints."""
         w = np.asarray(sigma_s_mm, float) ** -2.0
-        return 2.0 / (np.sqrt(self.Wa @ w) + np.sqrt(self.Wb @ w))
+        return share_slowness(self.Wa @ w, self.Wb @ w)
 
     def depth(self, sigma_s_mm: np.ndarray) -> np.ndarray:
         """Depth (m,) [um] at the face points for slowness (n,) [s/mm] at the contact waypoints."""

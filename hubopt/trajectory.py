@@ -245,6 +245,12 @@ def acceleration(traj: Trajectory, timing: Timing) -> np.ndarray:
     return np.where(traj.contact_moves, a, 0.0)
 
 
+def share_slowness(v2_start: np.ndarray, v2_end: np.ndarray) -> np.ndarray:
+    """Mean slowness [s/mm] over a stretch whose squared speed [mm^2/s^2] goes linearly in the arc length
+    (constant acceleration) from ``v2_start`` to ``v2_end`` (arrays of one shape): exactly 2 / (v_a + v_b)."""
+    return 2.0 / (np.sqrt(v2_start) + np.sqrt(v2_end))
+
+
 @dataclass(frozen=True)
 class PoseSamples:
     """Tool poses sampled along the contact moves of a trajectory, by the midpoint rule.
@@ -272,7 +278,7 @@ class PoseSamples:
         move (constant acceleration): exactly 2 l / (v_a + v_b), v_a, v_b the speeds at the share's ends."""
         v0, v1 = speed_mm_s[self.move] ** 2, speed_mm_s[self.move + 1] ** 2
         ua, ub = self.ends(traj)
-        return 2.0 * self.length_mm / (np.sqrt(v0 + (v1 - v0) * ua) + np.sqrt(v0 + (v1 - v0) * ub))
+        return self.length_mm * share_slowness(v0 + (v1 - v0) * ua, v0 + (v1 - v0) * ub)
 
     def __len__(self) -> int:
         return len(self.move)
