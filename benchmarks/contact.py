@@ -13,10 +13,20 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import parser, timed, write_json  # noqa: E402
 
-from hubopt.contact import (DiscGrid, Plane, approach_function, element_gaps, element_points,  # noqa: E402
-                            element_weights, plane_frames, solve_contact, solve_h, tool_frames)
+from hubopt.model.contact import (
+    DiscGrid,
+    Plane,
+    approach_function,
+    element_gaps,
+    element_points,
+    element_weights,
+    plane_frames,
+    solve_contact,
+    solve_h,
+    tool_frames,
+)
+from hubopt.model.removal import footprint, removal_matrix  # noqa: E402
 from hubopt.params import ProcessParams  # noqa: E402
-from hubopt.removal import footprint, removal_matrix  # noqa: E402
 
 
 def main() -> None:

@@ -19,9 +19,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import parser, timed, write_json  # noqa: E402
 
-from hubopt.dwell import DwellPlanner  # noqa: E402
+from hubopt.paper.dwell import DwellPlanner  # noqa: E402
+from hubopt.paper.strip import strip_case  # noqa: E402
 from hubopt.params import ProcessParams  # noqa: E402
-from hubopt.strip import strip_case  # noqa: E402
 
 LIMIT_S = 600.0
 

@@ -1,6 +1,6 @@
 """The whole plan of the default hub, greedy and global: wall time, peak memory and the simulated result.
 
-Each mode runs in its own process (so that its peak memory is its own): ``hubopt.plan.plan_hub`` and
+Each mode runs in its own process (so that its peak memory is its own): ``hubopt.pipeline.plan.plan_hub`` and
 ``simulate_plan`` on the shipped default hub with the default configuration (only ``[plan] spacing``
 changed), then the report files into ``DIR/full_plan_<mode>/``.  Targets (2-core machine): greedy under 3
 minutes, global under 10 minutes, peak memory under 4 GB, at least 90 % of the face within tolerance and no
@@ -29,8 +29,10 @@ def child(mode: str, out: str) -> None:
     import time
 
     logging.basicConfig(level=logging.WARNING)
-    from hubopt.plan import Config, plan_hub, simulate_plan, summary
-    from hubopt.report import write_report
+    from hubopt.io.report import write_report
+    from hubopt.pipeline.config import Config
+    from hubopt.pipeline.plan import plan_hub, simulate_plan
+    from hubopt.pipeline.summary import summary
     t0 = time.perf_counter()
     cfg = Config()
     cfg = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, spacing=mode))
@@ -52,7 +54,7 @@ def model_vs_sim(planned, dm) -> dict:
     import numpy as np
     import shapely
 
-    from hubopt.spacing import depth_stats
+    from hubopt.model.figures import depth_stats
     p = planned.plan.config.process
     xy = dm.cloud.points_mm[:, :2]
     ref = planned.refinement

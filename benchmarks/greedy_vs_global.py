@@ -30,14 +30,17 @@ import shapely
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import parser, write_json  # noqa: E402
 
-from hubopt.contact import Plane, plane_frames, solve_contact  # noqa: E402
-from hubopt.face import select_face  # noqa: E402
-from hubopt.hubgen import DEFAULT_MODEL, MODELS, shipped_model_path, spoke_angles  # noqa: E402
+from hubopt.geometry.face import select_face  # noqa: E402
+from hubopt.geometry.hubgen import DEFAULT_MODEL, MODELS, shipped_model_path, spoke_angles  # noqa: E402
+from hubopt.geometry.segmentation import Arcs  # noqa: E402
+from hubopt.geometry.surface import load_surface  # noqa: E402
+from hubopt.io.plot import plot_depth_maps  # noqa: E402
+from hubopt.model.contact import Plane, plane_frames, solve_contact  # noqa: E402
+from hubopt.model.figures import depth_stats  # noqa: E402
+from hubopt.model.removal import footprint  # noqa: E402
 from hubopt.params import ProcessParams  # noqa: E402
-from hubopt.plot import plot_depth_maps  # noqa: E402
-from hubopt.removal import footprint  # noqa: E402
-from hubopt.spacing import Run, SpacingModel, cross_profile, depth_stats, plan_global, plan_greedy  # noqa: E402
-from hubopt.surface import load_surface  # noqa: E402
+from hubopt.planning.profiles import cross_profile  # noqa: E402
+from hubopt.planning.spacing import Run, SpacingModel, plan_global, plan_greedy  # noqa: E402
 
 
 def profile_for(force_n: float):
@@ -83,7 +86,7 @@ def main() -> None:
     phi = np.arange(spec.window_inner_mm, spec.window_outer_mm - 0.5 + 1e-9, 1.0 if not args.quick else 3.0)
     T, PH = np.meshgrid(t, phi, indexing="ij")
     area = shapely.contains_xy(face.region, PH * np.cos(T), PH * np.sin(T))
-    run1 = Run("arcs", t, phi, np.full(T.shape, 80.0), np.zeros(T.shape), spec.window_inner_mm + 12.0, 3,
+    run1 = Run(Arcs(), t, phi, np.full(T.shape, 80.0), np.zeros(T.shape), spec.window_inner_mm + 12.0, 3,
                (4.0, 40.0), area)
     rows1, plans1 = run_case("paper_4.2", run1, p8, prof8)
     cases += rows1
@@ -96,7 +99,7 @@ def main() -> None:
     for row in (2.0, 1.0):
         phi2 = np.arange(r0, r1 + 1e-9, row)
         shape = (len(t2), len(phi2))
-        runs2.append(Run("arcs", t2, phi2, np.full(shape, 80.0), np.zeros(shape), r0 + 1.5,
+        runs2.append(Run(Arcs(), t2, phi2, np.full(shape, 80.0), np.zeros(shape), r0 + 1.5,
                          10 if not args.quick else 4, (2.0, 20.0)))
     rows2, plans2 = run_case("whole_subregion", runs2[0], p12, prof12, fine=runs2[1])
     cases += rows2

@@ -14,10 +14,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import parser, timed, write_json  # noqa: E402
 
-from hubopt.face import select_face  # noqa: E402
-from hubopt.hubgen import DEFAULT_MODEL, MODELS, shipped_model_path  # noqa: E402
-from hubopt.segmentation import Arcs, Lines, segment  # noqa: E402
-from hubopt.surface import load_surface  # noqa: E402
+from hubopt.geometry.face import select_face  # noqa: E402
+from hubopt.geometry.hubgen import DEFAULT_MODEL, MODELS, shipped_model_path  # noqa: E402
+from hubopt.geometry.segmentation import Arcs, Lines, segment  # noqa: E402
+from hubopt.geometry.surface import load_surface  # noqa: E402
 
 
 def main() -> None:

@@ -17,13 +17,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import parser, write_json  # noqa: E402
 
-from hubopt.face import select_face  # noqa: E402
-from hubopt.hubgen import MODELS, shipped_model_path  # noqa: E402
+from hubopt.geometry.face import select_face  # noqa: E402
+from hubopt.geometry.hubgen import MODELS, shipped_model_path  # noqa: E402
+from hubopt.geometry.passes import SurfaceLifter, cell_ends, layout_cells  # noqa: E402
+from hubopt.geometry.segmentation import Arcs, Lines, segment  # noqa: E402
+from hubopt.geometry.surface import load_surface  # noqa: E402
 from hubopt.params import MoveParams  # noqa: E402
-from hubopt.passes import SurfaceLifter, layout_cells, cell_ends  # noqa: E402
-from hubopt.segmentation import Arcs, Lines, segment  # noqa: E402
-from hubopt.sequencing import EXACT_MAX, MoveModel, random_ends, sequence  # noqa: E402
-from hubopt.surface import load_surface  # noqa: E402
+from hubopt.planning.sequencing import EXACT_MAX, MoveModel, random_ends, sequence  # noqa: E402
 
 
 def compare(ends: np.ndarray, model: MoveModel, seed: int) -> dict:

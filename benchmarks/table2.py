@@ -20,13 +20,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import parser, write_json  # noqa: E402
 
-from hubopt.face import select_face  # noqa: E402
-from hubopt.hubgen import shipped_model_path  # noqa: E402
+from hubopt.geometry.face import select_face  # noqa: E402
+from hubopt.geometry.hubgen import shipped_model_path  # noqa: E402
+from hubopt.geometry.passes import SurfaceLifter, cell_ends, is_contact_move, layout_cells, raster, zigzag  # noqa: E402
+from hubopt.geometry.segmentation import Arcs, Lines, segment  # noqa: E402
+from hubopt.geometry.surface import load_surface  # noqa: E402
 from hubopt.params import MoveParams  # noqa: E402
-from hubopt.passes import SurfaceLifter, is_contact_move, layout_cells, cell_ends, raster, zigzag  # noqa: E402
-from hubopt.segmentation import Arcs, Lines, segment  # noqa: E402
-from hubopt.sequencing import MoveModel, sequence  # noqa: E402
-from hubopt.surface import load_surface  # noqa: E402
+from hubopt.planning.sequencing import MoveModel, sequence  # noqa: E402
 
 PAPER = {"A": {"regions": None, "lifts": 36, "interval_mm": 2694, "total_s": 763},
          "B": {"regions": 10, "lifts": 9, "interval_mm": 843, "total_s": 484},

@@ -29,10 +29,11 @@ def _publish(tmp: Path, out: Path) -> None:
 
 def cmd_footprint(args: argparse.Namespace) -> None:
     """Contact patch, footprint and one-pass depth on a plane for the given (or the paper's) parameters."""
-    from .contact import DiscGrid, Plane, plane_frames, solve_contact
-    from .plot import plot_contact
-    from .removal import footprint
     import numpy as np
+
+    from .io.plot import plot_contact
+    from .model.contact import DiscGrid, Plane, plane_frames, solve_contact
+    from .model.removal import footprint
 
     params = _params(args.config)
     out = Path(args.out)
@@ -59,44 +60,38 @@ def cmd_footprint(args: argparse.Namespace) -> None:
 
 
 def cmd_layout(args: argparse.Namespace) -> None:
-    """Segment a hub's face, lay passes at a fixed gap in every cell and sequence the cells (no removal model:
-    the dwell and spacing planners are not yet strung into this command)."""
-    import numpy as np
+    """Segment a hub's face, lay passes at a fixed gap in every sub-region and sequence them: the pipeline's
+    first stages (:func:`~hubopt.pipeline.plan.layout_face`, :func:`~hubopt.pipeline.plan.sequence_cells`)
+    without the removal model."""
+    import dataclasses
 
-    from .face import select_face
-    from .hubgen import DEFAULT_MODEL, shipped_model_path
-    from .params import MoveParams
-    from .passes import SurfaceLifter, count_lifts, is_contact_move, layout_cells, cell_ends, zigzag
-    from .plot import plot_segmentation
-    from .segmentation import Arcs, Lines, segment
-    from .sequencing import MoveModel, sequence
-    from .surface import load_surface
+    from .geometry.passes import count_lifts, layout_cells, zigzag
+    from .io.plot import plot_segmentation
+    from .pipeline.config import Config
+    from .pipeline.plan import layout_face, sequence_cells
 
-    model_path = args.model or str(shipped_model_path(DEFAULT_MODEL))
-    moves = MoveParams() if args.config is None else MoveParams.from_toml(args.config)
-    surface = load_surface(model_path, scale=args.scale)
-    face = select_face(surface)
-    family = Arcs() if args.sweep == "arcs" else Lines(np.radians(args.angle))
-    seg = segment(face.region, family, args.r)
-    lifter = SurfaceLifter(face.mesh)
-    cells = layout_cells(seg, lifter, args.gap, 1.0)
-    grown = face.region.buffer(1e-3)
-    mm = MoveModel(moves, contact=lambda a, b: is_contact_move(a, b, grown, args.gap))
-    seq = sequence(cell_ends(cells), mm, "auto", seed=args.seed)
-    paths = [zigzag(cells[c], int(seq.types[c])) for c in seq.order]
+    config = Config() if args.config is None else Config.from_toml(args.config)
+    config = dataclasses.replace(config, plan=dataclasses.replace(
+        config.plan, sweep=args.sweep, sweep_angle_deg=args.angle, r_mm=args.r, pass_gap_mm=args.gap,
+        sequencing="auto", seed=args.seed))
+    layout = layout_face(args.model, config, scale=args.scale)
+    seg, moves = layout.segmentation, config.moves
+    cells = layout_cells(seg, layout.lifter, args.gap, 1.0)
+    sequenced = sequence_cells(dict(enumerate(cells)), layout, config)
+    seq, paths = sequenced.sequence, sequenced.paths
     contact_mm = sum(p.contact_length_mm for p in paths)
-    summary = {"model": model_path, "sweep": args.sweep, "r_mm": args.r, "gap_mm": args.gap,
+    summary = {"model": layout.model, "sweep": args.sweep, "r_mm": args.r, "gap_mm": args.gap,
                "sub_regions": len(seg.cells), "passes": sum(len(c) for c in cells), "lifts": seq.lifts,
                "interval_mm": seq.interval_mm, "interval_s": seq.interval_s,
                "grinding_s_at_contact_feed": contact_mm / moves.contact_feed_mm_s,
                "total_s": contact_mm / moves.contact_feed_mm_s + seq.interval_s,
                "order": seq.order.tolist(), "types": seq.types.tolist(), "sequencing": seq.method,
-               "lifts_plain_order": count_lifts([zigzag(c, 1) for c in cells], face.region, args.gap)}
+               "lifts_plain_order": count_lifts([zigzag(c, 1) for c in cells], layout.face.region, args.gap)}
     out = Path(args.out)
     with tempfile.TemporaryDirectory(dir=out.parent if out.parent.exists() else None) as tmpname:
         tmp = Path(tmpname)
         fig = plot_segmentation(seg, paths, [(m.a, m.b) for m in seq.moves[1:] if m.lifted],
-                                title=f"{Path(model_path).name}: {len(seg.cells)} sub-regions, {seq.lifts} lifts, "
+                                title=f"{Path(layout.model).name}: {len(seg.cells)} sub-regions, {seq.lifts} lifts, "
                                       f"{summary['total_s']:.0f} s")
         fig.savefig(tmp / "layout.png", dpi=100)
         (tmp / "layout.json").write_text(json.dumps(summary, indent=2))
@@ -124,9 +119,11 @@ def cmd_plan(args: argparse.Namespace) -> None:
     robot program and report, written to --out (all or nothing)."""
     import dataclasses
 
-    from .export import save_plan, write_rapid, write_waypoints_csv
-    from .plan import Config, plan_hub, simulate_plan, summary
-    from .report import write_report
+    from .io.export import save_plan, write_rapid, write_waypoints_csv
+    from .io.report import write_report
+    from .pipeline.config import Config
+    from .pipeline.plan import plan_hub, simulate_plan
+    from .pipeline.summary import summary
 
     config = Config() if args.config is None else Config.from_toml(args.config)
     if args.spacing:
@@ -168,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     fp.set_defaults(func=cmd_footprint)
     lay = sub.add_parser("layout", help="segment a hub face, lay passes and sequence the sub-regions")
     lay.add_argument("model", nargs="?", help="mesh or point cloud in mm (default: the shipped default hub)")
-    lay.add_argument("--config", help="TOML file with a [moves] table")
+    lay.add_argument("--config", help="TOML file with [process], [moves], [face] and [plan] tables")
     lay.add_argument("--sweep", choices=["arcs", "lines"], default="arcs")
     lay.add_argument("--angle", type=float, default=90.0, help="direction of straight sweeps [deg]")
     lay.add_argument("--r", type=float, default=1.0, help="sweep spacing [mm]")

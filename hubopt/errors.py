@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 """Ipopt's return statuses that count as solved."""
 

@@ -1,12 +1,18 @@
-"""Shared fixtures: the paper's parameters, a flat patch, cylinder patches."""
+"""Shared fixtures: the paper's parameters, a plane and its frames, the half hub's face, and one small hub
+planned and simulated once for every test that reads a whole plan."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import trimesh
 
-from hubopt.contact import Plane, plane_frames
+from hubopt.geometry.hubgen import build_hub
+from hubopt.geometry.surface import surface_from_mesh
+from hubopt.model.contact import Plane, plane_frames
 from hubopt.params import ProcessParams
+from hubopt.pipeline.plan import plan_hub, simulate_plan
+
+from .helpers import FAST, SMALL
 
 
 @pytest.fixture(scope="session")
@@ -24,22 +30,25 @@ def frames(params):
     return plane_frames(params)
 
 
-def cylinder_mesh(radius: float, convex: bool, axis: str = "x", sections: int = 2048) -> trimesh.Trimesh:
-    """A cylinder of ``radius`` [mm] whose top (convex) or bottom (concave) line touches z = 0 at the origin."""
-    m = trimesh.creation.cylinder(radius=radius, height=400.0, sections=sections)
-    # trimesh's cylinder is along z; turn its axis to x or y.
-    if axis == "x":
-        m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
-    else:
-        m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-    m.apply_translation([0.0, 0.0, -radius if convex else radius])
-    return m
-
-
 @pytest.fixture(scope="session")
 def half_face():
     """The shipped half hub's front face (the paper's experiment piece)."""
-    from hubopt.face import select_face
-    from hubopt.hubgen import shipped_model_path
-    from hubopt.surface import load_surface
+    from hubopt.geometry.face import select_face
+    from hubopt.geometry.hubgen import shipped_model_path
+    from hubopt.geometry.surface import load_surface
     return select_face(load_surface(shipped_model_path("half_hub5")))
+
+
+@pytest.fixture(scope="session")
+def small_hub() -> trimesh.Trimesh:
+    return build_hub(SMALL)
+
+
+@pytest.fixture(scope="session")
+def planned(small_hub):
+    return plan_hub(surface=surface_from_mesh(small_hub, "small_hub"), config=FAST)
+
+
+@pytest.fixture(scope="session")
+def depth_map(planned):
+    return simulate_plan(planned)

@@ -11,9 +11,9 @@ paper's Table 1 parameters. Units: mm, s, N, MPa, um."""),
 ("code", """import numpy as np
 import matplotlib.pyplot as plt
 from hubopt import ProcessParams
-from hubopt.contact import DiscGrid, Plane, plane_frames, solve_contact
-from hubopt.removal import footprint
-from hubopt.plot import plot_contact
+from hubopt.model.contact import DiscGrid, Plane, plane_frames, solve_contact
+from hubopt.model.removal import footprint
+from hubopt.io.plot import plot_contact
 params = ProcessParams()
 params"""),
 ("md", """## The frames {c} and {d}

@@ -13,9 +13,10 @@ derivatives) against the paper's SLSQP. Units: mm, s, um."""),
 import matplotlib.pyplot as plt
 import trimesh
 from hubopt import ProcessParams
-from hubopt.contact import MeshSurface
-from hubopt.removal import path_removal_matrix
-from hubopt.dwell import DwellPlanner, acceleration
+from hubopt.model.contact import MeshSurface
+from hubopt.model.removal import path_removal_matrix
+from hubopt.paper.dwell import DwellPlanner
+from hubopt.planning.limits import acceleration
 params = ProcessParams(force_n=12.0)
 Rc = 300.0
 mesh = trimesh.creation.cylinder(radius=Rc, height=200.0, sections=1440)

@@ -10,12 +10,12 @@ Load a shipped hub, select its front face, project it on the wheel plane and cut
 straight and arc sweeps (paper section 1, Fig. 4). Units: mm."""),
 ("code", """import numpy as np
 import matplotlib.pyplot as plt
-from hubopt.hubgen import MODELS, shipped_model_path
-from hubopt.surface import load_surface
-from hubopt.face import select_face, FaceRule
-from hubopt.segmentation import segment, Lines, Arcs, LevelSet
-from hubopt.passes import SurfaceLifter, cell_passes, evenly_spaced_levels, zigzag, count_lifts, raster
-from hubopt.plot import plot_segmentation
+from hubopt.geometry.hubgen import MODELS, shipped_model_path
+from hubopt.geometry.surface import load_surface
+from hubopt.geometry.face import select_face, FaceRule
+from hubopt.geometry.segmentation import segment, Lines, Arcs, LevelSet
+from hubopt.geometry.passes import SurfaceLifter, cell_passes, evenly_spaced_levels, zigzag, count_lifts, raster
+from hubopt.io.plot import plot_segmentation
 print("shipped models:", list(MODELS))
 surface = load_surface(shipped_model_path("half_hub5"))
 face = select_face(surface, FaceRule(cone_deg=40))

@@ -11,14 +11,14 @@ any order. We choose both so that the tool's lifted moves take the least time (p
 Speeds: 10 mm/s in contact, 20 mm/s lifted, 10 mm/s landing (the paper's experiment 4.1)."""),
 ("code", """import numpy as np
 import matplotlib.pyplot as plt
-from hubopt.hubgen import shipped_model_path
-from hubopt.surface import load_surface
-from hubopt.face import select_face
-from hubopt.segmentation import segment, Arcs, Lines
-from hubopt.passes import SurfaceLifter, layout_cells, cell_ends, zigzag, is_contact_move
+from hubopt.geometry.hubgen import shipped_model_path
+from hubopt.geometry.surface import load_surface
+from hubopt.geometry.face import select_face
+from hubopt.geometry.segmentation import segment, Arcs, Lines
+from hubopt.geometry.passes import SurfaceLifter, layout_cells, cell_ends, zigzag, is_contact_move
 from hubopt.params import MoveParams
-from hubopt.sequencing import MoveModel, sequence, random_ends
-from hubopt.plot import plot_segmentation
+from hubopt.planning.sequencing import MoveModel, sequence, random_ends
+from hubopt.io.plot import plot_segmentation
 face = select_face(load_surface(shipped_model_path("half_hub5")))
 lifter = SurfaceLifter(face.mesh)
 grown = face.region.buffer(1e-3)

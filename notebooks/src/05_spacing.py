@@ -13,13 +13,15 @@ global NLP (all gaps and dwells at once, exact first and second derivatives, sta
 ("code", """import numpy as np
 import shapely
 from hubopt.params import ProcessParams
-from hubopt.contact import Plane, plane_frames, solve_contact
-from hubopt.removal import footprint
-from hubopt.spacing import Run, SpacingModel, cross_profile, plan_greedy, plan_global
-from hubopt.hubgen import MODELS, shipped_model_path, spoke_angles
-from hubopt.surface import load_surface
-from hubopt.face import select_face
-from hubopt.plot import plot_depth_maps
+from hubopt.model.contact import Plane, plane_frames, solve_contact
+from hubopt.model.removal import footprint
+from hubopt.planning.profiles import cross_profile
+from hubopt.geometry.segmentation import Arcs
+from hubopt.planning.spacing import Run, SpacingModel, plan_greedy, plan_global
+from hubopt.geometry.hubgen import MODELS, shipped_model_path, spoke_angles
+from hubopt.geometry.surface import load_surface
+from hubopt.geometry.face import select_face
+from hubopt.io.plot import plot_depth_maps
 params = ProcessParams(force_n=8.0, target_depth_um=80.0, max_over_um=20.0)
 contact = solve_contact(plane_frames(params), Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), params)
 profile = cross_profile(footprint(contact, params, 0.25))
@@ -30,7 +32,7 @@ t = np.arange(a[0] - 0.2, a[1] + 0.2 + 1e-9, 4.0 / 136)       # 4 mm stations at
 phi = np.arange(100.0, 171.0 + 1e-9, 2.0)                      # 2 mm rows, inside the window band
 T, PH = np.meshgrid(t, phi, indexing="ij")
 area = shapely.contains_xy(face.region, PH * np.cos(T), PH * np.sin(T))   # the spokes, not the window
-run = Run("arcs", t, phi, np.full(T.shape, 80.0), np.zeros(T.shape), 112.0, 3, (4.0, 40.0), area)
+run = Run(Arcs(), t, phi, np.full(T.shape, 80.0), np.zeros(T.shape), 112.0, 3, (4.0, 40.0), area)
 model = SpacingModel(run, profile, params)"""),
 ("code", """paper = plan_greedy(model, "paper")
 grad = plan_greedy(model, "gradient")

@@ -6,18 +6,20 @@ from nb import write  # noqa: E402
 write(Path(__file__).resolve().parents[1] / "06_full_hub.ipynb", [
 ("md", """# 06 · The whole plan: from a hub model to a robot program
 
-A process engineer's walk-through of `hubopt.plan`: load a model, choose the face, segment it, plan the
+A process engineer's walk-through of `hubopt.pipeline.plan`: load a model, choose the face, segment it, plan the
 spacing and dwell of every sub-region, sequence them, replay the executed trajectory in the simulator, and
 write the robot program. The tests run this notebook on a small generated hub (radius 120 mm) at a coarse
 planning grid; for the shipped default hub, `hubopt plan --out out` does the same (about 3 minutes)."""),
 ("code", """import dataclasses, tempfile
 from pathlib import Path
 import numpy as np
-from hubopt.hubgen import HubSpec, build_hub
-from hubopt.surface import surface_from_mesh
-from hubopt.plan import Config, PlanConfig, plan_hub, simulate_plan, summary
-from hubopt.export import save_plan, load_plan, write_waypoints_csv, write_rapid
-from hubopt.plot import plot_segmentation, plot_face_depth, plot_depth_histogram
+from hubopt.geometry.hubgen import HubSpec, build_hub
+from hubopt.geometry.surface import surface_from_mesh
+from hubopt.pipeline.config import Config, PlanConfig
+from hubopt.pipeline.plan import plan_hub, simulate_plan
+from hubopt.pipeline.summary import summary
+from hubopt.io.export import save_plan, load_plan, write_waypoints_csv, write_rapid
+from hubopt.io.plot import plot_segmentation, plot_face_depth, plot_depth_histogram
 
 spec = HubSpec(outer_radius_mm=120, flange_width_mm=25, hub_radius_mm=50, bore_radius_mm=18, dish_depth_mm=8,
                thickness_mm=10, spokes=3, spoke_width_mm=30, window_inner_mm=55, window_outer_mm=90,
@@ -39,7 +41,7 @@ plot_segmentation(planned.segmentation, list(planned.paths), [(m.a, m.b) for m i
           f"feed {feed.min() if feed.size else 0:.1f}-{feed.max() if feed.size else 0:.1f} mm/s, {c.status}")"""),
 ("md", """## Feed refinement over the whole face
 The sub-regions are planned one by one in their own strip coordinates. Once the trajectory is built, the
-feed refinement (`hubopt.refine`, on by default: `PlanConfig(refine="face")`) plans the feed of every
+feed refinement (`hubopt.motion.refine`, on by default: `PlanConfig(refine="face")`) plans the feed of every
 contact waypoint again, for an even depth over the whole face: one Ipopt NLP on the true poses (h solved on
 the face mesh), under the feed and acceleration limits. Its own model's depth before and after:"""),
 ("code", """ref = planned.refinement

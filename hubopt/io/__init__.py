@@ -1,0 +1,1 @@
+"""Outputs: the versioned plan file, the waypoint CSV, the robot program, figures and the HTML report."""

@@ -1,0 +1,45 @@
+"""The figures a process engineer reads off a depth map: mean residual, RMS, the share within the tolerance
+band and the largest over-grind.  One definition of the band for every stage that counts it (the planners,
+the feed refinement, the simulator and the files).
+
+The band of a point with wanted depth Re [um] is [Re - BELOW_TOL_UM, Re + over-grind]."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+
+@dataclass(frozen=True)
+class DepthStats:
+    """What a process engineer reads off a depth map (all over the area's points).
+
+    mr_um : mean residual (shortfall below wanted) [um]; rms_um : RMS of depth - wanted [um];
+    within_tol : share of points within [wanted - 10 um, wanted + over-grind]; max_over_um : largest depth
+    above wanted + over-grind (0 when none) [um]; time_s : grinding time [s].
+    """
+
+    mr_um: float
+    rms_um: float
+    within_tol: float
+    max_over_um: float
+    time_s: float
+
+
+BELOW_TOL_UM = 10.0
+"""The tolerance band's lower side: a point counts as within tolerance down to this far below wanted [um]."""
+
+
+def depth_stats(depth_um: np.ndarray, target_um: np.ndarray, over_um: float, time_s: float = 0.0,
+                below_um: float = BELOW_TOL_UM) -> DepthStats:
+    """The figures of :class:`DepthStats` for depth and wanted depth arrays of the same shape [um]."""
+    d = np.asarray(depth_um, float).ravel()
+    t = np.broadcast_to(np.asarray(target_um, float), np.shape(depth_um)).ravel()
+    if d.size == 0:
+        raise InputError("depth_stats needs at least one point")
+    err = d - t
+    return DepthStats(float(np.mean(np.maximum(-err, 0.0))), float(np.sqrt(np.mean(err ** 2))),
+                      float(np.mean((err >= -below_um) & (err <= over_um + 1e-9))),
+                      float(max(np.max(err - over_um), 0.0)), float(time_s))

@@ -1,0 +1,344 @@
+"""Feed refinement over the whole face: the dwell plan of the executed trajectory, as one Ipopt NLP.
+
+The spacing stage plans each sub-region in its own strip coordinates, from cross profiles measured at a few
+stations.  What the tool removes is the sum, over the whole trajectory, of the Preston rate at its true
+poses: neighbouring sub-regions overlap, the patch changes shape where it hangs over a window's edge, and the
+curved face moves it away from the path.  This stage takes the trajectory as built (passes, hops, landings
+and lifts fixed) and plans again the feed at every contact waypoint, so that the depth over the whole face
+comes close to the aimed depth.  It is the paper's dwell-time planning (Eq. 5-7) applied to the whole
+trajectory at once, on the face itself.
+
+The model is linear in the slowness s_p [s/mm] of the poses sampled along the contact moves.  The executed
+speed has v^2 linear along a move, so over a pose's share l of the move k -> k + 1, from fraction u_a to
+u_b, the tool dwells l s_p [s] with s_p = 2 / (v(u_a) + v(u_b)) exactly, v(u)^2 = (1 - u) v_k^2 +
+u v_{k+1}^2.  The Preston rate at the face points under each pose, averaged over its share of the move
+(:func:`hubopt.model.removal.removal_matrix` with the exact sweep, h solved on the face mesh), gives
+``depth = A s`` [um] with a sparse A (points x poses).  The feed is planned at knots, every 3rd contact
+waypoint of a run and the run's ends, with v^2 linear in the arc length between (constant acceleration).
+The NLP, in the squared speeds w at the knots::
+
+    min  mean_i (depth_i - aim)^2 + time_weight * T
+    s.t. depth = A s,  s_p = 2 / (sqrt(w(u_a)) + sqrt(w(u_b))),  w at the poses' shares' ends linear in w,
+         V_min^2 <= w_j <= V_max^2,  |w_{j+1} - w_j| <= 2 A_max L_j  between neighbouring knots (the limit of
+         :func:`hubopt.motion.trajectory.time_parameterise`)
+
+where T is the grinding time ``sum_p l_p s_p`` plus that of the ramps flown at a run's first and last
+speed.  The depth is convex in w.
+
+The mean square leaves the face's edges over-ground: where the pad hangs over a window's or the rim's edge its
+pressure rises, and the depth is steepest right at the edge, between the grid's points.  So the model also
+holds points along the edges and on a 1 mm cloud, between the grid's points (``held_mm``, counted by no mean
+square and no statistic), and a second solve, from the first one's optimum, adds ``over_weight`` times the
+mean squared excess over wanted + over-grind - ``over_margin_um`` at the points (area and held) that the first
+solve left within OVER_BAND_UM of that limit or above it.  The objective is one CasADi Function of the
+squared speeds at the contact waypoints: the NLP takes it at the knots' interpolation, and the executed
+speeds (after the time parameterisation) are compared with the start by the same Function.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import IPOPT_SOLVED, InputError
+from ..model.contact import DiscGrid, GapSurface, approach_along, tool_frames
+from ..model.figures import DepthStats, depth_stats
+from ..model.removal import removal_matrix, to_casadi_sparse
+from ..params import ProcessParams
+from ..planning.limits import SLOWEST_FEED_MM_S
+from .trajectory import Timing, Trajectory, contact_poses, share_slowness, time_parameterise
+
+log = logging.getLogger(__name__)
+
+OVER_BAND_UM = 3.0
+"""The over-grind stage penalises the points that the mean-square optimum leaves within this much of the
+limit (less the margin) or above it, and those that each round brings there [um]."""
+
+
+@dataclass(frozen=True)
+class FeedModel:
+    """The removal model of a trajectory's feed: ``depth = A @ s`` with s the slowness at the poses.
+
+    A (m, q) sparse [um mm/s]: depth at m face points per unit slowness at q poses along the contact moves
+    (the rate, averaged over each pose's share of its move, times that share); Wa, Wb (q, n) sparse: the
+    squared speed at the start and end of each pose's share from that at the n contact waypoints,
+    ``Wa @ v^2`` (v^2 linear along a move), so that the pose's mean slowness is exactly
+    ``2 / (sqrt(Wa v^2) + sqrt(Wb v^2))``; pose_mm (q,): the poses' shares [mm] (the grinding time is
+    ``pose_mm @ s`` [s]); waypoints (n,) int: the
+    contact waypoints' indices in the trajectory; ramp_mm (n,): the length of the landing or lift ramp at a
+    contact run's first or last waypoint, flown at its speed (0 elsewhere); points_mm (m, 3): the face
+    points; in_area (m,) bool: the points of the area grid (the mean square and the statistics count these;
+    the others, on the face's edges and between the grid's points, are held under the over-grind limit only).
+    """
+
+    A: sp.csr_matrix = field(repr=False)
+    Wa: sp.csr_matrix = field(repr=False)
+    Wb: sp.csr_matrix = field(repr=False)
+    pose_mm: np.ndarray = field(repr=False)
+    waypoints: np.ndarray = field(repr=False)
+    ramp_mm: np.ndarray = field(repr=False)
+    points_mm: np.ndarray = field(repr=False)
+    in_area: np.ndarray = field(repr=False)
+
+    @property
+    def poses(self) -> int:
+        """How many poses the model samples."""
+        return len(self.pose_mm)
+
+    def pose_slowness(self, sigma_s_mm: np.ndarray) -> np.ndarray:
+        """Mean slowness (q,) [s/mm] over the poses' shares for slowness (n,) [s/mm] at the contact waypoints."""
+        w = np.asarray(sigma_s_mm, float) ** -2.0
+        return share_slowness(self.Wa @ w, self.Wb @ w)
+
+    def depth(self, sigma_s_mm: np.ndarray) -> np.ndarray:
+        """Depth (m,) [um] at the face points for slowness (n,) [s/mm] at the contact waypoints."""
+        return np.asarray(self.A @ self.pose_slowness(sigma_s_mm)).ravel()
+
+    def grinding_s(self, sigma_s_mm: np.ndarray) -> float:
+        """Time [s] in contact for slowness (n,) [s/mm] at the contact waypoints (ramps not counted)."""
+        return float(self.pose_mm @ self.pose_slowness(sigma_s_mm))
+
+
+def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, params: ProcessParams,
+               step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90), h_every: int = 2,
+               jump_mm: float = 0.05, held_mm: np.ndarray | None = None) -> FeedModel:
+    """The :class:`FeedModel` of ``traj`` at face points (m, 3) [mm] (and at ``held_mm`` (e, 3), points held
+    under the over-grind limit only: on the face's edges, between the grid's points): poses every ``step_mm``
+    along the contact moves, h solved on ``surface`` at every ``h_every``-th pose and interpolated between
+    where its solved neighbours differ by at most ``jump_mm`` [mm]
+    (:func:`~hubopt.model.contact.approach_along`)."""
+    ps = contact_poses(traj, step_mm)
+    frames = [tool_frames(p, n, d, params) for p, n, d in zip(ps.points_mm, ps.normals, ps.dirs)]
+    h = approach_along(frames, surface, params, grid, h_every, what="feed model", jump_mm=jump_mm)
+    ok = np.isfinite(h)
+    area = np.asarray(points_mm, float).reshape(-1, 3)
+    held = np.zeros((0, 3)) if held_mm is None else np.asarray(held_mm, float).reshape(-1, 3)
+    points_mm = np.vstack([area, held])
+    R = removal_matrix([f for f, k in zip(frames, ok) if k], h[ok], points_mm, params, sweep_mm=ps.length_mm[ok])
+    # The poses without contact (h not found) grind nothing: zero columns.
+    keep = np.flatnonzero(ok)
+    S = sp.csr_matrix((ps.length_mm[ok], (keep, np.arange(len(keep)))), shape=(len(ps), len(keep)))
+    A = sp.csr_matrix((S @ R).T)
+    waypoints = np.flatnonzero(traj.contact)
+    col = np.full(len(traj), -1)
+    col[waypoints] = np.arange(len(waypoints))
+    rows = np.tile(np.arange(len(ps)), 2)
+    cols = np.concatenate([col[ps.move], col[ps.move + 1]])
+    Wa, Wb = (sp.csr_matrix((np.concatenate([1 - u, u]), (rows, cols)), shape=(len(ps), len(waypoints)))
+              for u in ps.ends(traj))
+    step = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    c = traj.contact
+    ramp = np.zeros(len(traj))
+    ramp[1:] += np.where(c[1:] & ~c[:-1], step, 0.0)          # the landing arrives at the run's first speed
+    ramp[:-1] += np.where(c[:-1] & ~c[1:], step, 0.0)         # the lift leaves at its last
+    in_area = np.concatenate([np.ones(len(area), bool), np.zeros(len(held), bool)])
+    return FeedModel(A, Wa, Wb, np.asarray(ps.length_mm, float), waypoints, ramp[waypoints], points_mm, in_area)
+
+
+@dataclass(frozen=True)
+class FeedRefinement:
+    """What the refinement did: the refined speeds (n,) [mm/s] at the contact waypoints ``model.waypoints``,
+    the model's depth (m,) [um] at its points before and after, their statistics over the area's points and
+    (None without held points) after over the held points (the model's own figures, not the simulator's),
+    and Ipopt's status, iterations and wall time [s]."""
+
+    model: FeedModel = field(repr=False)
+    speed_mm_s: np.ndarray = field(repr=False)
+    depth_before_um: np.ndarray = field(repr=False)
+    depth_after_um: np.ndarray = field(repr=False)
+    before: DepthStats
+    after: DepthStats
+    status: str
+    iterations: int
+    wall_s: float
+    held_after: DepthStats | None = None
+
+    def depth_at(self, xy_mm: np.ndarray) -> np.ndarray:
+        """The refined model's depth [um] at points (k, 2) of the wheel plane: linear between its points,
+        nearest beyond them."""
+        from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
+        pts = self.model.points_mm[:, :2]
+        xy = np.asarray(xy_mm, float)
+        d = LinearNDInterpolator(pts, self.depth_after_um)(xy)
+        bad = ~np.isfinite(d)
+        if bad.any():
+            d[bad] = NearestNDInterpolator(pts, self.depth_after_um)(xy[bad])
+        return d
+
+
+def _knots(traj: Trajectory, model: "FeedModel", every: int):
+    """Knots of the feed: every ``every``-th contact waypoint of each contact run and the runs' ends.
+
+    Returns the knots (k,) as indices into ``model.waypoints``, K (n, k) sparse: the squared speed at the
+    waypoints from that at the knots (linear in the arc length between two knots, so the acceleration is
+    constant there), and L (k - 1,): the arc length [mm] from each knot to the next (0 across two runs)."""
+    wp = model.waypoints
+    n = len(wp)
+    linked = traj.contact_moves[wp[:-1]] & (np.diff(wp) == 1)          # waypoint j -> j + 1 is a contact move
+    step = np.where(linked, np.linalg.norm(traj.points_mm[wp[1:]] - traj.points_mm[wp[:-1]], axis=1), 0.0)
+    s = np.concatenate([[0.0], np.cumsum(step)])                        # arc position [mm]
+    first = np.concatenate([[True], ~linked])
+    last = np.concatenate([~linked, [True]])
+    run = np.cumsum(first) - 1
+    place = np.arange(n) - np.flatnonzero(first)[run]
+    knots = np.flatnonzero(first | last | (place % every == 0))
+    a = knots[np.searchsorted(knots, np.arange(n), side="right") - 1]
+    b = knots[np.minimum(np.searchsorted(knots, np.arange(n), side="left"), len(knots) - 1)]
+    span = s[b] - s[a]
+    t = np.where(span > 0, (s - s[a]) / np.where(span > 0, span, 1.0), 0.0)
+    ka, kb = np.searchsorted(knots, a), np.searchsorted(knots, b)
+    K = sp.csr_matrix((np.concatenate([1 - t, t]), (np.tile(np.arange(n), 2), np.concatenate([ka, kb]))),
+                      shape=(n, len(knots)))
+    L = np.where(run[knots[1:]] == run[knots[:-1]], s[knots[1:]] - s[knots[:-1]], 0.0)
+    return knots, K, L
+
+
+def _times(stats: dict) -> str:
+    """Ipopt's iterations and wall times [s] by part, from a casadi solver's stats."""
+    parts = {k[7:]: round(v, 1) for k, v in stats.items() if k.startswith("t_wall_") and v >= 0.05}
+    return f"{stats['return_status']}, {stats['iter_count']} iterations, wall {parts}"
+
+
+def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
+                time_weight: float = 0.01, max_iter: int = 300, over_weight: float = 0.0,
+                over_margin_um: float = 0.0, over_rounds: int = 1, knot_every: int = 3
+                ) -> tuple[Trajectory, FeedRefinement]:
+    """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
+    the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
+
+    time_weight [um^2/s]: weight of the grinding time against the mean square depth error; max_iter: Ipopt's
+    iteration limit (hub5 greedy: 50 iterations); over_weight, over_margin_um [um]: the over-grind stage
+    (see the module; 0: none), over_rounds: how many times it adds the points that the last solve brought
+    near the limit; knot_every: the feed is planned at every knot_every-th contact waypoint of each run (and
+    its ends), v^2 linear in the arc length between (see the module).  Returns the
+    trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
+    and what was done; the figures are those of the executed speeds (the time parameterisation of the
+    result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
+    was.
+    """
+    if not (np.isfinite(time_weight) and time_weight >= 0):
+        raise InputError(f"refine time_weight = {time_weight!r} um^2/s: expected a finite number >= 0")
+    if not (np.isfinite(over_weight) and over_weight >= 0):
+        raise InputError(f"refine over_weight = {over_weight!r}: expected a finite number >= 0")
+    if not (np.isfinite(over_margin_um) and 0 <= over_margin_um <= params.max_over_um):
+        raise InputError(f"refine over_margin_um = {over_margin_um!r} um: expected 0 .. the over-grind limit "
+                         f"{params.max_over_um:g} um")
+    p = params
+    A, n = model.A, len(model.waypoints)
+    hit = np.asarray(A.getnnz(axis=1)) > 0
+    area = np.asarray(model.in_area, bool)
+    reached = np.flatnonzero(hit & area)
+    Ar = sp.csr_matrix(A[reached])
+    Ao = sp.csr_matrix(A[np.flatnonzero(hit)])          # all reached points: the over-grind limit's rows
+    k = len(reached)
+    if n == 0 or k == 0:
+        raise InputError("feed refinement: the trajectory reaches no face point")
+    sig0 = 1.0 / timing.speed_mm_s[model.waypoints]
+    before = model.depth(sig0)
+    aim = p.target_depth_um + aim_um
+    v_lo, v_hi = SLOWEST_FEED_MM_S, p.v_max_mm_s
+    lim = p.target_depth_um + p.max_over_um - over_margin_um
+    rows = np.zeros(0, int)
+    if int(knot_every) != knot_every or knot_every < 1:
+        raise InputError(f"refine knot_every = {knot_every!r}: expected a whole number >= 1")
+    knots, K, L = _knots(traj, model, int(knot_every))
+    nk = len(knots)
+    v0 = np.clip(1.0 / sig0[knots], v_lo, v_hi)
+    # The variables are the squared speeds w = v^2 = 1 / sigma^2 at the knots: the acceleration limit
+    # |w1 - w0| <= 2 A_max L is then linear, the squared speeds at the poses' shares' ends too, and the depth
+    # convex in w (with sigma as the variables the limit is a nonconvex row).
+    w_ref = float(np.median(v0 ** 2))                           # variables w / w_ref, of order 1
+    # The objective as one CasADi Function of the squared speeds u = v^2 = 1 / sigma^2 at the contact
+    # waypoints: the NLP takes it at u = K w (v^2 linear between the knots), and the executed speeds are
+    # compared by it too.  The mean square (A s - aim)^2 / k is a quadratic form in the poses' slowness s,
+    # A^T A / k sparse over the poses (cheaper than the depths as variables, same optimum).
+    u = ca.MX.sym("u", n)
+    Wa, Wb = to_casadi_sparse(model.Wa), to_casadi_sparse(model.Wb)
+    sig_u = 2.0 / (ca.sqrt(ca.mtimes(Wa, u)) + ca.sqrt(ca.mtimes(Wb, u)))     # the poses' mean slowness [s/mm]
+    H = to_casadi_sparse(sp.csc_matrix(Ar.T @ Ar) / k)
+    b = ca.DM(np.asarray(Ar.T @ np.full(k, aim)).ravel() / k)
+    ramp = np.asarray(model.ramp_mm, float)
+    ends = np.flatnonzero(ramp > 0)             # the ramps are at the runs' ends, which are knots
+    base_f = (ca.bilin(H, sig_u, sig_u) - 2 * ca.dot(b, sig_u) + aim ** 2
+              + time_weight * (ca.dot(ca.DM(model.pose_mm), sig_u)
+                               + ca.dot(ca.DM(ramp[ends]), u[ends.tolist()] ** -0.5)))
+
+    def objective_fn(rows: np.ndarray) -> ca.Function:
+        """The objective [um^2] of squared speeds (n,) [mm^2/s^2], with the over-grind term at ``rows`` of Ao."""
+        f_u = base_f
+        if rows.size:
+            # The squared excess, max(0, d - lim)^2: once differentiable, which Ipopt takes (its second
+            # derivative jumps at the limit).
+            excess = ca.fmax(ca.mtimes(to_casadi_sparse(sp.csr_matrix(Ao[rows])), sig_u) - lim, 0.0)
+            f_u = f_u + over_weight * ca.sumsqr(excess) / k
+        return ca.Function("refine_objective", [u], [f_u])
+
+    w = ca.MX.sym("w", nk)
+    seg = np.flatnonzero(L > 0)
+    g = (w[seg + 1] - w[seg]) * w_ref / ca.DM(2 * p.a_max_mm_s2 * L[seg])
+    Kw = ca.mtimes(to_casadi_sparse(sp.csr_matrix(K)), w) * w_ref
+    # The start (the spacing stage's feed) is close: a monotone barrier from mu = 1e-3 (the adaptive barrier
+    # wanders far from it first).
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
+            "ipopt.mumps_pivot_order": 0, "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-3, "ipopt.tol": 1e-3,
+            "ipopt.max_iter": int(max_iter), "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes"}
+
+    def at_waypoints(sig_k):
+        """sigma [s/mm] at the waypoints from sigma at the knots (v^2 linear between)."""
+        return 1.0 / np.sqrt(K @ np.asarray(sig_k, float) ** -2.0)
+
+    def solve(name, rows_, x0):
+        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": objective_fn(rows_)(Kw), "g": g}, opts)
+        sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
+        st = solver.stats()
+        log.debug("feed refinement: %s %s", name, _times(st))
+        return st["return_status"], int(st["iter_count"]), np.asarray(sol["x"]).ravel()
+
+
+    def slowness(w_scaled):
+        """sigma [s/mm] at the knots of the scaled squared speeds w / w_ref, held within the feed limits."""
+        return 1.0 / np.sqrt(np.clip(w_scaled * w_ref, v_lo ** 2, v_hi ** 2))
+
+    t0 = time.perf_counter()
+    status, iters, w1 = solve("refine", rows, v0 ** 2 / w_ref)
+    for _ in range(over_rounds if over_weight > 0 else 0):
+        d1 = Ao @ model.pose_slowness(at_waypoints(slowness(w1)))
+        new = np.setdiff1d(np.flatnonzero(d1 > lim - OVER_BAND_UM), rows)
+        if not new.size:
+            break
+        rows = np.union1d(rows, new).astype(int)
+        st_, it_, w2 = solve("refine_over", rows, w1)
+        iters += it_
+        if st_ not in IPOPT_SOLVED:
+            log.warning("feed refinement: the over-grind stage stopped (%s); the mean square's feed is kept", st_)
+            break
+        status, w1 = st_, w2
+        log.info("feed refinement: over-grind rows %d, %s, %d iterations in all", len(rows), status, iters)
+    sig1 = at_waypoints(slowness(w1))
+    wall = time.perf_counter() - t0
+    if status not in IPOPT_SOLVED:
+        log.warning("feed refinement: Ipopt stopped (%s) after %d iterations", status, iters)
+    # The executed speeds (the time parameterisation of the result, which keeps the limit to Ipopt's tolerance).
+    speed = np.array(traj.speed_mm_s, float, copy=True)
+    speed[model.waypoints] = 1.0 / sig1
+    ends = np.flatnonzero(traj.contact[:-1] & ~traj.contact[1:])
+    speed[ends + 1] = speed[ends]             # a ramp leaving a contact run (a lift or a hop) starts at its speed
+    refined = replace(traj, speed_mm_s=speed)
+    sig1 = 1.0 / time_parameterise(refined, p).speed_mm_s[model.waypoints]
+    objective = objective_fn(rows)
+    if float(objective(sig1 ** -2.0)) >= float(objective(sig0 ** -2.0)):
+        log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
+        sig1, refined = sig0, traj
+    after = model.depth(sig1)
+    stats = [depth_stats(d[area], p.target_depth_um, p.max_over_um, model.grinding_s(s))
+             for d, s in ((before, sig0), (after, sig1))]
+    log.info("feed refinement: %d waypoints, %d face points, %s in %d iterations, %.1f s; model within "
+             "tolerance %.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall,
+             100 * stats[0].within_tol, 100 * stats[1].within_tol, stats[0].time_s, stats[1].time_s)
+    held = (depth_stats(after[~area], p.target_depth_um, p.max_over_um) if (~area).any() else None)
+    return refined, FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall,
+                                   held)

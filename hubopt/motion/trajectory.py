@@ -1,0 +1,302 @@
+"""The executed tool trajectory: waypoints of the whole plan (passes, in-contact connectors, lifted moves)
+and their time parameterisation under the feed and acceleration limits.
+
+A :class:`Trajectory` is a polyline of waypoints.  Waypoint k carries the speed of the move that arrives
+at it (``speed_mm_s[k]``, mm/s; for k = 0 the move from the start position); a move is in contact when both
+its ends are contact waypoints.  In contact, ``speed_mm_s`` is the planned feed (the dwell plan's, or the
+connector feed); the executed speed follows from :func:`time_parameterise`: the largest speed profile at
+or below the plan whose tangential acceleration stays within ``a_max`` (forward and backward passes,
+constant acceleration between waypoints).
+
+Landings and lifts are ramps: the tool descends onto a cell path's first point along its feed direction
+from ``lift_mm`` above and ``lift_mm`` behind it, at the path's first feed, so it touches down already
+moving (a tool that landed at rest would dwell, and over-grind, where it touched); it leaves the last point
+the same way forwards.  Between two ramps the tool travels in the air at the travel speed.
+
+A run that lands (or lifts) at the face's edge with the disc over a window would have the pad bottom out
+there; :func:`drop_bottomed` moves its touch-down to the first waypoint where h(F) stays within the pad.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import InputError
+from ..geometry.passes import CellPath, Pass, SurfaceLifter, polyline_on_surface
+from ..model.contact import DiscGrid, GapSurface, approach_many, tool_frames
+from ..params import MoveParams, ProcessParams
+from ..planning.sequencing import Sequence
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Waypoints of a whole plan.
+
+    points_mm (n, 3); normals (n, 3): the surface normal under each waypoint; feed_dir (n, 3): unit direction
+    of travel along the surface; speed_mm_s (n,): speed of the move arriving at each waypoint; contact (n,)
+    bool: the tool presses on the face at the waypoint; cell (n,) int: the sub-region (-1 for moves between
+    sub-regions).  The force while in contact is the process parameters' ``force_n``.
+    """
+
+    points_mm: np.ndarray
+    normals: np.ndarray
+    feed_dir: np.ndarray
+    speed_mm_s: np.ndarray
+    contact: np.ndarray
+    cell: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.points_mm)
+
+    @property
+    def contact_moves(self) -> np.ndarray:
+        """(n - 1,) bool: move k -> k + 1 is in contact."""
+        return self.contact[:-1] & self.contact[1:]
+
+    def orientations(self, params: ProcessParams) -> np.ndarray:
+        """Tool orientation (n, 4) as unit quaternions (w, x, y, z) of the tool frame in the wheel frame.
+
+        The tool frame is the disc frame {d} of :func:`hubopt.model.contact.tool_frames` with y and z turned
+        over: x_t = x_d, y_t = -y_d, z_t = -z_d, so z_t points from the disc into the face (the approach
+        direction, as for ABB tool data); the tilt omega about y_c is included.
+        """
+        q = np.empty((len(self), 4))
+        for k in range(len(self)):
+            fr = tool_frames(self.points_mm[k], self.normals[k], self.feed_dir[k], params)
+            R = fr.d_axes * np.array([1.0, -1.0, -1.0])
+            x, y, z, w = Rotation.from_matrix(R).as_quat()
+            q[k] = (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
+        return q
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Executed speeds and times of a trajectory.
+
+    speed_mm_s (n,): speed at each waypoint; time_s (n,): arrival time; contact_s / air_s: time in contact
+    and in the air [s].
+    """
+
+    speed_mm_s: np.ndarray = field(repr=False)
+    time_s: np.ndarray = field(repr=False)
+    contact_s: float
+    air_s: float
+
+    @property
+    def total_s(self) -> float:
+        return float(self.time_s[-1]) if len(self.time_s) else 0.0
+
+
+def _directions(points: np.ndarray) -> np.ndarray:
+    d = np.diff(points, axis=0)
+    d = np.vstack([d, d[-1:]]) if len(d) else np.array([[1.0, 0.0, 0.0]])
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    return d / np.where(n > 0, n, 1.0)
+
+
+def build_trajectory(paths: list[CellPath], seq: Sequence, params: ProcessParams, moves: MoveParams,
+                     lifter: SurfaceLifter, connector_mm_s: float | None = None) -> Trajectory:
+    """The waypoints of cell paths in their sequence: passes at their planned feed (``Pass.feed_mm_s``, or
+    the moves' contact feed when none is attached); between neighbouring passes a hop of ``moves.hop_mm``
+    (the optimisers' profile model has no connectors, and a connector on the surface grinds a 40 mm band
+    across a pass end), or with ``hop_mm = 0`` a connector on the surface at ``connector_mm_s`` (default
+    V_max: the least removal); lifted moves as ramps and travel in the air.
+
+    ``paths`` are the cell paths in visiting order; ``seq.moves[k]`` is the move into ``paths[k]``.
+    """
+    if len(paths) != len(seq.moves):
+        raise InputError(f"{len(paths)} cell paths but {len(seq.moves)} moves in the sequence")
+    v_conn = params.v_max_mm_s if connector_mm_s is None else connector_mm_s
+    P, N, D, V, C, K = [], [], [], [], [], []
+
+    def add(points, normals, speed, contact, cell, dirs=None):
+        points = np.atleast_2d(points)
+        P.append(points)
+        N.append(np.atleast_2d(normals))
+        D.append(_directions(points) if dirs is None else np.atleast_2d(dirs))
+        V.append(np.broadcast_to(speed, (len(points),)).astype(float))
+        C.append(np.full(len(points), contact))
+        K.append(np.full(len(points), cell))
+
+    def connect(a: Pass, b: Pass, cell: int) -> None:
+        """From the end of pass a to the start of pass b: a hop, or in contact on the surface."""
+        if moves.hop_mm > 0:
+            da, db = _directions(a.points_mm)[-1], _directions(b.points_mm)[0]
+            h = moves.hop_mm
+            fa = a.feed_mm_s[-1] if a.feed_mm_s is not None else moves.contact_feed_mm_s
+            add(a.end + [0.0, 0.0, h] + h * np.array([da[0], da[1], 0.0]), a.normals[-1], fa, False, cell, da)
+            add(b.start + [0.0, 0.0, h] - h * np.array([db[0], db[1], 0.0]), b.normals[0], moves.travel_mm_s, False,
+                cell, db)
+            return
+        pas = polyline_on_surface(np.vstack([a.end[:2], b.start[:2]]), lifter, params.ds_mm, cell)
+        if len(pas.points_mm) > 2:
+            add(pas.points_mm[1:-1], pas.normals[1:-1], v_conn, True, cell)
+
+    up = np.array([0.0, 0.0, moves.lift_mm])
+    for k, cp in enumerate(paths):
+        first = cp.passes[0]
+        d0 = _directions(first.points_mm)[0]
+        if k == 0 or seq.moves[k].lifted:
+            above = first.start + up - moves.lift_mm * np.array([d0[0], d0[1], 0.0])
+            if k == 0:
+                add(np.asarray(moves.start_mm, float), first.normals[0], moves.travel_mm_s, False, -1, d0)
+            add(above, first.normals[0], moves.travel_mm_s, False, -1, d0)
+        else:
+            connect(paths[k - 1].passes[-1], first, -1)      # a neighbour: no lift
+        for j, pas in enumerate(cp.passes):
+            feed = pas.feed_mm_s if pas.feed_mm_s is not None else np.full(len(pas.points_mm), moves.contact_feed_mm_s)
+            add(pas.points_mm, pas.normals, feed, True, cp.cell)
+            if j + 1 < len(cp.passes):
+                connect(pas, cp.passes[j + 1], cp.cell)
+        last = cp.passes[-1]
+        dl = _directions(last.points_mm)[-1]
+        fl = last.feed_mm_s[-1] if last.feed_mm_s is not None else moves.contact_feed_mm_s
+        if k + 1 == len(paths) or seq.moves[k + 1].lifted:
+            add(last.end + up + moves.lift_mm * np.array([dl[0], dl[1], 0.0]), last.normals[-1], fl, False, -1, dl)
+    pts = np.vstack(P)
+    return Trajectory(pts, np.vstack(N), np.vstack(D), np.concatenate(V), np.concatenate(C), np.concatenate(K))
+
+
+def drop_bottomed(traj: Trajectory, surface: GapSurface, params: ProcessParams, grid: DiscGrid = DiscGrid(20, 90),
+                  batch: int = 4) -> tuple[Trajectory, int]:
+    """The trajectory without the contact waypoints at the ends of its contact runs where the pad would
+    bottom out, and how many were dropped.
+
+    Where a pass starts (or ends) at the face's edge, the tilted disc lies behind the contact point, over the
+    window or past the rim, and only a sliver of the pad touches: holding the normal force there takes an
+    approach h(F) above the pad's thickness H (22.8 mm against H = 10 mm at spoke pass starts on the default
+    hub).  No pad compresses beyond its thickness; its backing plate would strike the edge, and the contact
+    model, taken past H, grinds the edge 170 um deep.  Such a run now touches down (or lifts off) at its
+    first (last) waypoint where h <= H; the ramp from the air reaches it directly.  A run with no such
+    waypoint is dropped whole.  h is solved at the run ends only, ``batch`` waypoints at a time.
+    """
+    keep = np.ones(len(traj), bool)
+    c = np.asarray(traj.contact, bool)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], c.astype(int), [0]])))
+    runs = list(zip(edges[::2], edges[1::2] - 1))               # [first, last] contact waypoint of each run
+
+    def bottomed(ks: np.ndarray) -> np.ndarray:
+        fr = [tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], params) for k in ks]
+        h = approach_many(fr, surface, params, grid)
+        return ~(h <= params.pad_thickness_mm)                  # nan (touching nothing) counts as bottomed
+
+    # Walk in from both ends of every run, ``batch`` waypoints a round for the ends not yet settled.
+    fronts = [(a, b, 1) for a, b in runs] + [(b, a, -1) for a, b in runs]     # (first, last, step)
+    todo = {i: f[0] for i, f in enumerate(fronts)}              # front -> next waypoint to look at
+    while todo:
+        looks = {i: np.arange(k, fronts[i][1] + fronts[i][2], fronts[i][2])[:batch] for i, k in todo.items()}
+        bad = bottomed(np.concatenate(list(looks.values())))
+        at, todo = 0, {}
+        for i, ks in looks.items():
+            b = bad[at:at + len(ks)]
+            at += len(ks)
+            n_bad = len(b) if b.all() else int(np.argmax(~b))
+            keep[ks[:n_bad]] = False
+            if b.all() and ks[-1] != fronts[i][1]:
+                todo[i] = int(ks[-1]) + fronts[i][2]
+    dropped = int((~keep).sum())
+    if dropped:
+        log.info("trajectory: %d contact waypoints dropped at run ends where the pad would bottom out (h > %.1f mm)",
+                 dropped, params.pad_thickness_mm)
+    out = Trajectory(traj.points_mm[keep], traj.normals[keep], traj.feed_dir[keep], traj.speed_mm_s[keep],
+                     traj.contact[keep], traj.cell[keep])
+    return out, dropped
+
+
+def time_parameterise(traj: Trajectory, params: ProcessParams) -> Timing:
+    """Executed speeds and times: in contact the largest profile at or below the planned speeds with
+    |dv/dt| <= A_max (boundary speeds of a contact run free: the ramps match them); in the air the planned
+    speed of each move."""
+    n = len(traj)
+    v = np.array(traj.speed_mm_s, float, copy=True)
+    v = np.minimum(v, np.where(traj.contact, params.v_max_mm_s, np.inf))
+    if (v <= 0).any() or not np.isfinite(v).all():
+        k = int(np.flatnonzero((v <= 0) | ~np.isfinite(v))[0])
+        raise InputError(f"waypoint {k}: planned speed {traj.speed_mm_s[k]!r} mm/s; expected a positive speed")
+    ds = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    cm = traj.contact_moves
+    a2 = 2.0 * params.a_max_mm_s2
+    for k in range(1, n):                       # forward: accelerate at most A_max
+        if cm[k - 1]:
+            v[k] = min(v[k], np.sqrt(v[k - 1] ** 2 + a2 * ds[k - 1]))
+    for k in range(n - 2, -1, -1):              # backward: decelerate at most A_max
+        if cm[k]:
+            v[k] = min(v[k], np.sqrt(v[k + 1] ** 2 + a2 * ds[k]))
+    dt = np.empty(n - 1)
+    dt[cm] = 2.0 * ds[cm] / (v[:-1][cm] + v[1:][cm])
+    air = ~cm
+    dt[air] = ds[air] / traj.speed_mm_s[1:][air]
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    return Timing(v, t, float(dt[cm].sum()), float(dt[air].sum()))
+
+
+def acceleration(traj: Trajectory, timing: Timing) -> np.ndarray:
+    """(n - 1,) tangential acceleration [mm/s^2] of each contact move (0 for moves in the air)."""
+    ds = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    v = timing.speed_mm_s
+    a = np.where(ds > 0, (v[1:] ** 2 - v[:-1] ** 2) / (2 * np.where(ds > 0, ds, 1.0)), 0.0)
+    return np.where(traj.contact_moves, a, 0.0)
+
+
+def share_slowness(v2_start: np.ndarray, v2_end: np.ndarray) -> np.ndarray:
+    """Mean slowness [s/mm] over a stretch whose squared speed [mm^2/s^2] goes linearly in the arc length
+    (constant acceleration) from ``v2_start`` to ``v2_end`` (arrays of one shape): exactly 2 / (v_a + v_b)."""
+    return 2.0 / (np.sqrt(v2_start) + np.sqrt(v2_end))
+
+
+@dataclass(frozen=True)
+class PoseSamples:
+    """Tool poses sampled along the contact moves of a trajectory, by the midpoint rule.
+
+    points_mm (k, 3), normals (k, 3) (interpolated between the move's ends), dirs (k, 3): the move's unit
+    direction; move (k,) int: the index k of the move k -> k + 1 that holds the pose; u (k,): its place along
+    the move (0 at waypoint k, 1 at k + 1); length_mm (k,): the length of the move that the pose stands for.
+    """
+
+    points_mm: np.ndarray = field(repr=False)
+    normals: np.ndarray = field(repr=False)
+    dirs: np.ndarray = field(repr=False)
+    move: np.ndarray = field(repr=False)
+    u: np.ndarray = field(repr=False)
+    length_mm: np.ndarray = field(repr=False)
+
+    def ends(self, traj: "Trajectory") -> tuple[np.ndarray, np.ndarray]:
+        """The fractions (ua, ub) of its move at which each pose's share begins and ends."""
+        a = traj.points_mm
+        half = 0.5 * self.length_mm / np.linalg.norm(a[self.move + 1] - a[self.move], axis=1)
+        return self.u - half, self.u + half
+
+    def dwell_s(self, traj: "Trajectory", speed_mm_s: np.ndarray) -> np.ndarray:
+        """Time [s] spent over each pose's share with ``speed_mm_s`` (at the waypoints) and v^2 linear along a
+        move (constant acceleration): exactly 2 l / (v_a + v_b), v_a, v_b the speeds at the share's ends."""
+        v0, v1 = speed_mm_s[self.move] ** 2, speed_mm_s[self.move + 1] ** 2
+        ua, ub = self.ends(traj)
+        return self.length_mm * share_slowness(v0 + (v1 - v0) * ua, v0 + (v1 - v0) * ub)
+
+    def __len__(self) -> int:
+        return len(self.move)
+
+
+def contact_poses(traj: Trajectory, step_mm: float) -> PoseSamples:
+    """Poses every ``step_mm`` [mm] (at most) along the contact moves of ``traj``, at the midpoints of equal
+    parts of each move."""
+    if not step_mm > 0:
+        raise InputError(f"pose step = {step_mm!r} mm: expected a positive step")
+    a = traj.points_mm
+    k = np.flatnonzero(traj.contact_moves)
+    seg = a[k + 1] - a[k]
+    L = np.linalg.norm(seg, axis=1)
+    k, seg, L = k[L > 0], seg[L > 0], L[L > 0]
+    m = np.maximum(np.ceil(L / step_mm).astype(int), 1)
+    move = np.repeat(k, m)
+    first = np.repeat(np.cumsum(m) - m, m)
+    u = (np.arange(len(move)) - first + 0.5) / np.repeat(m, m)
+    n = traj.normals[move] * (1 - u)[:, None] + traj.normals[move + 1] * u[:, None]
+    d = np.repeat(seg / L[:, None], m, axis=0)
+    return PoseSamples(a[move] + u[:, None] * (a[move + 1] - a[move]), n / np.linalg.norm(n, axis=1, keepdims=True),
+                       d, move, u, np.repeat(L / m, m))

@@ -1,0 +1,296 @@
+"""The spacing and dwell plan of every sub-region (:func:`plan_cells`).
+
+Sub-regions are planned one after another (inner levels first), each as a spacing :class:`~hubopt.planning.spacing.Run`
+in its sweep family's strip coordinates (t along the sweep curves, phi across them): stations every
+``station_mm`` along the passes, rows every ``row_mm`` across them, from the sub-region's lowest level minus
+the footprint's reach to its highest plus the reach.  The shortfall (MR) counts on the sub-region's own points;
+the over-grind limit holds on every face point of the run, and the depth that sub-regions planned before left
+there (their footprints reach across the border) is the run's base depth.  So borders are neither skipped nor
+ground twice: the later sub-region tops up what the earlier one left, and may not push it over the limit.
+A closed (ring) sub-region's levels come from a discrete search over its cross profiles
+(:func:`ring_levels`, ``level_search = "closed"``) instead of the greedy, in both modes (the global NLP plans
+the open sub-regions; ``"polish"`` lets it move the searched ring levels too).  The passes then follow the planned
+levels exactly, with the feed of every path point interpolated from the dwell at the stations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+
+from ..errors import SolveError
+from ..geometry.face import Face
+from ..geometry.passes import Pass, SurfaceLifter, cell_levels, cell_passes
+from ..geometry.segmentation import Cell, Segmentation
+from ..model.contact import MeshSurface, Plane, plane_frames, solve_contact
+from ..model.figures import BELOW_TOL_UM, DepthStats
+from ..model.removal import footprint
+from ..params import ProcessParams
+from ..planning.levels import search_levels
+from ..planning.limits import SLOWEST_FEED_MM_S
+from ..planning.profiles import ProfileTable, cross_profile, profile_function, profile_table
+from ..planning.spacing import Run, SpacingModel, SpacingPlan, plan_from_levels, plan_global, plan_greedy
+from .config import Config, PlanConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CellPlan:
+    """The spacing and dwell plan of one sub-region.
+
+    levels_mm (k,): the passes' sweep levels; t_stations (na,): stations along them (rad for arcs, mm for
+    lines); t_ref: the centre of the angle window the stations are unwrapped in; dwell_per_mm (k, na) [s/mm];
+    t_extent (k, 2): each pass's range of t (nan for a closed pass); method, status, wall_s: the spacing
+    planner's; model_stats: the optimiser's own figures over the sub-region (its profile model); profile:
+    the cross profiles P(L, v) of the sub-region, measured on the face (see :func:`profile_table`).
+    """
+
+    cell: int
+    levels_mm: np.ndarray
+    t_stations: np.ndarray
+    t_ref: float
+    dwell_per_mm: np.ndarray
+    t_extent: np.ndarray
+    method: str
+    status: str
+    wall_s: float
+    model_stats: DepthStats
+    profile: ProfileTable
+
+    @property
+    def gaps_mm(self) -> np.ndarray:
+        return np.diff(self.levels_mm)
+
+
+class DepthPrediction:
+    """The optimisers' own depth prediction (each sub-region's cross-profile model) of planned sub-regions,
+    at any wheel-plane points."""
+
+    def __init__(self, family):
+        self.family = family
+        self.cells: list[CellPlan] = []
+        self._fns: list = []
+
+    def add(self, cp: CellPlan) -> None:
+        self.cells.append(cp)
+        v = cp.profile.v_mm
+        reach = float(np.max(np.abs(v[cp.profile.P.reshape(-1, len(v)).max(axis=0) > 0])))   # [mm] across the paths
+        self._fns.append((profile_function(cp.profile), reach))
+
+    def depth(self, xy: np.ndarray) -> np.ndarray:
+        """Predicted depth (k,) [um] at wheel-plane points (k, 2)."""
+        xy = np.atleast_2d(np.asarray(xy, float))
+        out = np.zeros(len(xy))
+        for cp, (P, reach) in zip(self.cells, self._fns):
+            t, phi = self.family.strip_coords(xy, cp.t_ref)
+            for L, q, ext in zip(cp.levels_mm, cp.dwell_per_mm, cp.t_extent):
+                near = np.abs(phi - L) < reach
+                if not near.any():
+                    continue
+                tt = t[near]
+                if np.isnan(ext[0]):
+                    qq = np.interp(tt, cp.t_stations, q, period=self.family.period)
+                else:
+                    qq = np.where((tt >= ext[0]) & (tt <= ext[1]), np.interp(tt, cp.t_stations, q), 0.0)
+                out[near] += qq * P(L, phi[near] - L, tt) * self.family.jacobian(L, phi[near])
+        return out
+
+
+def profile_stations(run: Run, cfg: PlanConfig) -> np.ndarray:
+    """The stations of an open run at which its cross profiles are measured: about every
+    ``profile_station_mm`` along the paths, both ends among them (every station at most, at least 2)."""
+    n = len(run.t)
+    step = max(cfg.profile_station_mm / cfg.station_mm, 1.0)
+    k = min(max(int(np.ceil((n - 1) / step)) + 1, 2), n)
+    return np.asarray(run.t, float)[np.unique(np.round(np.linspace(0, n - 1, k)).astype(int))]
+
+
+def _cell_window(family, cell: Cell) -> tuple[float, float, float, bool]:
+    """(t_ref, t_lo, t_hi, closed) of a cell's segments in strip coordinates."""
+    closed = any(s.closed for s in cell.segments)
+    mid = cell.segments[len(cell.segments) // 2]
+    t_ref = float(family.strip_coords(mid.line[len(mid.line) // 2:len(mid.line) // 2 + 1])[0][0])
+    if closed and family.period is not None:
+        return t_ref, t_ref - family.period / 2, t_ref + family.period / 2, True
+    ts = np.concatenate([family.strip_coords(s.line, t_ref)[0] for s in cell.segments])
+    return t_ref, float(ts.min()), float(ts.max()), False
+
+
+def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, prediction: DepthPrediction,
+             params: ProcessParams, cfg: PlanConfig, reach_mm: float) -> tuple[Run, float, bool, float]:
+    """The spacing run of a sub-region (aimed at ``params.target_depth_um``), its t_ref, whether it is closed,
+    and its middle station (see the module's docstring)."""
+    lo, hi = cell_levels(seg, cell)
+    width = hi - lo
+    paths = max(1, int(round(width / cfg.pass_gap_mm)) + 1)
+    while paths > 1 and (paths - 1) * cfg.gap_min_mm > width:
+        paths -= 1
+    t_ref, t_lo, t_hi, closed = _cell_window(family, cell)
+    dt = cfg.station_mm / max(family.path_scale((lo + hi) / 2), 1e-9)
+    if closed:
+        na = max(int(np.ceil((t_hi - t_lo) / dt)), 8)
+        t = t_lo + (t_hi - t_lo) * np.arange(na) / na
+    else:
+        na = max(int(np.ceil((t_hi - t_lo) / dt)) + 1, 2)
+        t = np.linspace(t_lo, t_hi, na)
+    phi = np.arange(lo - reach_mm, hi + reach_mm + 1e-9, cfg.row_mm)
+    phi = phi[phi > family.min_level_mm]
+    T, PH = np.meshgrid(t, phi, indexing="ij")
+    xy = family.strip_xy(T.ravel(), PH.ravel())
+    material = shapely.contains_xy(region, xy[:, 0], xy[:, 1]).reshape(T.shape)
+    own = shapely.contains_xy(cell.polygon(seg.r_mm), xy[:, 0], xy[:, 1]).reshape(T.shape) & material
+    base = np.where(material, prediction.depth(xy).reshape(T.shape), 0.0)
+    target = np.full(T.shape, params.target_depth_um)
+    spare = max(width - (paths - 1) * cfg.gap_min_mm, 0.0)
+    phi0 = lo + min(cfg.pass_gap_mm / 2, spare) if paths > 1 else (lo + hi) / 2
+    run = Run(family=family, t=t, phi=phi, target_um=target, base_um=base, phi0_mm=phi0, paths=paths,
+              gap_bounds_mm=(cfg.gap_min_mm, cfg.gap_max_mm), area=material, own=own, level_max_mm=hi,
+              phi0_bounds_mm=(lo, hi), over_weight=cfg.over_weight, depth_weight=cfg.depth_weight,
+              cover_mr_um=cfg.cover_mr_um, fit_weight=cfg.fit_weight)
+    return run, t_ref, closed, (t_ref if closed else (t_lo + t_hi) / 2)
+
+
+def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: SurfaceLifter, prediction: DepthPrediction,
+              params: ProcessParams, cfg: PlanConfig, plane_profile, reach_mm: float) -> tuple[CellPlan, bool]:
+    """Spacing and dwell of one sub-region by the configured planner; and whether its passes are closed."""
+    # The NLPs aim at wanted + aim; the over-grind limit stays at wanted + over-grind.
+    aimed = dataclasses.replace(params, target_depth_um=params.target_depth_um + cfg.aim_um,
+                                max_over_um=max(params.max_over_um - cfg.aim_um, 0.0))
+    run, t_ref, closed, t_mid = cell_run(family, seg, cell, face.region, prediction, aimed, cfg, reach_mm)
+    lo, hi = cell_levels(seg, cell)
+    # An open sub-region's passes end at the face's edges, where the patch overhangs a window or the rim: its
+    # profiles are measured along the passes.  A closed one's at its middle station (the cost would be ~150
+    # stations a ring, and the NLP's graph one B-spline per sample).
+    stations = t_mid if closed else profile_stations(run, cfg)
+    table = profile_table(family, stations, lo, hi, lifter, MeshSurface(face.mesh), params, plane_profile,
+                          cfg.profile_step_mm)
+    model = SpacingModel(run, table, aimed)
+    try:
+        if closed and cfg.level_search != "off":
+            sp: SpacingPlan = ring_levels(model, table, t_mid, (lo, hi), params, cfg)
+        else:
+            sp = plan_greedy(model, "paper" if cfg.spacing == "paper_greedy" else "gradient")
+        if cfg.spacing == "global" and not (closed and cfg.level_search == "closed"):
+            if len(sp.levels_mm) != run.paths:      # the greedy stopped early, or the level search chose another
+                # count: plan that many paths globally
+                run = dataclasses.replace(run, paths=len(sp.levels_mm))
+                model = SpacingModel(run, table, aimed)
+            sp = plan_global(model, sp)
+    except SolveError as exc:
+        # Not even one pass fits: at the largest feed it would push what the neighbours' footprints already
+        # ground here above wanted + over-grind.  The sub-region keeps their depth and gets no passes.
+        mat = run.own_points
+        short = float(np.mean(np.maximum(run.target_um - run.base_um, 0.0)[mat])) if mat.any() else 0.0
+        log.warning("sub-region %d: no pass fits (%s); its neighbours' footprints leave MR %.2f um there",
+                    cell.index, exc.status, short)
+        rms = float(np.sqrt(np.mean((run.base_um - run.target_um)[mat] ** 2))) if mat.any() else 0.0
+        return CellPlan(cell=cell.index, levels_mm=np.zeros(0), t_stations=run.t, t_ref=t_ref,
+                        dwell_per_mm=np.zeros((0, len(run.t))), t_extent=np.zeros((0, 2)), method="none",
+                        status=f"no pass fits: {exc.status}", wall_s=0.0,
+                        model_stats=DepthStats(short, rms, 0.0, 0.0, 0.0), profile=table), closed
+    levels = np.clip(sp.levels_mm, lo, hi)
+    log.info("sub-region %d: %d passes, gaps %s mm, MR %.2f um (model), %.1f s", cell.index, len(levels),
+             np.round(np.diff(levels), 1).tolist(), sp.stats.mr_um, sp.wall_s)
+    ext = np.full((len(levels), 2), np.nan)
+    return CellPlan(cell=cell.index, levels_mm=levels, t_stations=run.t, t_ref=t_ref, dwell_per_mm=sp.dwell_per_mm,
+                    t_extent=ext, method=sp.method, status=sp.status, wall_s=sp.wall_s, model_stats=sp.stats,
+                    profile=table), closed
+
+
+def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_range: tuple[float, float],
+                params: ProcessParams, cfg: PlanConfig) -> SpacingPlan:
+    """The spacing plan of a closed sub-region by :func:`hubopt.planning.levels.search_levels`: levels every
+    ``level_grid_mm`` over the sub-region's range, at most one pass more than its nominal count, each at a
+    uniform feed, chosen on the cross-section at the profile's station (the base depth averaged along the
+    ring); counted within tolerance against the wanted depth (``params``), aimed at the run's target."""
+    t0 = time.perf_counter()
+    run = model.run
+    P = profile_function(table)
+    lo, hi = level_range
+    grid = np.linspace(lo, hi, max(int(round((hi - lo) / cfg.level_grid_mm)) + 1, 2))
+    own = run.own_points.any(axis=0)
+    if not own.any():
+        raise SolveError("level search: the sub-region has no own points", "no own points")
+    phi = np.asarray(run.phi, float)[own]
+    cols = np.array([P(L, phi - L, t_mid) * run.family.jacobian(L, phi) for L in grid])
+    mat = run.own_points[:, own]
+    base = np.where(mat, run.base_um[:, own], 0.0).sum(axis=0) / np.maximum(mat.sum(axis=0), 1)
+    band = (params.target_depth_um - BELOW_TOL_UM, params.target_depth_um + params.max_over_um)
+    choice = search_levels(cols, grid, run.target_um[0, own], band,
+                           (1.0 / params.v_max_mm_s, 1.0 / SLOWEST_FEED_MM_S), run.paths + 1,
+                           (cfg.gap_min_mm, cfg.gap_max_mm), base)
+    Q = np.tile(choice.dwell_per_mm[:, None], (1, len(run.t)))
+    levels = choice.levels_mm
+    status = (f"{choice.tried} level sets tried; cross-section {100 * choice.within_tol:.1f} % within tolerance, "
+              f"RMS {choice.rms_um:.1f} um")
+    log.info("level search: levels %s mm, feeds %s mm/s; %s", np.round(levels, 1).tolist(),
+             np.round(1.0 / choice.dwell_per_mm, 1).tolist(), status)
+    return plan_from_levels(model, levels, Q, "level_search", time.perf_counter() - t0, status)
+
+
+def attach_feed(cp: CellPlan, passes: list[Pass], family, params: ProcessParams, closed: bool
+                ) -> tuple[list[Pass], CellPlan]:
+    """The passes with the feed of every point from the plan's dwell, and the plan with the passes' t ranges."""
+    out, ext = [], []
+    for pas, q in zip(passes, cp.dwell_per_mm):
+        t, _ = family.strip_coords(pas.points_mm[:, :2], cp.t_ref)
+        if closed:
+            qq = np.interp(t, cp.t_stations, q, period=family.period)
+            ext.append((np.nan, np.nan))
+        else:
+            qq = np.interp(t, cp.t_stations, q)
+            ext.append((float(t.min()), float(t.max())))
+        feed = np.clip(1.0 / qq, SLOWEST_FEED_MM_S, params.v_max_mm_s)
+        out.append(pas.with_feed(feed))
+    return out, dataclasses.replace(cp, t_extent=np.array(ext, float).reshape(-1, 2))
+
+
+@dataclass(frozen=True)
+class CellPlans:
+    """Every sub-region's plan (:func:`plan_cells`).
+
+    plans : the plans by cell index (sub-regions under ``min_cell_mm2`` have none); passes : the passes, with
+    their planned feed, of the sub-regions that have any, by cell index; prediction : the optimisers' own
+    depth prediction of all of them.
+    """
+
+    plans: dict[int, CellPlan]
+    passes: dict[int, list[Pass]] = field(repr=False)
+    prediction: DepthPrediction = field(repr=False)
+
+
+def plan_cells(seg: Segmentation, face: Face, lifter: SurfaceLifter, config: Config,
+               progress: bool = False) -> CellPlans:
+    """Plan the spacing and dwell of every sub-region, inner levels first: where the face curves across the
+    feed the patch lies outward of the path (the dish of a hub), so a sub-region tops up what the one inside
+    it left (see the module's docstring)."""
+    from tqdm.auto import tqdm
+    p, cfg = config.process, config.plan
+    family = seg.family
+    contact = solve_contact(plane_frames(p), Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), p)
+    profile = cross_profile(footprint(contact, p, 0.25))
+    v, P = profile
+    reach = float(np.max(np.abs(v[P > 1e-9 * P.max()]))) + cfg.row_mm
+    prediction = DepthPrediction(family)
+    order = sorted(seg.cells, key=lambda c: (sum(cell_levels(seg, c)), c.index))
+    plans: dict[int, CellPlan] = {}
+    passes_of: dict[int, list[Pass]] = {}
+    for cell in tqdm(order, desc=f"spacing ({cfg.spacing})", disable=not progress, leave=False):
+        area = cell.polygon(seg.r_mm).area
+        if area < cfg.min_cell_mm2:
+            log.info("sub-region %d: %.0f mm^2, below min_cell_mm2: no passes", cell.index, area)
+            continue
+        cp, closed = plan_cell(family, seg, cell, face, lifter, prediction, p, cfg, profile, reach)
+        if len(cp.levels_mm):
+            passes = cell_passes(seg, cell, cp.levels_mm, lifter, p.ds_mm)
+            passes, cp = attach_feed(cp, passes, family, p, closed)
+            prediction.add(cp)
+            passes_of[cell.index] = passes
+        plans[cell.index] = cp
+    return CellPlans(plans, passes_of, prediction)

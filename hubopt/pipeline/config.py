@@ -1,0 +1,142 @@
+"""The configuration of a plan: the tables [process], [moves], [face] and [plan] of a TOML file, every field
+with its unit, meaning and valid range."""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry.face import FaceRule
+from ..geometry.segmentation import Arcs, Lines, SweepFamily
+from ..params import MoveParams, ProcessParams, _TomlMixin, choice, spec
+from ..planning.sequencing import METHODS
+
+SPACING_METHODS = ("greedy", "paper_greedy", "global")
+
+
+@dataclass(frozen=True)
+class PlanConfig(_TomlMixin):
+    """How the pipeline plans (the ``[plan]`` table of a config file)."""
+
+    TABLE = "plan"
+
+    sweep: str = choice("arcs", ("arcs", "lines"), "sweep family of the segmentation")
+    sweep_angle_deg: float = spec(90.0, "deg", "direction of straight sweeps (lines only)", lo=-360.0, hi=360.0)
+    r_mm: float = spec(1.0, "mm", "sweep spacing r of the segmentation", lo=0.0)
+    spacing: str = choice("greedy", SPACING_METHODS, "spacing planner: exact-gradient greedy, the paper's "
+                          "derivative-free greedy, or global (started from the greedy)")
+    pass_gap_mm: float = spec(20.0, "mm", "nominal gap between passes: sets each sub-region's number of passes",
+                              lo=0.0)
+    gap_min_mm: float = spec(2.0, "mm", "smallest gap between passes", lo=0.0)
+    gap_max_mm: float = spec(30.0, "mm", "largest gap between passes", lo=0.0)
+    station_mm: float = spec(8.0, "mm", "spacing of the planning stations along the passes", lo=0.0)
+    row_mm: float = spec(2.0, "mm", "spacing of the planning rows across the passes", lo=0.0)
+    sequencing: str = choice("auto", METHODS, "sequencing method")
+    over_weight: float = spec(10.0, "1", "penalty on over-grind in the spacing NLPs: um of MR per um over (a "
+                              "neighbour's footprint can leave a sub-region's border above the limit before it "
+                              "is planned, so the limit cannot be hard there)", lo=0.0)
+    depth_weight: float = spec(0.0, "1", "pull of the spacing NLPs towards the aimed depth from above: um of MR "
+                               "per um of mean depth", lo=0.0, lo_open=False)
+    profile_station_mm: float = spec(8.0, "mm", "spacing along an open sub-region's passes of the stations at "
+                                     "which its cross profiles are measured on the face", lo=0.0)
+    profile_step_mm: float = spec(4.0, "mm", "spacing of the levels at which each sub-region's cross profiles are "
+                                  "measured on the face", lo=0.0)
+    fit_weight: float = spec(0.05, "1/um", "pull of the spacing NLPs towards an even depth: um of MR per um^2 of "
+                             "mean squared deviation from the aimed depth", lo=0.0, lo_open=False)
+    aim_um: float = spec(5.0, "um", "the spacing NLPs aim this far above the wanted depth (inside the tolerance "
+                         "band, so that what the model misses stays in it)", lo=0.0, lo_open=False)
+    cover_mr_um: float = spec(0.5, "um", "the greedy adds passes to a sub-region until its MR is at most this",
+                              lo=0.0, lo_open=False)
+    max_facet_deg: float = spec(2.0, "deg", "median angle between neighbouring facets of the face (creases over 30 "
+                                "deg not counted) above which the mesh counts as coarse: faceted normals and "
+                                "facets make the contact model jump", lo=0.0)
+    coarse: str = choice("refuse", ("refuse", "smooth"), "a coarse face mesh: refuse it, or smooth it by Loop "
+                         "subdivision until its facets meet max_facet_deg")
+    min_cell_mm2: float = spec(50.0, "mm^2", "sub-regions smaller than this get no passes (their neighbours' "
+                               "footprints cover them)", lo=0.0, lo_open=False)
+    level_search: str = choice("closed", ("closed", "polish", "off"), "pass levels of a closed (ring) "
+                               "sub-region: chosen by discrete search over its cross profiles "
+                               "(hubopt.planning.levels) and kept in every mode (the global NLP then plans the open "
+                               "sub-regions only); 'polish': searched, then moved by the global NLP when spacing = "
+                               "global; or 'off': by the spacing planner")
+    level_grid_mm: float = spec(2.0, "mm", "spacing of the candidate levels of the level search", lo=0.0)
+    refine: str = choice("face", ("face", "off"), "feed refinement: plan the feed of every contact waypoint of "
+                         "the built trajectory again for an even depth over the whole face "
+                         "(hubopt.motion.refine), or off")
+    refine_spacing_mm: float = spec(2.0, "mm", "spacing of the face points of the feed refinement", lo=0.0)
+    refine_step_mm: float = spec(1.5, "mm", "pose step along the trajectory of the feed refinement's model (1.5: "
+                                 "one pose per 1 mm move)", lo=0.0)
+    refine_time_weight: float = spec(0.01, "um^2/s", "weight of the grinding time in the feed refinement, against "
+                                     "the mean squared depth error", lo=0.0, lo_open=False)
+    refine_knot_mm: float = spec(3.0, "mm", "the feed refinement plans the feed at contact waypoints this far "
+                                 "apart (the nearest whole number of path steps; v^2 linear between)", lo=0.0)
+    refine_over_weight: float = spec(100.0, "1", "weight of the squared depth above wanted + over-grind - "
+                                     "refine_over_margin_um in the feed refinement, against the mean squared "
+                                     "error (0: the mean square alone)", lo=0.0, lo_open=False)
+    refine_over_margin_um: float = spec(6.0, "um", "the feed refinement holds the depth this far under wanted + "
+                                        "over-grind, for what its model does not resolve (h at landings, the "
+                                        "depth between its points)", lo=0.0, lo_open=False)
+    sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
+    sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.0)
+    seed: int = spec(0, "1", "seed of every random choice", lo=0, lo_open=False)
+
+    def sweep_family(self) -> SweepFamily:
+        """The sweep family: concentric arcs about the axis, or lines at ``sweep_angle_deg``."""
+        return Arcs() if self.sweep == "arcs" else Lines(float(np.radians(self.sweep_angle_deg)))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.gap_min_mm > self.gap_max_mm:
+            raise InputError(f"PlanConfig.gap_min_mm = {self.gap_min_mm} mm is above gap_max_mm = "
+                             f"{self.gap_max_mm} mm")
+
+
+_TABLES = {"process": ProcessParams, "moves": MoveParams, "face": FaceRule, "plan": PlanConfig}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything a plan depends on: one table each in a TOML file ([process], [moves], [face], [plan])."""
+
+    process: ProcessParams = ProcessParams()
+    moves: MoveParams = MoveParams()
+    face: FaceRule = FaceRule()
+    plan: PlanConfig = PlanConfig()
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "Config":
+        unknown = sorted(set(data) - set(_TABLES))
+        if unknown:
+            raise InputError(f"config: unknown table(s) {unknown}; valid tables are {sorted(_TABLES)}")
+        parts = {}
+        for name, kind in _TABLES.items():
+            table = data.get(name, {})
+            if not isinstance(table, dict):
+                raise InputError(f"config: [{name}] must be a table of keys, not {table!r}")
+            parts[name] = kind.from_dict(table)
+        return cls(**parts)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Config":
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(f"config file not found: {path}") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"config file {path} cannot be read ({exc})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"{path}: not valid TOML ({exc})") from None
+        return cls.from_dict(data)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in _TABLES}
+
+    def to_toml(self, path: str | Path) -> None:
+        from ..params import to_toml_text
+        Path(path).write_text("\n".join(to_toml_text(getattr(self, n), n) for n in _TABLES))

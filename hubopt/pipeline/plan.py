@@ -1,0 +1,238 @@
+"""The whole plan of a hub, in one call (:func:`plan_hub`) or one command (``hubopt plan``), as a list of
+stages, each with one typed result:
+
+1. :func:`layout_face` -> :class:`Layout`: the part, its face and the face's sub-regions;
+2. :func:`~hubopt.pipeline.cells.plan_cells` -> :class:`~hubopt.pipeline.cells.CellPlans`: every
+   sub-region's pass levels and dwell;
+3. :func:`sequence_cells` -> :class:`Sequenced`: the sub-regions' order and path types;
+4. :func:`trajectory_of` -> :class:`Motion`: the waypoints and their timing;
+5. :func:`refine_motion` -> :class:`Motion`: the feed planned again over the whole face;
+6. :func:`assemble_plan` -> :class:`Plan`: what is saved; :func:`simulate_plan` replays it.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry.cloud import edge_cloud, face_cloud
+from ..geometry.face import Face, select_face, smooth_face
+from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_contact_move, zigzag
+from ..geometry.segmentation import Segmentation, segment
+from ..geometry.surface import Surface, load_surface
+from ..model.contact import MeshSurface
+from ..motion.refine import FeedRefinement, feed_model, refine_feed
+from ..motion.trajectory import Timing, Trajectory, build_trajectory, drop_bottomed, time_parameterise
+from ..planning.sequencing import MoveModel, Sequence, sequence
+from ..verify.simulate import simulate
+from .cells import CellPlan, CellPlans, DepthPrediction, plan_cells
+from .config import Config
+
+log = logging.getLogger(__name__)
+
+
+PLAN_FORMAT = "hubopt-plan"
+PLAN_VERSION = 2
+"""Version 2: the force is the config's alone (version 1 also held a copy in the trajectory, which is ignored)."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A whole plan, as saved (:mod:`hubopt.io.export`): what was planned, how, and the robot's trajectory.
+
+    model : the model file; config : the configuration; cells : the sub-regions' plans (by cell index);
+    order : the sub-regions with passes (indices into ``cells``) in visiting order; types (n,) : each one's path
+    type 1-4 (indexed like ``cells``; 0 for a sub-region without passes); trajectory : the waypoints;
+    planning_s : wall time of the planning [s].
+    """
+
+    model: str
+    config: Config
+    cells: tuple[CellPlan, ...]
+    order: np.ndarray
+    types: np.ndarray
+    trajectory: Trajectory
+    planning_s: float
+    version: int = PLAN_VERSION
+
+
+@dataclass(frozen=True)
+class Planned:
+    """A plan with the working objects it came from (for the simulator, the report and notebooks)."""
+
+    plan: Plan
+    surface: Surface = field(repr=False)
+    face: Face = field(repr=False)
+    segmentation: Segmentation = field(repr=False)
+    paths: tuple[CellPath, ...] = field(repr=False)
+    sequence: Sequence = field(repr=False)
+    timing: Timing = field(repr=False)
+    prediction: DepthPrediction = field(repr=False)
+    stage_s: dict = field(default_factory=dict)
+    refinement: FeedRefinement | None = field(default=None, repr=False)
+
+
+def progress_bar(enabled: bool, total: int, desc: str):
+    """A tqdm bar for a stage (disabled: a silent one)."""
+    from tqdm.auto import tqdm
+    return tqdm(total=total, desc=desc, disable=not enabled, leave=False)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The face to grind and its sub-regions: the first stage of :func:`plan_hub` (:func:`layout_face`).
+
+    model : the model file (or the surface's source); surface : the part in the wheel frame [mm]; face : the
+    front face to grind; segmentation : its sub-regions by the configured sweep family; lifter : lifts
+    wheel-plane points onto the face mesh.
+    """
+
+    model: str
+    surface: Surface = field(repr=False)
+    face: Face = field(repr=False)
+    segmentation: Segmentation = field(repr=False)
+    lifter: SurfaceLifter = field(repr=False)
+
+
+def layout_face(model: str | Path | None, config: Config, *, surface: Surface | None = None, scale: float = 1.0,
+                axis=(0.0, 0.0, 1.0)) -> Layout:
+    """Load the model (or take ``surface``), select its face, smooth a coarse one as the config says, and
+    segment it.  ``model`` None: the shipped default hub.  scale : factor to mm; axis (3,) : the wheel axis in
+    the file, towards the face."""
+    from ..geometry.hubgen import DEFAULT_MODEL, shipped_model_path
+    cfg = config.plan
+    if surface is None:
+        model = str(model) if model is not None else str(shipped_model_path(DEFAULT_MODEL))
+        surface = load_surface(model, scale=scale, axis=axis)
+    else:
+        model = surface.source
+    face = smooth_face(select_face(surface, config.face), cfg.max_facet_deg, cfg.coarse)
+    seg = segment(face.region, cfg.sweep_family(), cfg.r_mm, min_width_mm=2 * config.process.disc_radius_mm)
+    return Layout(str(model), surface, face, seg, SurfaceLifter(face.mesh))
+
+
+@dataclass(frozen=True)
+class Sequenced:
+    """The sub-regions' visiting order and path types (:func:`sequence_cells`).
+
+    cells (n,) : the cell indices with passes, increasing (the sequence numbers them 0 .. n - 1);
+    sequence : order and types over them; paths : the zig-zag paths in visiting order.
+    """
+
+    cells: tuple[int, ...]
+    sequence: Sequence
+    paths: tuple[CellPath, ...] = field(repr=False)
+
+
+def sequence_cells(passes: dict[int, list[Pass]], layout: Layout, config: Config) -> Sequenced:
+    """Order the sub-regions with passes (``passes`` by cell index) and choose their path types so that the
+    moves between them take the least time; contact moves are those that stay on the face and are at most a
+    pass gap long."""
+    cfg = config.plan
+    idx = tuple(sorted(passes))
+    grown = layout.face.region.buffer(1e-3)
+    mm = MoveModel(config.moves, contact=lambda a, b: is_contact_move(a, b, grown, cfg.pass_gap_mm))
+    seq = sequence(cell_ends([passes[i] for i in idx]), mm, cfg.sequencing, seed=cfg.seed)
+    paths = tuple(zigzag(passes[idx[k]], int(seq.types[k])) for k in seq.order)
+    return Sequenced(idx, seq, paths)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """The executed trajectory and its timing; the feed refinement's result when it ran."""
+
+    trajectory: Trajectory = field(repr=False)
+    timing: Timing = field(repr=False)
+    refinement: FeedRefinement | None = field(default=None, repr=False)
+
+
+def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motion:
+    """The waypoints of the sequenced paths with landings, lifts and travel, less the waypoints that would
+    bottom out the pad, timed under the feed and acceleration limits."""
+    p = config.process
+    traj = build_trajectory(list(sequenced.paths), sequenced.sequence, p, config.moves, layout.lifter)
+    traj, _ = drop_bottomed(traj, MeshSurface(layout.face.mesh), p)
+    return Motion(traj, time_parameterise(traj, p))
+
+
+def refine_motion(motion: Motion, layout: Layout, config: Config) -> Motion:
+    """The trajectory with its feed planned again for an even depth over the whole face
+    (:func:`hubopt.motion.refine.refine_feed`), timed again."""
+    p, cfg = config.process, config.plan
+    face, lifter = layout.face, layout.lifter
+    cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
+    edge = edge_cloud(face.region, lifter, cfg.refine_spacing_mm / 2)
+    dense = face_cloud(face.region, lifter, cfg.sim_spacing_mm)
+    removal = feed_model(motion.trajectory, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm,
+                         held_mm=np.vstack([edge.points_mm, dense.points_mm]))
+    traj, refinement = refine_feed(motion.trajectory, motion.timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
+                                   over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
+                                   knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)))
+    return Motion(traj, time_parameterise(traj, p), refinement)
+
+
+def assemble_plan(layout: Layout, config: Config, cells: CellPlans, sequenced: Sequenced, motion: Motion,
+                  planning_s: float) -> Plan:
+    """The :class:`Plan` of the stages' results: the sub-regions' plans by cell index, the visiting order and
+    the path types indexed like them."""
+    planned_cells = sorted(cells.plans)
+    pos = {c: k for k, c in enumerate(planned_cells)}          # cell index -> position in Plan.cells
+    seq = sequenced.sequence
+    order = np.array([pos[sequenced.cells[k]] for k in seq.order], int)
+    types = np.zeros(len(planned_cells), int)
+    types[[pos[i] for i in sequenced.cells]] = seq.types
+    return Plan(layout.model, config, tuple(cells.plans[i] for i in planned_cells), order, types, motion.trajectory,
+                planning_s)
+
+
+def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surface: Surface | None = None,
+             scale: float = 1.0, axis=(0.0, 0.0, 1.0), progress: bool = False) -> Planned:
+    """Plan a hub: the face and its sub-regions, every sub-region's spacing and dwell, their sequence, the
+    trajectory and (``[plan] refine = "face"``) its feed refinement.  ``model`` None: the shipped default hub;
+    scale, axis: see :func:`layout_face`; progress: tqdm bars."""
+    t_all = time.perf_counter()
+    stage: dict[str, float] = {}
+
+    def timed(key, fn, *args, **kwargs):
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        stage[key] = stage.get(key, 0.0) + time.perf_counter() - t0
+        return out
+
+    layout = timed("face_and_segmentation_s", layout_face, model, config, surface=surface, scale=scale, axis=axis)
+    cells = timed("spacing_s", plan_cells, layout.segmentation, layout.face, layout.lifter, config, progress)
+    sequenced = timed("sequencing_and_trajectory_s", sequence_cells, cells.passes, layout, config)
+    motion = timed("sequencing_and_trajectory_s", trajectory_of, sequenced, layout, config)
+    if config.plan.refine == "face":
+        bar = progress_bar(progress, 1, "feed refinement")
+        motion = timed("refine_s", refine_motion, motion, layout, config)
+        bar.update(1)
+        bar.close()
+    plan = assemble_plan(layout, config, cells, sequenced, motion, time.perf_counter() - t_all)
+    log.info("plan: %d sub-regions, %d passes, %d lifts, %.0f s grinding + %.0f s moves", len(sequenced.cells),
+             sum(len(c.levels_mm) for c in plan.cells), sequenced.sequence.lifts, motion.timing.contact_s,
+             motion.timing.air_s)
+    return Planned(plan, layout.surface, layout.face, layout.segmentation, sequenced.paths, sequenced.sequence,
+                   motion.timing, cells.prediction, stage, motion.refinement)
+
+
+def simulate_plan(planned: Planned, progress: bool = False, spacing_mm: float | None = None,
+                  step_mm: float | None = None):
+    """The simulated depth map of a plan over the whole face (:func:`hubopt.verify.simulate.simulate`)."""
+    cfg = planned.plan.config.plan
+    cloud = face_cloud(planned.face.region, SurfaceLifter(planned.face.mesh), spacing_mm or cfg.sim_spacing_mm)
+    bar = progress_bar(progress, 1, "simulation")
+
+    def tick(k, n):
+        bar.total = n
+        bar.n = k
+        bar.refresh()
+    dm = simulate(planned.plan.trajectory, planned.timing, cloud, planned.plan.config.process,
+                  MeshSurface(planned.face.mesh), step_mm or cfg.sim_step_mm, progress=tick)
+    bar.close()
+    return dm
+
+

@@ -1,0 +1,43 @@
+"""The figures of a plan and of its simulation, as the ``summary.json`` that ``hubopt plan`` writes."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .plan import Planned
+
+
+def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
+    """The figures of a plan (and of its simulation): sub-regions, passes, lifts, interval length, times,
+    and the simulated MR, RMS, share within tolerance and largest over-grind."""
+    plan, seq, tm = planned.plan, planned.sequence, planned.timing
+    traj = plan.trajectory
+    seg_len = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    out: dict[str, Any] = {
+        "model": plan.model, "spacing": plan.config.plan.spacing, "sweep": plan.config.plan.sweep,
+        "sub_regions": len(plan.cells), "passes": int(sum(len(c.levels_mm) for c in plan.cells)),
+        "lifts": int(seq.lifts), "interval_mm": float(seq.interval_mm),
+        "contact_length_mm": float(seg_len[traj.contact_moves].sum()),
+        "grinding_s": tm.contact_s, "air_s": tm.air_s, "total_s": tm.total_s,
+        "waypoints": len(traj), "planning_s": plan.planning_s, **planned.stage_s,
+    }
+    ref = planned.refinement
+    if ref is not None:
+        out["refine"] = {"status": ref.status, "iterations": ref.iterations, "wall_s": ref.wall_s,
+                         "model_points": int(ref.model.in_area.sum()),
+                         "model_held_points": int((~ref.model.in_area).sum()), "model_poses": ref.model.poses,
+                         "model_max_over_um_after": ref.after.max_over_um,
+                         "model_max_over_um_held_after": (ref.held_after.max_over_um
+                                                           if ref.held_after is not None else 0.0),
+                         "model_within_tol_before": ref.before.within_tol,
+                         "model_within_tol_after": ref.after.within_tol,
+                         "model_rms_um_before": ref.before.rms_um, "model_rms_um_after": ref.after.rms_um,
+                         "model_grinding_s_before": ref.before.time_s, "model_grinding_s_after": ref.after.time_s}
+    if depth_map is not None:
+        s = depth_map.stats
+        out.update({"mr_um": s.mr_um, "rms_um": s.rms_um, "within_tol": s.within_tol, "max_over_um": s.max_over_um,
+                    "cloud_points": len(depth_map.cloud), "poses": depth_map.poses,
+                    "h_min_mm": depth_map.h_range_mm[0], "h_max_mm": depth_map.h_range_mm[1],
+                    "bottomed_poses": depth_map.bottomed_poses})
+    return out

@@ -1,0 +1,101 @@
+"""Pass levels of a ring-shaped (closed) sub-region by discrete search over its cross profiles.
+
+The greedy spacing planner places a sub-region's passes one after another, each for the strip it adds, and
+its first pass where it starts.  Where the face ends beside a pass, the cross profile is far from a bell: a
+pass some 10 mm inside a window's edge presses the pad onto the edge and grinds it deeper than the middle of
+its path, while a pass just inside the edge grinds the edge at a fraction of its peak (on a dish the patch
+shifts outwards).  Which levels keep the whole cross-section within tolerance then depends on all the passes
+together, which a pass-by-pass choice does not see.  For a closed sub-region, whose profile table is one
+station, this module tries every set of levels on a grid (each with the feeds that fit the aimed depth best in
+the least-squares sense, bounded by the feed limits) and keeps the one with the largest share of the
+sub-region's rows within tolerance (on a coarser grid, then level by level, when there are too many sets).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import lsq_linear
+
+from ..errors import InputError
+
+
+@dataclass(frozen=True)
+class LevelChoice:
+    """The chosen levels (k,) [mm], their uniform dwell (k,) [s/mm], the share of the rows within tolerance
+    and the RMS deviation from the aimed depth [um] of the cross-section model, and how many sets were tried."""
+
+    levels_mm: np.ndarray
+    dwell_per_mm: np.ndarray
+    within_tol: float
+    rms_um: float
+    tried: int
+
+
+def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.ndarray, band_um: tuple[float, float],
+                  dwell_bounds: tuple[float, float], max_passes: int, gap_bounds_mm: tuple[float, float],
+                  base_um: np.ndarray | None = None, max_sets: int = 20_000) -> LevelChoice:
+    """The set of at most ``max_passes`` levels out of ``candidates_mm`` (c,) [mm] (increasing), no two closer
+    than ``gap_bounds_mm[0]`` nor further than ``gap_bounds_mm[1]``, whose bounded least-squares dwell brings
+    the most rows into ``band_um`` = (lowest, highest) depth [um] (ties: the smaller RMS deviation from
+    ``aim_um``).
+
+    Every set is tried when there are at most ``max_sets``; else every set on every s-th candidate (the
+    smallest s that keeps within ``max_sets``), and then each level of the best is moved in turn to the best
+    candidate between its neighbours until none moves.
+    columns (c, m) [um mm/s]: the depth at the m rows of a pass at each candidate level per unit feed rate
+    (the cross profile, with the arc's length factor); aim_um (m,): the aimed depth; base_um (m,): depth
+    already there; dwell_bounds [s/mm]: (1 / V_max, 1 / slowest feed).
+    """
+    C = np.asarray(columns, float)
+    cand = np.asarray(candidates_mm, float)
+    if C.ndim != 2 or C.shape[0] != len(cand) or len(cand) == 0:
+        raise InputError(f"search_levels: columns of shape {C.shape} for {len(cand)} candidate levels")
+    base = np.zeros(C.shape[1]) if base_um is None else np.asarray(base_um, float)
+    aim = np.broadcast_to(np.asarray(aim_um, float), base.shape)
+    lo_b, hi_b = band_um
+    tried = 0
+
+    def score(combo):
+        nonlocal tried
+        gaps = np.diff(cand[list(combo)])
+        if len(combo) > 1 and (gaps.min() < gap_bounds_mm[0] - 1e-9 or gaps.max() > gap_bounds_mm[1] + 1e-9):
+            return None
+        M = C[list(combo)].T
+        q = lsq_linear(M, aim - base, bounds=dwell_bounds, method="bvls").x
+        d = base + M @ q
+        tried += 1
+        return (float(np.mean((d >= lo_b) & (d <= hi_b + 1e-9))), -float(np.sqrt(np.mean((d - aim) ** 2)))), q
+
+    def sets(n):
+        return sum(math.comb(n, k) for k in range(1, max_passes + 1))
+    stride = 1
+    while sets(len(range(0, len(cand), stride))) > max_sets:
+        stride += 1
+    best = None
+    for k in range(1, max_passes + 1):
+        for combo in itertools.combinations(range(0, len(cand), stride), k):
+            r = score(combo)
+            if r is not None and (best is None or r[0] > best[0]):
+                best = (r[0], r[1], combo)
+    if best is None:
+        raise InputError("search_levels: no set of levels fits the gap limits")
+    if stride > 1:
+        moved = True
+        while moved:
+            moved = False
+            for i in range(len(best[2])):
+                combo = list(best[2])
+                left = combo[i - 1] + 1 if i > 0 else 0
+                right = combo[i + 1] if i + 1 < len(combo) else len(cand)
+                for j in range(left, right):
+                    if j == combo[i]:
+                        continue
+                    trial = tuple(combo[:i] + [j] + combo[i + 1:])
+                    r = score(trial)
+                    if r is not None and r[0] > best[0]:
+                        best, moved = (r[0], r[1], trial), True
+    (within, neg_rms), q, combo = best
+    return LevelChoice(cand[list(combo)], np.asarray(q, float), within, -neg_rms, tried)

@@ -1,0 +1,1 @@
+"""Verification of a plan: the removal simulator that replays the executed trajectory over the face."""

@@ -1,0 +1,167 @@
+"""Write docs/results.md from the benchmarks' JSON files in results/: ``.venv/bin/python scripts/results_md.py``.
+
+Every figure in the page comes from a file a benchmark wrote; a benchmark not run shows as such.  The tests
+check that the committed page is what this script makes of the committed JSON files.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results"
+PAGE = ROOT / "docs" / "results.md"
+
+
+def _f(x: Any, digits: int = 1) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, (int, float)):
+        return f"{x:,.{digits}f}" if isinstance(x, float) else f"{x:,d}"
+    return str(x)
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f} %"
+
+
+def _table(head: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def contact(d: dict) -> list[str]:
+    p = d["plane_12N"]
+    out = ["The contact model on a plane at 12 N (the paper's Table 1), against the closed-form patch of a plane:", ""]
+    out += _table(["figure", "model", "closed form"], [
+        ["approach h [mm]", _f(p["h_mm"], 4), "-"],
+        ["patch width [mm]", _f(p["patch_width_mm"], 2), _f(p["patch_width_analytic_mm"], 2)],
+        ["patch length [mm]", _f(p["patch_length_mm"], 2), _f(p["patch_length_analytic_mm"], 2)],
+        ["contact area [mm^2]", _f(p["contact_area_mm2"], 1), "-"],
+        ["peak pressure [MPa]", _f(p["peak_pressure_mpa"], 4), "-"],
+        ["peak depth of one pass at 10 mm/s [um]", _f(p["peak_depth_um_per_pass_10mm_s"], 2), "-"]])
+    out += ["", "Convergence in the disc's elements (h against the finest grid):", ""]
+    out += _table(["elements", "h [mm]", "relative difference"],
+                  [[_f(r["elements"]), _f(r["h_mm"], 5), f"{r['rel_diff_to_finest']:.2e}"]
+                   for r in d["element_convergence"]])
+    return out
+
+
+def dwell(d: dict) -> list[str]:
+    out = [f"One path's dwell NLP ({d['problem']}): Ipopt with exact derivatives against the paper's SLSQP "
+           "(finite differences) and the LP bound without the acceleration limit.", ""]
+    out += _table(["n", "m", "Ipopt [s]", "iterations", "gap to LP bound", "SLSQP [s]", "speed-up"],
+                  [[_f(r["n"]), _f(r["m"]), _f(r["ipopt_s"], 3), _f(r["ipopt_iterations"]),
+                    _pct(r["ipopt_gap_to_lp"]), _f(r.get("slsqp_fd_s"), 2), _f(r.get("speedup_vs_slsqp_fd"), 0)]
+                   for r in d["sizes"]])
+    return out
+
+
+def segmentation(d: dict) -> list[str]:
+    out = [f"Segmentation of the shipped hubs' faces (target: {d.get('target', '-')}):", ""]
+    out += _table(["model", "sweep", "r [mm]", "wall [s]", "sub-regions", "curves", "segments"],
+                  [[r["model"], r["sweep"], _f(r["r_mm"]), _f(r["wall_s"], 3), _f(r["cells"]), _f(r["curves"]),
+                    _f(r["segments"])] for r in d["runs"]])
+    return out
+
+
+def sequencing(d: dict) -> list[str]:
+    out = ["Sequencing: the heuristic and the paper's GA + TSP against the exact subset DP.", "",
+           "Random instances:", ""]
+    out += _table(["sub-regions", "instances", "heuristic within 1 %", "GA + TSP within 1 %", "speed-up"],
+                  [[n, _f(s["summary"]["instances"]), _pct(s["summary"]["heuristic_within_1pct"]),
+                    _pct(s["summary"]["ga_tsp_within_1pct"]), _f(s["summary"]["speedup_heuristic_vs_ga_tsp"], 0)]
+                   for n, s in d["random"].items()])
+    out += ["", "The shipped hubs (move time between sub-regions [s]):", ""]
+    out += _table(["model", "sweep", "sub-regions", "exact", "heuristic", "GA + TSP"],
+                  [[h["model"], h["sweep"], _f(h["n"]), _f(h.get("exact_interval_s"), 1),
+                    _f(h["heuristic_interval_s"], 1), _f(h["ga_tsp_interval_s"], 1)] for h in d["hubs"]])
+    return out
+
+
+def table2(d: dict) -> list[str]:
+    out = ["The paper's Table 2 (A: plain raster; B: sub-regions in plain order; C: ordered; D: ordered, fewer "
+           "sub-regions), on the shipped half hub, beside the paper's figures:", ""]
+    rows = []
+    for case, r in d["cases"].items():
+        p = d["paper"].get(case, {})
+        rows.append([case, _f(r.get("regions")), _f(r["lifts"]), _f(r["interval_mm"], 0), _f(r["total_s"], 0),
+                     _f(p.get("regions")), _f(p.get("lifts")), _f(p.get("interval_mm")), _f(p.get("total_s"))])
+    out += _table(["case", "sub-regions", "lifts", "interval [mm]", "total [s]", "paper: sub-regions", "lifts",
+                   "interval [mm]", "total [s]"], rows)
+    out += ["", "The paper's order of the cases: " + ", ".join(
+        f"{k.replace('_', ' ')}: {_f(v)}" for k, v in d.get("order_holds", {}).items()) + "."]
+    return out
+
+
+def greedy_vs_global(d: dict) -> list[str]:
+    out = ["Spacing: the paper's derivative-free greedy, the exact-gradient greedy and the global NLP on the same "
+           "runs (a strip of the paper's section 4.2 and a whole ring).", ""]
+    out += _table(["case", "method", "MR [um]", "RMS [um]", "within tolerance", "largest over-grind [um]",
+                   "grinding [s]", "wall [s]"],
+                  [[c["name"], c["method"], _f(c["mr_um"], 2), _f(c["rms_um"], 1), _pct(c["within_tol"]),
+                    _f(c["max_over_um"], 2), _f(c["grinding_s"], 1), _f(c["wall_s"], 1)] for c in d["cases"]])
+    out += ["", "Targets: " + ", ".join(f"{k.replace('_', ' ')} {_f(v, 3)}" for k, v in d["targets"].items()) + "."]
+    return out
+
+
+def full_plan(d: dict) -> list[str]:
+    modes = [m for m in ("greedy", "global") if m in d]
+    out = ["The whole plan of the default hub (`models/hub5.ply`), each mode in its own process; the depth figures "
+           "are the removal simulator's over its 1 mm cloud of the face.", ""]
+    keys = [("wall [s]", "wall_s", 0), ("peak memory [MB]", "peak_mem_mb", 0), ("sub-regions", "sub_regions", 0),
+            ("passes", "passes", 0), ("lifts", "lifts", 0), ("grinding [s]", "grinding_s", 0),
+            ("total [s]", "total_s", 0), ("MR [um]", "mr_um", 2), ("RMS [um]", "rms_um", 2),
+            ("largest over-grind [um]", "max_over_um", 2), ("bottomed poses", "bottomed_poses", 0),
+            ("spacing stage [s]", "spacing_s", 1), ("feed refinement [s]", "refine_s", 1)]
+    rows = [["within tolerance"] + [_pct(d[m].get("within_tol")) for m in modes]]
+    rows += [[name] + [_f(d[m].get(key), dg) for m in modes] for name, key, dg in keys]
+    out += _table(["figure"] + modes, rows)
+    mvs = d["greedy"].get("model_vs_sim") if "greedy" in d else None
+    if mvs:
+        out += ["", f"The greedy plan's {mvs['model']} model against the simulator, by distance to the face's edge "
+                "(both on the same points):", ""]
+        out += _table(["points", "count", "simulated within tolerance", "model within tolerance",
+                       "simulated - model [um]"],
+                      [[k.replace("_", " "), _f(v["points"]), _pct(v["sim_within_tol"]), _pct(v["model_within_tol"]),
+                        f"{v['sim_minus_model_mean_um']:+.2f} +- {v['sim_minus_model_std_um']:.2f}"]
+                       for k, v in mvs.items() if isinstance(v, dict)])
+    if "targets" in d:
+        out += ["", "Targets: " + ", ".join(f"{k.replace('_', ' ')}: {_f(v)}" for k, v in d["targets"].items())
+                + "."]
+    return out
+
+
+SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
+    ("full_plan", "The whole plan", "benchmarks/full_plan.py", full_plan),
+    ("greedy_vs_global", "Spacing planners", "benchmarks/greedy_vs_global.py", greedy_vs_global),
+    ("table2", "Segmentation and sequencing against the paper's Table 2", "benchmarks/table2.py", table2),
+    ("sequencing", "Sequencing", "benchmarks/sequencing.py", sequencing),
+    ("segmentation", "Segmentation", "benchmarks/segmentation.py", segmentation),
+    ("dwell", "Dwell time along one path", "benchmarks/dwell.py", dwell),
+    ("contact", "Contact model", "benchmarks/contact.py", contact),
+]
+
+
+def page(results: Path = RESULTS) -> str:
+    """The text of docs/results.md from the JSON files in ``results``."""
+    out = ["# Measured results", "",
+           "Generated by `scripts/results_md.py` from the JSON files that the benchmarks write to `results/`; "
+           "each section names its benchmark and file. Run a benchmark, then the script, to bring a section up to "
+           "date. Times are wall times on the 2-core machine the benchmark ran on.", ""]
+    for name, title, script, fn in SECTIONS:
+        path = results / f"{name}.json"
+        out += [f"## {title}", "", f"`{script}` -> `results/{name}.json`", ""]
+        out += fn(json.loads(path.read_text())) if path.exists() else ["Not run."]
+        out += [""]
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    PAGE.parent.mkdir(exist_ok=True)
+    PAGE.write_text(page())
+    print(f"wrote {PAGE.relative_to(ROOT)}")
+    sys.exit(0)

@@ -1,0 +1,50 @@
+"""The summary figures and the report."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hubopt.pipeline.summary import summary
+
+
+def test_summary_and_report(planned, depth_map, tmp_path):
+    """The summary's figures are those of the plan, its timing and its simulation; the report writes its
+    figures and page."""
+    from hubopt.io.report import write_report
+    from hubopt.model.figures import depth_stats
+    s = summary(planned, depth_map)
+    plan, tm, traj = planned.plan, planned.timing, planned.plan.trajectory
+    assert s["passes"] == sum(len(c.levels_mm) for c in plan.cells) > 0
+    assert s["sub_regions"] == len(plan.cells)
+    assert s["waypoints"] == len(traj)
+    assert s["lifts"] == planned.sequence.lifts
+    assert s["grinding_s"] == pytest.approx(tm.contact_s) and s["air_s"] == pytest.approx(tm.air_s)
+    assert s["total_s"] == pytest.approx(s["grinding_s"] + s["air_s"])
+    moves = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    assert s["contact_length_mm"] == pytest.approx(moves[traj.contact_moves].sum())
+    p = plan.config.process
+    want = depth_stats(depth_map.depth_um, p.target_depth_um, p.max_over_um)
+    for key in ("mr_um", "rms_um", "within_tol", "max_over_um"):
+        assert s[key] == pytest.approx(getattr(want, key)), key
+    assert 0.0 <= s["within_tol"] <= 1.0
+    assert s["cloud_points"] == len(depth_map.cloud)
+    names = write_report(planned, depth_map, s, tmp_path)
+    for n in names:
+        assert (tmp_path / n).stat().st_size > 500
+    assert "share within tolerance" in (tmp_path / "report.html").read_text()
+
+
+def test_a_segmentation_plot_without_passes_shows_the_face(half_face):
+    """The layout plot's axes cover the face's projection (its patches alone, no passes drawn) and its tight
+    bounding box stays the figure's size."""
+    from hubopt.geometry.segmentation import Arcs, segment
+    from hubopt.io.plot import plot_segmentation
+    seg = segment(half_face.region, Arcs(), 4.0)
+    fig = plot_segmentation(seg)
+    ax = fig.axes[0]
+    minx, miny, maxx, maxy = seg.region.bounds
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    assert x0 <= minx and x1 >= maxx and y0 <= miny and y1 >= maxy
+    box = fig.get_tightbbox(fig.canvas.get_renderer())
+    assert box.width < 2 * fig.get_figwidth() and box.height < 2 * fig.get_figheight()

@@ -1,0 +1,154 @@
+"""The whole-face feed refinement: its linear model against an exact pass profile and the simulator, its NLP
+against an independent bounded least-squares solver, its limits; and the simulator's reach on a curved face."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from hubopt.errors import InputError
+from hubopt.geometry.cloud import FaceCloud
+from hubopt.model.contact import DiscGrid, Plane, plane_frames, solve_contact
+from hubopt.model.removal import footprint
+from hubopt.motion.refine import feed_model, refine_feed
+from hubopt.motion.trajectory import time_parameterise
+from hubopt.params import ProcessParams
+from hubopt.pipeline.plan import plan_hub, simulate_plan
+from hubopt.verify.simulate import simulate
+
+from ..helpers import FAST, straight_pass
+
+P = ProcessParams()
+PLANE = Plane(np.zeros(3), np.array([0.0, 0.0, 1.0]))
+
+
+def test_feed_model_of_a_straight_pass_is_the_pass_profile():
+    """At constant feed, away from the pass's ends, the model's depth across the pass, averaged over the
+    points' place between two poses, is the footprint's pass profile (the footprint integrated along the
+    feed): an exact answer on a plane.  At a single place the rate's jump at the disc's rim, sampled every
+    0.5 mm, makes it up to 6 % of the peak off (measured; 2 % at 0.1 mm); the pipeline's coarser disc grid
+    for h adds 1 %."""
+    v, step = 10.0, 0.5
+    traj = straight_pass(-120.0, 120.0, 0.0, v)
+    fp = footprint(solve_contact(plane_frames(P), PLANE, P), P, 0.25)
+    across = fp.v_mm[::6]
+    phase = np.arange(10) * step / 10
+    X, Y = np.meshgrid(phase, across)
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    model = feed_model(traj, PLANE, pts, P, step_mm=step, grid=DiscGrid())     # h as the footprint's
+    got = model.depth(np.full(len(model.waypoints), 1.0 / v)).reshape(X.shape).mean(axis=1)
+    want = fp.pass_profile(v)[::6]
+    assert want.max() > 10.0
+    np.testing.assert_allclose(got, want, atol=0.01 * want.max())
+    # The grinding time is the length over the feed.
+    assert model.grinding_s(np.full(len(model.waypoints), 1.0 / v)) == pytest.approx(240.0 / v, rel=1e-9)
+
+
+def test_feed_model_agrees_with_the_simulator_on_a_varying_feed():
+    """A feed that slows from 20 to 0.5 mm/s and speeds up again at the acceleration limit (v^2 changes by
+    2 A_max l per move: 9-fold in speed over the slowest 1 mm moves).  The model's time over each pose's
+    share is exact for v^2 linear along a move, so its grinding time is the time parameterisation's to
+    1e-9.  Its depth, one pose per 1 mm move, is within 1.5 % of the peak of the simulator's with poses
+    every 0.125 mm (measured 0.85 %: the rate is averaged evenly over the share, the time is not); slowness
+    linear along a move is more than 5 % off (measured 9.9 %)."""
+    x = np.arange(-100.0, 100.0 + 1e-9, 1.0)
+    traj = straight_pass(-100.0, 100.0, 0.0, np.where(np.abs(x) < 10.0, 0.5, 20.0))
+    timing = time_parameterise(traj, P)
+    assert timing.speed_mm_s.min() == pytest.approx(0.5) and timing.speed_mm_s.max() == pytest.approx(20.0)
+    ys = np.linspace(-30, 30, 13)
+    xs = np.linspace(-40, 40, 41)
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    model = feed_model(traj, PLANE, pts, P, step_mm=1.0)
+    sigma = 1.0 / timing.speed_mm_s[model.waypoints]
+    assert model.grinding_s(sigma) == pytest.approx(timing.contact_s, rel=1e-9)
+    got = model.depth(sigma)
+    sim = simulate(traj, timing, FaceCloud(pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), 1.0), P, None, 0.125)
+    peak = sim.depth_um.max()
+    assert peak > 100.0
+    np.testing.assert_allclose(got, sim.depth_um, atol=0.015 * peak)
+    sigma_linear = np.asarray(model.A @ (0.5 * (model.Wa + model.Wb) @ sigma)).ravel()
+    assert np.abs(sigma_linear - sim.depth_um).max() > 0.05 * peak
+
+
+def test_refinement_matches_bounded_least_squares_and_keeps_the_limits():
+    """With a loose acceleration limit and no time term, the refinement is nearly a bounded least-squares
+    problem in the poses' slowness (its relaxation, each pose free; a lower bound): Ipopt reaches the optimum
+    of scipy's lsq_linear (an independent solver) to 0.1 %, with the feed planned at every 3rd waypoint.
+    With the paper's acceleration limit the refined speeds are ones that the time parameterisation leaves as
+    they are, with v^2 linear between the knots."""
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    timing = time_parameterise(traj, P)
+    xs = np.arange(-60.0, 60.1, 4.0)
+    pts = np.column_stack([xs, np.full(len(xs), 8.0), np.zeros(len(xs))])
+    model = feed_model(traj, PLANE, pts, P)
+    aim = P.target_depth_um + 5.0
+    loose = dataclasses.replace(P, a_max_mm_s2=1e6)
+    _, ref = refine_feed(traj, timing, model, loose, aim_um=5.0, time_weight=0.0)
+    A = model.A.toarray()
+    lsq = lsq_linear(A, np.full(len(pts), aim), bounds=(1.0 / P.v_max_mm_s, 1.0 / 0.2), tol=1e-12)
+    best = np.mean((A @ lsq.x - aim) ** 2)
+    got = np.mean((ref.depth_after_um - aim) ** 2)
+    assert got <= best * 1.001 + 1e-9
+    assert ref.after.rms_um < ref.before.rms_um
+
+    refined, ref = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0)
+    executed = time_parameterise(refined, P)
+    np.testing.assert_allclose(executed.speed_mm_s, refined.speed_mm_s, rtol=1e-6)
+    # The feed is planned at knots every 3rd waypoint (1 mm apart here), v^2 linear between: equal steps.
+    steps = np.diff(refined.speed_mm_s ** 2)
+    assert np.ptp(steps) > 1.0
+    for j in range(0, len(steps) - 2, 3):
+        np.testing.assert_allclose(steps[j:j + 3], steps[j], atol=1e-9 * P.v_max_mm_s ** 2)
+    assert np.all(refined.speed_mm_s <= P.v_max_mm_s * (1 + 1e-9))
+    assert np.mean((ref.depth_after_um - aim) ** 2) < np.mean((ref.depth_before_um - aim) ** 2)
+
+
+def test_over_grind_stage_holds_every_point_under_the_limit():
+    """Face points across one straight pass, and a row of edge points along it that the mean square does not
+    count: the mean square alone leaves the pass's flat top above wanted + over-grind and the edge points far
+    above it; the over-grind stage (weight 1000, margin 2 um) holds every point, the edge points too, under
+    the limit less the margin (to 0.2 um: the penalty is no hard row), at a mean square no better than the
+    mean square's own optimum.  The statistics count the area's points only."""
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    timing = time_parameterise(traj, P)
+    xs, ys = np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0)
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    edge = np.column_stack([xs + 2.0, np.full(len(xs), 1.0), np.zeros(len(xs))])
+    model = feed_model(traj, PLANE, pts, P, held_mm=edge)
+    area = model.in_area
+    assert area.sum() == len(pts) and (~area).sum() == len(edge)
+    lim = P.target_depth_um + P.max_over_um
+    _, ls = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0)
+    assert ls.depth_after_um[area].max() > lim + 5.0
+    assert ls.depth_after_um[~area].max() > lim + 20.0
+    assert ls.after.max_over_um == pytest.approx(ls.depth_after_um[area].max() - lim)
+    assert ls.held_after.max_over_um == pytest.approx(ls.depth_after_um[~area].max() - lim)
+    refined, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=1000.0,
+                                over_margin_um=2.0)
+    assert held.depth_after_um.max() <= lim - 2.0 + 0.2
+    assert held.after.max_over_um == 0.0 and held.held_after.max_over_um == 0.0
+    aim = P.target_depth_um + 5.0
+    assert (np.mean((held.depth_after_um[area] - aim) ** 2)
+            >= np.mean((ls.depth_after_um[area] - aim) ** 2) - 1e-9)
+    np.testing.assert_allclose(time_parameterise(refined, P).speed_mm_s, refined.speed_mm_s, rtol=1e-6)
+    with pytest.raises(InputError, match="over_margin_um"):
+        refine_feed(traj, timing, model, P, over_weight=1.0, over_margin_um=P.max_over_um + 1.0)
+
+
+def test_refined_feed_agrees_with_the_simulator_and_improves_the_face(planned, depth_map):
+    """The feed refinement's own model (2 mm points, 1.5 mm poses) against the simulator (its cloud and pose
+    step) over the whole small hub: mean within 2 um, RMS within 10 um.  And the refined feed puts
+    more of the simulated face within tolerance than the spacing stage's own feed, with a smaller RMS."""
+    ref = planned.refinement
+    assert ref is not None and ref.after.rms_um < ref.before.rms_um
+    err = depth_map.depth_um - ref.depth_at(depth_map.cloud.points_mm[:, :2])
+    assert abs(np.mean(err)) < 2.0
+    assert np.sqrt(np.mean(err ** 2)) < 10.0
+    off = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, refine="off"))
+    unrefined = simulate_plan(plan_hub(surface=planned.surface, config=off))
+    assert depth_map.stats.within_tol > unrefined.stats.within_tol
+    assert depth_map.stats.rms_um < unrefined.stats.rms_um

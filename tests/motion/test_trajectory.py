@@ -1,0 +1,141 @@
+"""The trajectory: its time parameterisation (the feed and acceleration limits, exact times), its waypoints on
+the surface, and its pass ends.  Where a pass meets the face's edge the tilted disc lies behind its contact
+point, over the void, and only a sliver of the pad touches, so h(F) jumps: h along poses must not be
+interpolated across the jump, and the trajectory must not keep a waypoint where the pad would bottom out (h
+above its thickness)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hubopt.errors import InputError
+from hubopt.geometry.passes import SurfaceLifter
+from hubopt.model.contact import JUMP_MM, DiscGrid, MeshSurface, approach_along, approach_many, tool_frames
+from hubopt.motion.trajectory import Trajectory, acceleration, drop_bottomed, share_slowness, time_parameterise
+from hubopt.params import ProcessParams
+
+P = ProcessParams()
+GRID = DiscGrid(20, 90)
+
+
+@pytest.fixture(scope="module")
+def plate() -> MeshSurface:
+    """A plate 200 x 200 mm, 10 mm thick, top face z = 0 over x in [0, 200], y in [-100, 100]: its edge x = 0."""
+    box = trimesh.creation.box(extents=(200.0, 200.0, 10.0))
+    box.apply_translation([100.0, 0.0, -5.0])
+    return MeshSurface(box)
+
+
+def frames_along(x: np.ndarray, direction: float = 1.0):
+    up, fwd = np.array([0.0, 0.0, 1.0]), np.array([direction, 0.0, 0.0])
+    return [tool_frames(np.array([xi, 0.0, 0.0]), up, fwd, P) for xi in x]
+
+
+def test_h_is_not_interpolated_across_the_edge_jump(plate):
+    """Poses every 0.5 mm from the edge inwards: solved every second pose, h must agree with solving every
+    pose; where two solved neighbours differ by more than JUMP_MM, the poses between are solved, and
+    elsewhere a pose's h lies between its neighbours'."""
+    x = np.arange(0.75, 60.0, 0.5)
+    fr = frames_along(x)
+    exact = approach_along(fr, plate, P, GRID, every=1)
+    assert exact[0] > P.pad_thickness_mm > 3 * exact[-1]      # the case has the jump it is about
+    h = approach_along(fr, plate, P, GRID, every=2)
+    solved = np.isclose(h, exact, rtol=0, atol=1e-12)
+    for i in np.flatnonzero(~solved):
+        a, b = h[i - 1], h[i + 1]                            # every=2: the neighbours were solved
+        assert abs(b - a) <= JUMP_MM
+        assert min(a, b) - 1e-12 <= h[i] <= max(a, b) + 1e-12
+    assert np.max(np.abs(h - exact)) <= JUMP_MM
+
+
+def test_bottomed_waypoints_are_dropped_at_run_ends_only(plate):
+    """A run landing at the edge loses exactly its leading waypoints with h > H (the first kept one has
+    h <= H, the one before it h > H); a run wholly on the plate, and the run's inner end, are kept."""
+    n1 = np.arange(0.0, 60.1, 1.0)                            # lands at the edge, feeds inwards
+    n2 = np.arange(120.0, 180.1, 1.0)                         # wholly on the plate
+    def on_plate(x):
+        return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    pts = np.vstack([[[-5.0, 0.0, 5.0]], on_plate(n1), [[65.0, 0.0, 5.0]], [[115.0, 0.0, 5.0]], on_plate(n2),
+                     [[185.0, 0.0, 5.0]]])                    # in the air 5 mm above, between the runs
+    k = len(pts)
+    contact = np.r_[False, np.ones(len(n1), bool), False, False, np.ones(len(n2), bool), False]
+    traj = Trajectory(pts, np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([1.0, 0.0, 0.0], (k, 1)), np.full(k, 10.0),
+                      contact, np.zeros(k, int))
+    h_run1 = approach_many(frames_along(n1), plate, P, GRID)
+    first_ok = int(np.argmax(h_run1 <= P.pad_thickness_mm))
+    assert first_ok >= 1                                     # the edge waypoint bottoms out
+    out, dropped = drop_bottomed(traj, plate, P, GRID, batch=2)
+    assert dropped == first_ok
+    np.testing.assert_array_equal(out.points_mm, np.delete(pts, np.arange(1, 1 + first_ok), axis=0))
+    kept = out.points_mm[out.contact]
+    h_kept = approach_many(frames_along(kept[:, 0]), plate, P, GRID)
+    assert np.all(h_kept <= P.pad_thickness_mm)
+    # Nothing to drop: the same trajectory back.
+    again, none = drop_bottomed(out, plate, P, GRID)
+    assert none == 0 and len(again) == len(out)
+
+
+def test_every_contact_waypoint_lies_on_the_surface(planned):
+    t = planned.plan.trajectory
+    pts = t.points_mm[t.contact]
+    z, _, hit = SurfaceLifter(planned.face.mesh).lift(pts[:, :2])
+    assert hit.all()
+    assert np.max(np.abs(z[:, 2] - pts[:, 2])) < 1e-6
+
+
+def test_feed_and_acceleration_within_limits(planned):
+    p = planned.plan.config.process
+    t, tm = planned.plan.trajectory, planned.timing
+    c = t.contact
+    assert np.all(tm.speed_mm_s[c] <= p.v_max_mm_s + 1e-9)
+    assert np.all(tm.speed_mm_s[c] <= t.speed_mm_s[c] + 1e-9)
+    assert np.max(np.abs(acceleration(t, tm))) <= p.a_max_mm_s2 * (1 + 1e-9)
+    # Times add up: grinding + air = total.
+    assert tm.contact_s + tm.air_s == pytest.approx(tm.total_s, rel=1e-12)
+
+
+def _line(speeds: np.ndarray, contact: np.ndarray, step_mm: float = 1.0) -> Trajectory:
+    n = len(speeds)
+    pts = np.column_stack([np.arange(n) * step_mm, np.zeros(n), np.zeros(n)])
+    return Trajectory(pts, np.tile([0.0, 0.0, 1.0], (n, 1)), np.tile([1.0, 0.0, 0.0], (n, 1)),
+                      np.asarray(speeds, float), np.asarray(contact, bool), np.zeros(n, int))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(0.2, 40.0), min_size=3, max_size=60), st.integers(0, 2 ** 16))
+def test_time_parameterisation_keeps_the_limits_and_its_times_are_exact(speeds, seed):
+    """On random planned speeds along a line with random contact runs: the executed speed is at most the
+    planned one and V_max in contact (equal to the planned one in the air), the acceleration of every contact
+    move is within A_max, the largest such profile is taken (at each contact waypoint either the planned
+    speed or an acceleration limit binds), and the time of a contact move is exact for v^2 linear in the arc
+    length: 2 ds / (v_a + v_b)."""
+    rng = np.random.default_rng(seed)
+    contact = rng.random(len(speeds)) < 0.8
+    traj = _line(np.array(speeds), contact)
+    tm = time_parameterise(traj, P)
+    v = tm.speed_mm_s
+    planned = np.where(contact, np.minimum(speeds, P.v_max_mm_s), speeds)
+    assert np.all(v <= planned + 1e-12)
+    assert np.all(v[~contact] == np.asarray(speeds)[~contact])
+    assert np.all(np.abs(acceleration(traj, tm)) <= P.a_max_mm_s2 * (1 + 1e-9))
+    cm = traj.contact_moves
+    a = (v[1:] ** 2 - v[:-1] ** 2) / 2.0
+    for k in np.flatnonzero(contact):
+        limits = [abs(v[k] - planned[k]) < 1e-9]
+        if k > 0 and cm[k - 1]:
+            limits.append(abs(a[k - 1] - P.a_max_mm_s2) < 1e-6)
+        if k < len(v) - 1 and cm[k]:
+            limits.append(abs(a[k] + P.a_max_mm_s2) < 1e-6)
+        assert any(limits), k
+    dt = np.diff(tm.time_s)
+    np.testing.assert_allclose(dt[cm], 2.0 / (v[:-1] + v[1:])[cm], rtol=1e-12)
+    np.testing.assert_allclose(dt[cm], share_slowness(v[:-1][cm] ** 2, v[1:][cm] ** 2), rtol=1e-12)
+    assert tm.contact_s + tm.air_s == pytest.approx(tm.total_s, rel=1e-12)
+
+
+def test_a_planned_speed_that_is_not_positive_is_refused():
+    with pytest.raises(InputError, match="waypoint 2"):
+        time_parameterise(_line(np.array([5.0, 5.0, 0.0, 5.0]), np.ones(4, bool)), P)

@@ -1,0 +1,145 @@
+"""The whole pipeline on small models the tests build: end to end (waypoints on the surface, every face
+point ground, feed and acceleration limits, JSON round trip, a RAPID module that parses, the simulator
+against the optimiser's own prediction), CAD exports as users bring them, and bad input."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+
+from hubopt.cli import main
+from hubopt.errors import InputError
+from hubopt.geometry.surface import surface_from_mesh
+from hubopt.io.export import plan_to_dict
+from hubopt.pipeline.plan import plan_hub, simulate_plan
+
+from ..helpers import FAST, dish, plate
+
+# ------------------------------------------------------------------------------------------ end to end
+
+
+@pytest.mark.parametrize("level_search", ["closed", "polish"])
+def test_global_mode_plans_rings_by_the_level_search(planned, level_search):
+    """spacing = "global": the open sub-regions' passes come from the global NLP; the closed ones' from the
+    level search, kept with "closed" and moved by the global NLP with "polish"."""
+    cfg = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, spacing="global", refine="off",
+                                                             level_search=level_search))
+    g = plan_hub(surface=planned.surface, config=cfg)
+    rings = {c.cell for c in planned.plan.cells if c.method == "level_search"}
+    spokes = {c.cell for c in planned.plan.cells if len(c.levels_mm) and c.method != "level_search"}
+    assert rings and spokes                              # the small hub has both kinds
+    method = {c.cell: c.method for c in g.plan.cells}
+    assert all(method[i] == ("level_search" if level_search == "closed" else "global") for i in rings)
+    assert all(method[i] == "global" for i in spokes)
+
+
+def test_same_input_and_seed_give_the_same_plan(small_hub, planned):
+    again = plan_hub(surface=surface_from_mesh(small_hub, "small_hub"), config=FAST)
+    d1, d2 = plan_to_dict(planned.plan), plan_to_dict(again.plan)
+    d1.pop("planning_s"), d2.pop("planning_s")
+    for c in d1["cells"] + d2["cells"]:
+        c.pop("wall_s")
+    assert d1 == d2
+
+
+# ----------------------------------------------------------------------------------------- CAD exports
+
+
+def test_coarse_mesh_is_refused_then_smoothed():
+    from hubopt.geometry.face import facet_angle_deg, select_face
+    surf = surface_from_mesh(dish(24, 4), "coarse")
+    with pytest.raises(InputError, match="coarse.*smooth"):
+        plan_hub(surface=surf, config=FAST)
+    cfg = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, coarse="smooth"))
+    pl = plan_hub(surface=surf, config=cfg)
+    assert facet_angle_deg(pl.face.mesh) <= cfg.plan.max_facet_deg
+    assert len(pl.face.mesh.faces) > len(select_face(surf).mesh.faces)        # subdivided
+    assert simulate_plan(pl).depth_um.min() > 0.0                             # and the whole face ground
+    # A fine export of the same dish passes as it is: not subdivided.
+    fine = surface_from_mesh(dish(256, 60), "fine")
+    pf = plan_hub(surface=fine, config=FAST)
+    assert len(pf.face.mesh.faces) == len(select_face(fine).mesh.faces)
+    assert sum(len(c.levels_mm) for c in pf.plan.cells) >= 2
+
+
+def test_overlapping_shells_are_planned():
+    a = plate(40.0, 100.0)
+    b = plate(70.0, 110.0)                            # a second shell overlapping the first, same front plane
+    both = trimesh.util.concatenate([a, b])
+    pl = plan_hub(surface=surface_from_mesh(both, "shells"), config=FAST)
+    assert pl.face.region.area == pytest.approx(np.pi * (110.0 ** 2 - 40.0 ** 2), rel=0.02)
+    dm = simulate_plan(pl)
+    assert dm.depth_um.min() > 0
+
+
+def test_open_mesh_is_planned():
+    m = plate(40.0, 100.0, top_only=True)
+    assert not m.is_watertight
+    pl = plan_hub(surface=surface_from_mesh(m, "open"), config=FAST)
+    assert pl.face.region.area == pytest.approx(np.pi * (100.0 ** 2 - 40.0 ** 2), rel=0.02)
+    dm = simulate_plan(pl)
+    assert dm.depth_um.min() > 0.0                                  # every face point ground
+    assert dm.stats.max_over_um < FAST.process.max_over_um          # and none twice as far over as allowed
+
+
+def test_axis_not_z_is_refused_then_planned(tmp_path):
+    m = plate(40.0, 100.0)
+    m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))   # axis now along +x
+    path = tmp_path / "sideways.stl"
+    m.export(path)
+    with pytest.raises(InputError, match="axis"):
+        plan_hub(path, FAST)
+    pl = plan_hub(path, FAST, axis=(1.0, 0.0, 0.0))
+    assert len(pl.plan.trajectory) > 100
+
+
+# ------------------------------------------------------------------------------------------- bad input
+
+def _run(argv, capsys):
+    code = main(["--quiet", *argv])
+    err = capsys.readouterr().err.strip()
+    return code, err
+
+
+def _bad_inputs(tmp_path):
+    good = tmp_path / "plate.stl"
+    plate().export(good)
+    metres = tmp_path / "metres.stl"
+    m = plate()
+    m.apply_scale(1e-3)
+    m.export(metres)
+    garbage = tmp_path / "broken.stl"
+    garbage.write_bytes(b"solid x\n facet nonsense\n")
+    unknown = tmp_path / "hub.step"
+    unknown.write_text("ISO-10303-21;")
+    steep = tmp_path / "funnel.stl"
+    cone = trimesh.creation.cone(radius=100.0, height=150.0, sections=128)     # faces 56 deg off the axis
+    cone.export(steep)
+    bad_key = tmp_path / "bad_key.toml"
+    bad_key.write_text("[plan]\nspacing = \"global\"\nfoo = 1\n")
+    bad_unit = tmp_path / "bad_unit.toml"
+    bad_unit.write_text("[process]\nforce_n = \"12 kg\"\n")
+    return {
+        "missing file": ([str(tmp_path / "nope.stl")], "not found"),
+        "unreadable file": ([str(garbage)], "cannot read|no triangles"),
+        "unknown format": ([str(unknown)], "unknown model format"),
+        "mesh in metres": ([str(metres)], "metres"),
+        "face out of reach": ([str(steep)], "no triangle faces the front"),
+        "unknown config key": ([str(good), "--config", str(bad_key)], "unknown key.*foo"),
+        "wrong unit": ([str(good), "--config", str(bad_unit)], "unit 'kg'"),
+    }
+
+
+def test_bad_input_gives_one_line_and_writes_nothing(tmp_path, capsys):
+    import re
+    for name, (argv, pattern) in _bad_inputs(tmp_path).items():
+        out = tmp_path / f"out_{name.replace(' ', '_')}"
+        code, err = _run(["plan", *argv, "--out", str(out)], capsys)
+        assert code == 2, name
+        assert len(err.splitlines()) == 1, (name, err)
+        assert re.search(pattern, err), (name, err)
+        assert not out.exists(), name
+    leftovers = [p for p in tmp_path.iterdir() if p.name.startswith("tmp")]
+    assert leftovers == []

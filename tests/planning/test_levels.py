@@ -1,0 +1,98 @@
+"""The level search of closed sub-regions: exact on a small case, and over random inputs never beaten by any
+admissible set of levels, with its gaps and dwell within their bounds."""
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import lsq_linear
+
+from hubopt.errors import InputError
+from hubopt.planning.levels import search_levels
+
+BAND = (70.0, 100.0)
+DWELL = (1.0 / 50.0, 5.0)
+
+
+def _bell(rows, centre, width=3.0, peak=100.0):
+    return peak * np.clip(1.0 - ((rows - centre) / width) ** 2, 0.0, None)
+
+
+def test_exact_small_case_prefers_the_levels_that_flatten_the_depth():
+    """Two flat-topped passes cover rows 0-4 and 5-9 exactly; a pass between them with an edge spike (the
+    pad pressed onto a window's edge) cannot: the search picks the two flat ones, each at dwell 85/100."""
+    rows = np.arange(10.0)
+    flat_a = np.where(rows < 5, 100.0, 0.0)
+    flat_b = np.where(rows >= 5, 100.0, 0.0)
+    spike = np.full(10, 60.0)
+    spike[0] = 140.0
+    cols = np.array([flat_a, spike, flat_b])
+    choice = search_levels(cols, np.array([0.0, 5.0, 10.0]), np.full(10, 85.0), BAND, DWELL, 3, (2.0, 30.0))
+    assert choice.levels_mm.tolist() == [0.0, 10.0]
+    np.testing.assert_allclose(choice.dwell_per_mm, [0.85, 0.85], rtol=1e-6)
+    assert choice.within_tol == 1.0
+    assert choice.rms_um == pytest.approx(0.0, abs=1e-6)
+
+
+def test_gap_bounds_are_kept_and_an_impossible_bound_is_refused():
+    rows = np.arange(10.0)
+    cols = np.array([np.where(rows < 5, 100.0, 0.0), np.where(rows >= 5, 100.0, 0.0)])
+    # The two flat passes are 10 mm apart: with gaps of at most 8 mm only one pass at a time is admissible.
+    choice = search_levels(cols, np.array([0.0, 10.0]), np.full(10, 85.0), BAND, DWELL, 2, (2.0, 8.0))
+    assert len(choice.levels_mm) == 1
+    assert choice.within_tol == 0.5
+    with pytest.raises(InputError, match="columns"):
+        search_levels(cols, np.array([0.0]), np.full(10, 85.0), BAND, DWELL, 2, (2.0, 8.0))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 3), st.floats(1.0, 6.0))
+def test_no_admissible_set_does_better(seed, max_passes, gap_min):
+    """Brute force over every admissible set of bell-shaped passes on random levels and base depths: none has
+    a larger share within the band (or the same share and a smaller RMS); the choice keeps its bounds."""
+    rng = np.random.default_rng(seed)
+    rows = np.linspace(0.0, 30.0, 31)
+    cand = np.sort(rng.choice(np.arange(0.0, 31.0, 1.0), size=6, replace=False))
+    cols = np.array([_bell(rows, c, rng.uniform(3, 8), rng.uniform(60, 400)) for c in cand])
+    base = rng.uniform(0.0, 30.0, len(rows))
+    aim = np.full(len(rows), 85.0)
+    gaps = (gap_min, 20.0)
+    choice = search_levels(cols, cand, aim, BAND, DWELL, max_passes, gaps, base)
+    g = np.diff(choice.levels_mm)
+    assert np.all(g >= gaps[0] - 1e-9) and np.all(g <= gaps[1] + 1e-9)
+    assert np.all(choice.dwell_per_mm >= DWELL[0] - 1e-9) and np.all(choice.dwell_per_mm <= DWELL[1] + 1e-9)
+    idx = [int(np.flatnonzero(cand == L)[0]) for L in choice.levels_mm]
+    d = base + cols[idx].T @ choice.dwell_per_mm
+    assert choice.within_tol == pytest.approx(np.mean((d >= BAND[0]) & (d <= BAND[1] + 1e-9)))
+    for k in range(1, max_passes + 1):
+        for combo in itertools.combinations(range(len(cand)), k):
+            gg = np.diff(cand[list(combo)])
+            if k > 1 and (gg.min() < gaps[0] - 1e-9 or gg.max() > gaps[1] + 1e-9):
+                continue
+            q = lsq_linear(cols[list(combo)].T, aim - base, bounds=DWELL, method="bvls").x
+            dd = base + cols[list(combo)].T @ q
+            within = np.mean((dd >= BAND[0]) & (dd <= BAND[1] + 1e-9))
+            assert within <= choice.within_tol + 1e-12
+
+
+def test_many_candidates_coarse_search_then_polish_is_no_worse_than_the_coarse_grid():
+    """With more sets than ``max_sets`` the search runs on every s-th candidate and then moves one level at a
+    time on the full grid: never worse than the coarse grid's best, within the gap bounds."""
+    rows = np.linspace(0.0, 60.0, 61)
+    cand = np.arange(0.0, 61.0, 1.0)
+    cols = np.array([_bell(rows, c, 9.0, 300.0 + 100.0 * np.sin(c)) for c in cand])
+    aim = np.full(len(rows), 85.0)
+    fine = search_levels(cols, cand, aim, BAND, DWELL, 4, (4.0, 25.0), max_sets=2000)
+    assert fine.tried < 5000
+    stride = 1
+    while sum(math.comb(len(cand[::stride]), k) for k in range(1, 5)) > 2000:
+        stride += 1
+    assert stride > 1
+    coarse = search_levels(cols[::stride], cand[::stride], aim, BAND, DWELL, 4, (4.0, 25.0), max_sets=10 ** 9)
+    assert (fine.within_tol, -fine.rms_um) >= (coarse.within_tol, -coarse.rms_um)
+    g = np.diff(fine.levels_mm)
+    assert np.all(g >= 4.0 - 1e-9) and np.all(g <= 25.0 + 1e-9)
