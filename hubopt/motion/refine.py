@@ -30,9 +30,9 @@ pressure rises, and the depth is steepest right at the edge, between the grid's 
 holds points along the edges and on a 1 mm cloud, between the grid's points (``held_mm``, counted by no mean
 square and no statistic), and a second solve, from the first one's optimum, adds ``over_weight`` times the
 mean squared excess over wanted + over-grind - ``over_margin_um`` at the points (area and held) that the first
-solve left within OVER_BAND_UM of that limit or above it.  The objective is one CasADi Function of the
-squared speeds at the contact waypoints: the NLP takes it at the knots' interpolation, and the executed
-speeds (after the time parameterisation) are compared with the start by the same Function.
+solve left within OVER_BAND_UM of that limit or above it.  One function builds the objective, of the NLP's
+variables and of the squared speeds at the contact waypoints: the executed speeds (after the time
+parameterisation) are compared with the start by the same objective.
 """
 from __future__ import annotations
 
@@ -252,35 +252,40 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     # |w1 - w0| <= 2 A_max L is then linear, the squared speeds at the poses' shares' ends too, and the depth
     # convex in w (with sigma as the variables the limit is a nonconvex row).
     w_ref = float(np.median(v0 ** 2))                           # variables w / w_ref, of order 1
-    # The objective as one CasADi Function of the squared speeds u = v^2 = 1 / sigma^2 at the contact
-    # waypoints: the NLP takes it at u = K w (v^2 linear between the knots), and the executed speeds are
-    # compared by it too.  The mean square (A s - aim)^2 / k is a quadratic form in the poses' slowness s,
-    # A^T A / k sparse over the poses (cheaper than the depths as variables, same optimum).
-    u = ca.MX.sym("u", n)
-    Wa, Wb = to_casadi_sparse(model.Wa), to_casadi_sparse(model.Wb)
-    sig_u = 2.0 / (ca.sqrt(ca.mtimes(Wa, u)) + ca.sqrt(ca.mtimes(Wb, u)))     # the poses' mean slowness [s/mm]
+    # The objective is built by one function for two variables: the scaled squared speeds w at the knots (the
+    # NLP: v^2 = w_ref K w) and the squared speeds u at the contact waypoints (to compare the executed speeds).
+    # The mean square (A s - aim)^2 / k is a quadratic form in the poses' slowness s, A^T A / k sparse over the
+    # poses (cheaper than the depths as variables, same optimum).
     H = to_casadi_sparse(sp.csc_matrix(Ar.T @ Ar) / k)
     b = ca.DM(np.asarray(Ar.T @ np.full(k, aim)).ravel() / k)
     ramp = np.asarray(model.ramp_mm, float)
-    ends = np.flatnonzero(ramp > 0)             # the ramps are at the runs' ends, which are knots
-    base_f = (ca.bilin(H, sig_u, sig_u) - 2 * ca.dot(b, sig_u) + aim ** 2
-              + time_weight * (ca.dot(ca.DM(model.pose_mm), sig_u)
-                               + ca.dot(ca.DM(ramp[ends]), u[ends.tolist()] ** -0.5)))
+    ramped = np.flatnonzero(ramp > 0)           # the ramps are at the runs' ends, which are knots
+    knot_of = np.full(n, -1)
+    knot_of[knots] = np.arange(nk)
+    if np.any(knot_of[ramped] < 0):
+        raise ValueError("feed refinement: a landing or lift ramp at a waypoint that is no knot")
 
-    def objective_fn(rows: np.ndarray) -> ca.Function:
-        """The objective [um^2] of squared speeds (n,) [mm^2/s^2], with the over-grind term at ``rows`` of Ao."""
-        f_u = base_f
+    def objective(x, Ma, Mb, scale: float, ramp_at: np.ndarray, rows: np.ndarray):
+        """The objective [um^2] of x, whose squared speeds [mm^2/s^2] at the poses' shares' ends are
+        scale Ma x and scale Mb x and at the ramps' ends scale x[ramp_at], with the over-grind term at
+        ``rows`` of Ao."""
+        sig_p = 2.0 / np.sqrt(scale) / (ca.sqrt(ca.mtimes(Ma, x)) + ca.sqrt(ca.mtimes(Mb, x)))
+        f = (ca.bilin(H, sig_p, sig_p) - 2 * ca.dot(b, sig_p) + aim ** 2
+             + time_weight * (ca.dot(ca.DM(model.pose_mm), sig_p)
+                              + ca.dot(ca.DM(ramp[ramped]), (x[ramp_at.tolist()] * scale) ** -0.5)))
         if rows.size:
             # The squared excess, max(0, d - lim)^2: once differentiable, which Ipopt takes (its second
             # derivative jumps at the limit).
-            excess = ca.fmax(ca.mtimes(to_casadi_sparse(sp.csr_matrix(Ao[rows])), sig_u) - lim, 0.0)
-            f_u = f_u + over_weight * ca.sumsqr(excess) / k
-        return ca.Function("refine_objective", [u], [f_u])
+            excess = ca.fmax(ca.mtimes(to_casadi_sparse(sp.csr_matrix(Ao[rows])), sig_p) - lim, 0.0)
+            f = f + over_weight * ca.sumsqr(excess) / k
+        return f
 
     w = ca.MX.sym("w", nk)
+    WaK, WbK = (to_casadi_sparse(sp.csr_matrix(W @ K)) for W in (model.Wa, model.Wb))
+    u = ca.MX.sym("u", n)
+    Wa, Wb = to_casadi_sparse(model.Wa), to_casadi_sparse(model.Wb)
     seg = np.flatnonzero(L > 0)
     g = (w[seg + 1] - w[seg]) * w_ref / ca.DM(2 * p.a_max_mm_s2 * L[seg])
-    Kw = ca.mtimes(to_casadi_sparse(sp.csr_matrix(K)), w) * w_ref
     # The start (the spacing stage's feed) is close: a monotone barrier from mu = 1e-3 (the adaptive barrier
     # wanders far from it first).
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
@@ -292,7 +297,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         return 1.0 / np.sqrt(K @ np.asarray(sig_k, float) ** -2.0)
 
     def solve(name, rows_, x0):
-        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": objective_fn(rows_)(Kw), "g": g}, opts)
+        f = objective(w, WaK, WbK, w_ref, knot_of[ramped], rows_)
+        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": g}, opts)
         sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
         st = solver.stats()
         log.debug("feed refinement: %s %s", name, _times(st))
@@ -329,8 +335,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     speed[ends + 1] = speed[ends]             # a ramp leaving a contact run (a lift or a hop) starts at its speed
     refined = replace(traj, speed_mm_s=speed)
     sig1 = 1.0 / time_parameterise(refined, p).speed_mm_s[model.waypoints]
-    objective = objective_fn(rows)
-    if float(objective(sig1 ** -2.0)) >= float(objective(sig0 ** -2.0)):
+    executed = ca.Function("refine_objective", [u], [objective(u, Wa, Wb, 1.0, ramped, rows)])
+    if float(executed(sig1 ** -2.0)) >= float(executed(sig0 ** -2.0)):
         log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
         sig1, refined = sig0, traj
     after = model.depth(sig1)
