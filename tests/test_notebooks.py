@@ -45,7 +45,9 @@ def test_notebook_is_its_source_with_figures_saved(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_runs(path, tmp_path):
+def test_notebook_runs(path, tmp_path, monkeypatch):
+    """Executed again, with figures drawn by Agg and not rendered (the saved notebook holds them)."""
+    monkeypatch.setenv("MPLBACKEND", "agg")
     nb = nbformat.read(str(path), as_version=4)
     client = NotebookClient(nb, timeout=600, kernel_name="python3",
                             resources={"metadata": {"path": str(tmp_path)}})
