@@ -1,5 +1,6 @@
-"""The command line: ``hubopt plan`` (the whole plan of a hub), ``hubopt layout`` (segmentation and
-sequencing only) and ``hubopt footprint`` (the contact demo)."""
+"""The command line: ``hubopt plan`` (the whole plan of a hub, verified), ``hubopt verify`` (a written plan
+verified again), ``hubopt layout`` (segmentation and sequencing only) and ``hubopt footprint`` (the contact
+demo)."""
 from __future__ import annotations
 
 import argparse
@@ -124,6 +125,7 @@ def cmd_plan(args: argparse.Namespace) -> None:
     from .pipeline.config import Config
     from .pipeline.plan import plan_hub, simulate_plan
     from .pipeline.summary import summary
+    from .pipeline.verification import verify_planned
 
     config = Config() if args.config is None else Config.from_toml(args.config)
     if args.spacing:
@@ -136,7 +138,8 @@ def cmd_plan(args: argparse.Namespace) -> None:
     with logging_redirect_tqdm():          # log lines above the progress bars, not through them
         planned = plan_hub(args.model, config, scale=args.scale, axis=_axis(args.axis), progress=progress)
         depth_map = simulate_plan(planned, progress=progress)
-    figures = summary(planned, depth_map)
+        verified = verify_planned(planned, depth_map, progress=progress)
+    figures = summary(planned, depth_map, verified)
     parent = out.parent if out.parent.exists() else None
     with tempfile.TemporaryDirectory(dir=parent) as tmpname:
         tmp = Path(tmpname)
@@ -144,13 +147,57 @@ def cmd_plan(args: argparse.Namespace) -> None:
         write_waypoints_csv(planned.plan, planned.timing, tmp / "waypoints.csv")
         write_rapid(planned.plan, tmp / "program.mod", force_control=args.force_control)
         config.to_toml(tmp / "config.toml")
-        write_report(planned, depth_map, figures, tmp)
+        write_report(planned, depth_map, figures, tmp, verified)
         (tmp / "summary.json").write_text(json.dumps(figures, indent=2))
+        (tmp / "verify.json").write_text(json.dumps(verified.to_dict(), indent=2))
         _publish(tmp, out)
-    keys = ("sub_regions", "passes", "lifts", "grinding_s", "total_s", "mr_um", "rms_um", "within_tol", "max_over_um",
-            "planning_s")
+    keys = ("sub_regions", "passes", "lifts", "grinding_s", "total_s", "planning_s")
     print(json.dumps({k: figures[k] for k in keys}, indent=2))
-    print(f"wrote {out}/: plan.json, waypoints.csv, program.mod, report.html (+ PNGs), summary.json, config.toml")
+    _print_figures(figures["verify"], figures.get("planner"))
+    print(f"wrote {out}/: plan.json, waypoints.csv, program.mod, report.html (+ PNGs), summary.json, verify.json, "
+          "config.toml")
+
+
+def _print_figures(verify: dict, planner: dict | None) -> None:
+    """The verifier's headline figures, with the planner's prediction beside them when known."""
+    def beside(key, fmt):
+        return f" (planner {fmt.format(planner[key])})" if planner and key in planner else ""
+    print(f"verified: {verify['within_tol']:.1%} of the face within tolerance{beside('within_tol', '{:.1%}')}; "
+          f"largest over-grind {verify['max_over_um']:.2f} um{beside('max_over_um', '{:.2f}')} at "
+          f"{verify['over_points']} of {verify['points']} points; MR {verify['mr_um']:.2f} um, "
+          f"RMS {verify['rms_um']:.2f} um{beside('rms_um', '{:.2f}')}")
+
+
+def cmd_verify(args: argparse.Namespace) -> None:
+    """Verify a written plan again: its program replayed on its model by the verifier; writes verify.json,
+    depth_map.png and depth_histogram.png into the plan's folder (all or nothing)."""
+    from .io.export import load_plan
+    from .io.report import write_verify_figures
+    from .pipeline.verification import verify_saved
+
+    folder = Path(args.outdir)
+    if not (folder / "plan.json").is_file():
+        raise InputError(f"{folder}: no plan.json there (give the folder that 'hubopt plan --out' wrote)")
+    plan = load_plan(folder / "plan.json")
+    if not Path(plan.model).is_file():
+        raise InputError(f"{folder / 'plan.json'}: its model file {plan.model} is not there")
+    from tqdm.contrib.logging import logging_redirect_tqdm
+    with logging_redirect_tqdm():
+        _, verified = verify_saved(plan, progress=not args.quiet)
+    planner = None
+    if (folder / "summary.json").is_file():
+        try:
+            planner = json.loads((folder / "summary.json").read_text()).get("planner")
+        except json.JSONDecodeError:
+            planner = None
+    figures = verified.to_dict()
+    with tempfile.TemporaryDirectory(dir=folder) as tmpname:
+        tmp = Path(tmpname)
+        write_verify_figures(verified.verification, plan.config.process, tmp)
+        (tmp / "verify.json").write_text(json.dumps(figures, indent=2))
+        _publish(tmp, folder)
+    _print_figures(figures, planner)
+    print(f"wrote {folder}/: verify.json, depth_map.png, depth_histogram.png")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -185,6 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="write the contact moves as ABB Force Control pressure moves (marked in the program)")
     pl.add_argument("--out", default="out", help="output folder")
     pl.set_defaults(func=cmd_plan)
+    ve = sub.add_parser("verify", help="verify a written plan again (its program replayed on its model)")
+    ve.add_argument("outdir", help="the folder that 'hubopt plan --out' wrote")
+    ve.set_defaults(func=cmd_verify)
     return ap
 
 

@@ -135,6 +135,23 @@ def full_plan(d: dict) -> list[str]:
     return out
 
 
+def verify(d: dict) -> list[str]:
+    out = ["The verifier on written plans: its figures, the planner's own prediction beside them, and the change of "
+           "its depth when its resolution is halved (half the element size, station and integration steps):", ""]
+    rows = []
+    for c in d["cases"]:
+        fine = c.get("finer", {})
+        rows.append([c["model"], c["spacing"], _pct(c["within_tol"]), _pct(c.get("planner_within_tol")),
+                     _f(c["max_over_um"], 2), _f(c["over_points"]), _f(c.get("planner_max_over_um"), 2),
+                     _f(c.get("planner_vs_verifier_rms_um"), 2), _f(c["verify_wall_s"], 0),
+                     _f(fine.get("depth_change_rms_um"), 2), _f(fine.get("depth_change_max_um"), 2)])
+    out += _table(["model", "spacing", "within tol. (verifier)", "within tol. (planner)", "largest over-grind [um]",
+                   "points over", "planner's over-grind [um]", "planner - verifier RMS [um]", "verifier [s]",
+                   "halved resolution: change RMS [um]", "change max [um]"], rows)
+    out += ["", "Targets: " + ", ".join(f"{k.replace('_', ' ')}: {_f(v)}" for k, v in d["targets"].items())]
+    return out
+
+
 SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("full_plan", "The whole plan", "benchmarks/full_plan.py", full_plan),
     ("greedy_vs_global", "Spacing planners", "benchmarks/greedy_vs_global.py", greedy_vs_global),
@@ -143,6 +160,7 @@ SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("segmentation", "Segmentation", "benchmarks/segmentation.py", segmentation),
     ("dwell", "Dwell time along one path", "benchmarks/dwell.py", dwell),
     ("contact", "Contact model", "benchmarks/contact.py", contact),
+    ("verify", "Verification", "benchmarks/verify.py", verify),
 ]
 
 

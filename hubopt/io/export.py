@@ -66,7 +66,8 @@ def _cell_from_dict(d: dict[str, Any]) -> CellPlan:
 def plan_to_dict(plan: Plan) -> dict[str, Any]:
     """The plan as JSON-ready data (arrays as lists, units those of the dataclasses)."""
     t = plan.trajectory
-    return {"format": PLAN_FORMAT, "version": plan.version, "model": plan.model, "config": plan.config.to_dict(),
+    return {"format": PLAN_FORMAT, "version": plan.version, "model": plan.model, "scale": plan.scale,
+            "axis": list(plan.axis), "config": plan.config.to_dict(),
             "planning_s": plan.planning_s, "order": _arr(plan.order), "types": _arr(plan.types),
             "cells": [_cell_to_dict(c) for c in plan.cells],
             "trajectory": {"points_mm": _arr(t.points_mm), "normals": _arr(t.normals), "feed_dir": _arr(t.feed_dir),
@@ -86,7 +87,8 @@ def plan_from_dict(d: dict[str, Any]) -> Plan:
                       np.array(tr["feed_dir"], float).reshape(-1, 3), np.array(tr["speed_mm_s"], float),
                       np.array(tr["contact"], bool), np.array(tr["cell"], int))
     return Plan(d["model"], Config.from_dict(cfg), tuple(_cell_from_dict(c) for c in d["cells"]),
-                np.array(d["order"], int), np.array(d["types"], int), traj, float(d["planning_s"]), v)
+                np.array(d["order"], int), np.array(d["types"], int), traj, float(d["planning_s"]), v,
+                float(d.get("scale", 1.0)), tuple(float(a) for a in d.get("axis", (0.0, 0.0, 1.0))))
 
 
 def save_plan(plan: Plan, path: str | Path) -> None:

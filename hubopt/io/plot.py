@@ -133,17 +133,18 @@ def plot_face_depth(points_mm: np.ndarray, depth_um: np.ndarray, wanted_um: floa
 
 
 def plot_depth_histogram(depth_um: np.ndarray, wanted_um: float, over_um: float, below_um: float = 10.0,
-                         title: str = "", ax=None):
-    """Histogram of the simulated depth against the tolerance band [wanted - below, wanted + over]."""
+                         title: str = "", ax=None, area_mm2: np.ndarray | None = None):
+    """Histogram of the depth against the tolerance band [wanted - below, wanted + over]: of the face
+    points, or with ``area_mm2`` (k,) of the face area [mm^2]."""
     fig = None
     if ax is None:
         fig, ax = plt.subplots(figsize=(7, 4))
-    ax.hist(depth_um, bins=120, color="0.4")
+    ax.hist(depth_um, bins=120, color="0.4", weights=area_mm2)
     ax.axvspan(wanted_um - below_um, wanted_um + over_um, color="g", alpha=0.15, label="tolerance")
     ax.axvline(wanted_um, color="g", label="wanted")
     ax.axvline(wanted_um + over_um, color="r", ls="--", label="wanted + over-grind")
     ax.set_xlabel("depth [um]")
-    ax.set_ylabel("face points")
+    ax.set_ylabel("face points" if area_mm2 is None else "face area [mm^2]")
     ax.legend()
     ax.set_title(title or "simulated depth over the face")
     return fig if fig is not None else ax.figure

@@ -1,6 +1,7 @@
 """The report of a plan: the figures of the paper's Fig. 4 and Fig. 6 for our plan (projection with
-sub-regions, passes and lifted moves; simulated depth on the face; its histogram against the tolerance) and
-the summary table, as PNG files and one HTML page."""
+sub-regions, passes and lifted moves; the verified depth on the face and its histogram against the tolerance;
+the planner's own prediction), the headline figures (verifier, planner, difference), what the verifier does not
+model, and the summary table, as PNG files and one HTML page."""
 from __future__ import annotations
 
 import html
@@ -13,16 +14,34 @@ from .plot import plot_depth_histogram, plot_face_depth, plot_segmentation
 
 SUMMARY_ROWS = (("sub_regions", "sub-regions", "{:d}"), ("passes", "passes", "{:d}"), ("lifts", "lifts", "{:d}"),
                 ("interval_mm", "interval moves [mm]", "{:.0f}"), ("grinding_s", "grinding time [s]", "{:.0f}"),
-                ("total_s", "total time [s]", "{:.0f}"), ("mr_um", "MR [um]", "{:.2f}"),
-                ("rms_um", "RMS [um]", "{:.2f}"),
-                ("within_tol", "share within tolerance", "{:.1%}"),
-                ("max_over_um", "largest over-grind [um]", "{:.2f}"),
-                ("bottomed_poses", "poses with the pad bottomed out", "{:d}"),
+                ("total_s", "total time [s]", "{:.0f}"), ("bottomed_poses", "poses with the pad bottomed out", "{:d}"),
                 ("planning_s", "planning wall time [s]", "{:.1f}"))
 
+FIGURE_ROWS = (("within_tol", "share of the face within tolerance", "{:.1%}"),
+               ("max_over_um", "largest over-grind [um]", "{:.2f}"), ("mr_um", "MR [um]", "{:.2f}"),
+               ("rms_um", "RMS [um]", "{:.2f}"))
+"""The headline figures: the verifier's, the planner's own prediction beside them and the difference."""
 
-def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any], out: Path) -> list[str]:
-    """Write layout.png, depth_map.png, depth_histogram.png and report.html into ``out``; return the names."""
+
+def _figures_table(summary: dict[str, Any]) -> str:
+    """The headline figures as an HTML table: verifier, planner, planner - verifier."""
+    ver, plan = summary.get("verify"), summary.get("planner")
+    head = "<tr><th></th><th>verifier</th><th>planner's prediction</th><th>planner - verifier</th></tr>"
+    rows = []
+    for key, label, fmt in FIGURE_ROWS:
+        v = ver.get(key) if ver else None
+        p = plan.get(key) if plan else None
+        cells = [fmt.format(x) if x is not None else "-" for x in (v, p)]
+        d = (fmt.format(p - v) if (v is not None and p is not None) else "-")
+        rows.append(f"<tr><td>{html.escape(label)}</td><td><b>{cells[0]}</b></td><td>{cells[1]}</td><td>{d}</td></tr>")
+    return "<table>" + head + "".join(rows) + "</table>"
+
+
+def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any], out: Path,
+                 verified=None) -> list[str]:
+    """Write layout.png, depth_map.png, depth_histogram.png and report.html into ``out``; return the names.
+    With ``verified`` (:class:`~hubopt.pipeline.verification.Verified`) the maps and the headline figures are
+    the verifier's, the planner's prediction beside them."""
     import matplotlib.pyplot as plt
     p = planned.plan.config.process
     seq = planned.sequence
@@ -31,28 +50,62 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
                                   f"{summary['lifts']} lifts")
     fig.savefig(out / "layout.png", dpi=100)
     plt.close(fig)
+    names = ["layout.png"]
+    if verified is not None:
+        v = verified.verification
+        names += write_verify_figures(v, p, out)
+        source = (f"The headline figures are the verifier's: the program replayed against the whole part, with its own "
+                  f"disc elements, motion and {len(v.points)} random face points (denser along the edges), none of "
+                  "which the optimiser saw. The planner's own prediction (its simulation on a regular cloud with "
+                  "the planning model) stands beside them.")
+    else:
+        source = ("The figures are the planner's own simulation (the planning model replayed over a regular cloud "
+                  f"of {summary.get('planner', {}).get('cloud_points', 0)} face points); no verification ran.")
     fig = plot_face_depth(depth_map.cloud.points_mm, depth_map.depth_um, p.target_depth_um, p.max_over_um,
-                          title=f"simulated depth: {depth_map.stats.within_tol:.1%} within tolerance")
-    fig.savefig(out / "depth_map.png", dpi=100)
+                          title=f"planner's prediction: {depth_map.stats.within_tol:.1%} within tolerance")
+    fig.savefig(out / "planner_depth_map.png", dpi=100)
     plt.close(fig)
-    fig = plot_depth_histogram(depth_map.depth_um, p.target_depth_um, p.max_over_um)
-    fig.savefig(out / "depth_histogram.png", dpi=100)
-    plt.close(fig)
+    names.append("planner_depth_map.png")
     rows = "\n".join(f"<tr><td>{html.escape(label)}</td><td>{fmt.format(summary[key])}</td></tr>"
                      for key, label, fmt in SUMMARY_ROWS if key in summary)
+    from ..pipeline.verification import WHAT_IS_NOT_MODELLED
+    missing = "".join(f"<li>{html.escape(t)}</li>" for t in WHAT_IS_NOT_MODELLED)
+    maps = ('<h2>Verified depth on the face</h2><img src="depth_map.png">'
+            '<h2>Verified depth against the tolerance</h2><img src="depth_histogram.png">' if verified is not None
+            else "")
     page = f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>hubopt plan</title>
-<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}td{{padding:2px 12px}}
+<style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}td,th{{padding:2px 12px}}
 img{{max-width:100%}}</style></head><body>
 <h1>hubopt plan: {html.escape(Path(planned.plan.model).name)}</h1>
 <p>Spacing: {html.escape(summary['spacing'])}; wanted depth {p.target_depth_um:g} um, over-grind limit
-{p.max_over_um:g} um, force {p.force_n:g} N. Figures of the simulated depth come from the independent
-simulator (the executed trajectory replayed over {summary.get('cloud_points', 0)} face points).</p>
+{p.max_over_um:g} um, force {p.force_n:g} N. {html.escape(source)}</p>
+{_figures_table(summary)}
+<p>The verifier does not model: </p><ul>{missing}</ul>
+<p>Its figures are a simulation, not a measurement of a ground part.</p>
 <table>{rows}</table>
 <h2>Sub-regions, passes and lifted moves</h2><img src="layout.png">
-<h2>Simulated depth on the face</h2><img src="depth_map.png">
-<h2>Depth against the tolerance</h2><img src="depth_histogram.png">
+{maps}
+<h2>The planner's prediction on the face</h2><img src="planner_depth_map.png">
 </body></html>
 """
     (out / "report.html").write_text(page)
-    return ["layout.png", "depth_map.png", "depth_histogram.png", "report.html"]
+    return names + ["report.html"]
+
+
+def write_verify_figures(v, params, out: Path) -> list[str]:
+    """depth_map.png and depth_histogram.png of a verification (:class:`~hubopt.verify.verifier.Verification`)
+    into ``out``; return the names."""
+    import matplotlib.pyplot as plt
+    p = params
+    pts = v.points
+    fig = plot_face_depth(pts.points_mm, v.depth_um, p.target_depth_um, p.max_over_um,
+                          title=f"verified depth: {v.stats.within_tol:.1%} of the face within tolerance, "
+                                f"{v.over_points} points over")
+    fig.savefig(out / "depth_map.png", dpi=100)
+    plt.close(fig)
+    fig = plot_depth_histogram(v.depth_um, p.target_depth_um, p.max_over_um, area_mm2=pts.area_mm2,
+                               title="verified depth over the face")
+    fig.savefig(out / "depth_histogram.png", dpi=100)
+    plt.close(fig)
+    return ["depth_map.png", "depth_histogram.png"]

@@ -98,30 +98,49 @@ class ToolFrames:
         return self.contact + np.asarray(local, float) @ self.c_axes.T
 
 
-def tool_frames(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params: ProcessParams) -> ToolFrames:
-    """The frames {c} and {d} for a contact point, its outward surface normal and a feed direction.
+def tool_axes(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params: ProcessParams
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The axes of {c} and {d} of k poses: contact points, outward surface normals and feed directions (k, 3)
+    -> c_axes (k, 3, 3) and d_axes (k, 3, 3) (columns x, y, z) and the disc centres (k, 3) [mm].
 
     ``x_c`` is the tangent vector whose projection on the x_w-y_w plane is the horizontal part of ``feed``
     (the paper's definition); where the normal is horizontal that projection is undefined and ``x_c`` is the
     orthogonal projection of ``feed`` on the tangent plane.
     """
-    c = np.asarray(contact, float).reshape(3)
-    z_c = _unit(normal, "surface normal")
-    f = np.asarray(feed, float).reshape(3)
-    f_h = np.array([f[0], f[1], 0.0])
-    if abs(z_c[2]) > 1e-9 and np.linalg.norm(f_h) > 1e-12:
-        # x_c = f_h + lam e_z with x_c . n = 0.
-        x_c = f_h - (f_h @ z_c) / z_c[2] * np.array([0.0, 0.0, 1.0])
-    else:
-        x_c = f - (f @ z_c) * z_c
-    x_c = _unit(x_c, "feed direction projected on the tangent plane")
+    c = np.asarray(contact, float).reshape(-1, 3)
+    z_c = _units(normal, "surface normal")
+    f = np.asarray(feed, float).reshape(-1, 3)
+    f_h = f * np.array([1.0, 1.0, 0.0])
+    plain = (np.abs(z_c[:, 2]) > 1e-9) & (np.linalg.norm(f_h, axis=1) > 1e-12)
+    # x_c = f_h + lam e_z with x_c . n = 0; else the projection of the feed on the tangent plane.
+    lam = -np.einsum("ij,ij->i", f_h, z_c) / np.where(plain, z_c[:, 2], 1.0)
+    x_c = np.where(plain[:, None], f_h + lam[:, None] * np.array([0.0, 0.0, 1.0]),
+                   f - np.einsum("ij,ij->i", f, z_c)[:, None] * z_c)
+    x_c = _units(x_c, "feed direction projected on the tangent plane")
     y_c = np.cross(z_c, x_c)
     w = params.tilt_rad
     x_d = np.cos(w) * x_c - np.sin(w) * z_c
     z_d = np.sin(w) * x_c + np.cos(w) * z_c
     y_d = np.cross(z_d, x_d)
-    centre = c - params.disc_radius_mm * x_d
-    return ToolFrames(c, np.column_stack([x_c, y_c, z_c]), np.column_stack([x_d, y_d, z_d]), centre)
+    return (np.stack([x_c, y_c, z_c], axis=2), np.stack([x_d, y_d, z_d], axis=2),
+            c - params.disc_radius_mm * x_d)
+
+
+def _units(v: np.ndarray, what: str) -> np.ndarray:
+    """Rows (k, 3) scaled to unit length; InputError naming the first that has no direction."""
+    v = np.asarray(v, dtype=float).reshape(-1, 3)
+    n = np.linalg.norm(v, axis=1)
+    bad = ~np.isfinite(n) | (n < 1e-12)
+    if bad.any():
+        raise InputError(f"{what} = {v[np.flatnonzero(bad)[0]].tolist()} is not a usable direction (zero, inf or nan)")
+    return v / n[:, None]
+
+
+def tool_frames(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params: ProcessParams) -> ToolFrames:
+    """The frames {c} and {d} for a contact point, its outward surface normal and a feed direction (each (3,);
+    see :func:`tool_axes`)."""
+    c_axes, d_axes, centre = tool_axes(contact, normal, feed, params)
+    return ToolFrames(np.asarray(contact, float).reshape(3), c_axes[0], d_axes[0], centre[0])
 
 
 def plane_frames(params: ProcessParams) -> ToolFrames:

@@ -33,13 +33,20 @@ BELOW_TOL_UM = 10.0
 
 
 def depth_stats(depth_um: np.ndarray, target_um: np.ndarray, over_um: float, time_s: float = 0.0,
-                below_um: float = BELOW_TOL_UM) -> DepthStats:
-    """The figures of :class:`DepthStats` for depth and wanted depth arrays of the same shape [um]."""
+                below_um: float = BELOW_TOL_UM, weights: np.ndarray | None = None) -> DepthStats:
+    """The figures of :class:`DepthStats` for depth and wanted depth arrays of the same shape [um].
+
+    weights : optional, of the same shape: the face area [mm^2] each point stands for (the mean residual,
+    RMS and share within tolerance are then shares of the area; None: every point alike)."""
     d = np.asarray(depth_um, float).ravel()
     t = np.broadcast_to(np.asarray(target_um, float), np.shape(depth_um)).ravel()
     if d.size == 0:
         raise InputError("depth_stats needs at least one point")
+    w = np.ones_like(d) if weights is None else np.broadcast_to(np.asarray(weights, float), d.shape)
+    if not (np.all(np.isfinite(w)) and np.all(w >= 0) and w.sum() > 0):
+        raise InputError("depth_stats: the weights must be finite, >= 0 and not all 0")
     err = d - t
-    return DepthStats(float(np.mean(np.maximum(-err, 0.0))), float(np.sqrt(np.mean(err ** 2))),
-                      float(np.mean((err >= -below_um) & (err <= over_um + 1e-9))),
+    inside = (err >= -below_um) & (err <= over_um + 1e-9)
+    return DepthStats(float(np.average(np.maximum(-err, 0.0), weights=w)),
+                      float(np.sqrt(np.average(err ** 2, weights=w))), float(np.average(inside, weights=w)),
                       float(max(np.max(err - over_um), 0.0)), float(time_s))

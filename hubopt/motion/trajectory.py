@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, polyline_on_surface
-from ..model.contact import DiscGrid, GapSurface, approach_many, tool_frames
+from ..model.contact import DiscGrid, GapSurface, approach_many, tool_axes, tool_frames
 from ..params import MoveParams, ProcessParams
 from ..planning.sequencing import Sequence
 
@@ -65,13 +65,10 @@ class Trajectory:
         over: x_t = x_d, y_t = -y_d, z_t = -z_d, so z_t points from the disc into the face (the approach
         direction, as for ABB tool data); the tilt omega about y_c is included.
         """
-        q = np.empty((len(self), 4))
-        for k in range(len(self)):
-            fr = tool_frames(self.points_mm[k], self.normals[k], self.feed_dir[k], params)
-            R = fr.d_axes * np.array([1.0, -1.0, -1.0])
-            x, y, z, w = Rotation.from_matrix(R).as_quat()
-            q[k] = (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
-        return q
+        _, d_axes, _ = tool_axes(self.points_mm, self.normals, self.feed_dir, params)
+        x, y, z, w = Rotation.from_matrix(d_axes * np.array([1.0, -1.0, -1.0])).as_quat().T
+        q = np.column_stack([w, x, y, z])
+        return np.where((w < 0)[:, None], -q, q)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The configuration of a plan: the tables [process], [moves], [face] and [plan] of a TOML file, every field
+"""The configuration of a plan: the tables [process], [moves], [face], [plan] and [verify] of a TOML file, every field
 with its unit, meaning and valid range."""
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from ..geometry.face import FaceRule
 from ..geometry.segmentation import Arcs, Lines, SweepFamily
 from ..params import MoveParams, ProcessParams, _TomlMixin, choice, spec
 from ..planning.sequencing import METHODS
+from ..verify.verifier import Resolution
 
 SPACING_METHODS = ("greedy", "paper_greedy", "global")
 
@@ -96,17 +97,19 @@ class PlanConfig(_TomlMixin):
                              f"{self.gap_max_mm} mm")
 
 
-_TABLES = {"process": ProcessParams, "moves": MoveParams, "face": FaceRule, "plan": PlanConfig}
+_TABLES = {"process": ProcessParams, "moves": MoveParams, "face": FaceRule, "plan": PlanConfig, "verify": Resolution}
 
 
 @dataclass(frozen=True)
 class Config:
-    """Everything a plan depends on: one table each in a TOML file ([process], [moves], [face], [plan])."""
+    """Everything a plan depends on: one table each in a TOML file ([process], [moves], [face], [plan],
+    [verify])."""
 
     process: ProcessParams = ProcessParams()
     moves: MoveParams = MoveParams()
     face: FaceRule = FaceRule()
     plan: PlanConfig = PlanConfig()
+    verify: Resolution = Resolution()
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Config":

@@ -46,7 +46,8 @@ class Plan:
     model : the model file; config : the configuration; cells : the sub-regions' plans (by cell index);
     order : the sub-regions with passes (indices into ``cells``) in visiting order; types (n,) : each one's path
     type 1-4 (indexed like ``cells``; 0 for a sub-region without passes); trajectory : the waypoints;
-    planning_s : wall time of the planning [s].
+    planning_s : wall time of the planning [s]; scale, axis (3,) : how the model file was read into the wheel
+    frame (:func:`~hubopt.geometry.surface.load_surface`).
     """
 
     model: str
@@ -57,6 +58,8 @@ class Plan:
     trajectory: Trajectory
     planning_s: float
     version: int = PLAN_VERSION
+    scale: float = 1.0
+    axis: tuple = (0.0, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -87,7 +90,7 @@ class Layout:
 
     model : the model file (or the surface's source); surface : the part in the wheel frame [mm]; face : the
     front face to grind; segmentation : its sub-regions by the configured sweep family; lifter : lifts
-    wheel-plane points onto the face mesh.
+    wheel-plane points onto the face mesh; scale, axis : how the model file was read.
     """
 
     model: str
@@ -95,6 +98,8 @@ class Layout:
     face: Face = field(repr=False)
     segmentation: Segmentation = field(repr=False)
     lifter: SurfaceLifter = field(repr=False)
+    scale: float = 1.0
+    axis: tuple = (0.0, 0.0, 1.0)
 
 
 def layout_face(model: str | Path | None, config: Config, *, surface: Surface | None = None, scale: float = 1.0,
@@ -102,16 +107,26 @@ def layout_face(model: str | Path | None, config: Config, *, surface: Surface | 
     """Load the model (or take ``surface``), select its face, smooth a coarse one as the config says, and
     segment it.  ``model`` None: the shipped default hub.  scale : factor to mm; axis (3,) : the wheel axis in
     the file, towards the face."""
-    from ..geometry.hubgen import DEFAULT_MODEL, shipped_model_path
     cfg = config.plan
+    model, surface, face = load_face(model, config, surface=surface, scale=scale, axis=axis)
+    seg = segment(face.region, cfg.sweep_family(), cfg.r_mm, min_width_mm=2 * config.process.disc_radius_mm)
+    return Layout(model, surface, face, seg, SurfaceLifter(face.mesh), float(scale),
+                  tuple(float(a) for a in np.ravel(axis)))
+
+
+def load_face(model: str | Path | None, config: Config, *, surface: Surface | None = None, scale: float = 1.0,
+              axis=(0.0, 0.0, 1.0)) -> tuple[str, Surface, Face]:
+    """The model file's path (absolute; ``model`` None: the shipped default hub), the part in the wheel frame
+    and its front face, smoothed where coarse as the config says (see :func:`layout_face`)."""
+    from ..geometry.hubgen import DEFAULT_MODEL, shipped_model_path
     if surface is None:
-        model = str(model) if model is not None else str(shipped_model_path(DEFAULT_MODEL))
-        surface = load_surface(model, scale=scale, axis=axis)
+        path = Path(model) if model is not None else Path(shipped_model_path(DEFAULT_MODEL))
+        surface = load_surface(path, scale=scale, axis=axis)
+        model = str(path.resolve())
     else:
         model = surface.source
-    face = smooth_face(select_face(surface, config.face), cfg.max_facet_deg, cfg.coarse)
-    seg = segment(face.region, cfg.sweep_family(), cfg.r_mm, min_width_mm=2 * config.process.disc_radius_mm)
-    return Layout(str(model), surface, face, seg, SurfaceLifter(face.mesh))
+    face = smooth_face(select_face(surface, config.face), config.plan.max_facet_deg, config.plan.coarse)
+    return str(model), surface, face
 
 
 @dataclass(frozen=True)
@@ -185,7 +200,7 @@ def assemble_plan(layout: Layout, config: Config, cells: CellPlans, sequenced: S
     types = np.zeros(len(planned_cells), int)
     types[[pos[i] for i in sequenced.cells]] = seq.types
     return Plan(layout.model, config, tuple(cells.plans[i] for i in planned_cells), order, types, motion.trajectory,
-                planning_s)
+                planning_s, scale=layout.scale, axis=layout.axis)
 
 
 def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surface: Surface | None = None,

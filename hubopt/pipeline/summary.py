@@ -8,9 +8,11 @@ import numpy as np
 from .plan import Planned
 
 
-def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
-    """The figures of a plan (and of its simulation): sub-regions, passes, lifts, interval length, times,
-    and the simulated MR, RMS, share within tolerance and largest over-grind."""
+def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
+    """The figures of a plan: sub-regions, passes, lifts, interval length, times; the MR, RMS, share within
+    tolerance and largest over-grind of the verifier (``verified``, :class:`~hubopt.pipeline.verification.Verified`)
+    as the headline, with the planner's own simulation (``depth_map``) under ``"planner"``; without a
+    verification, the planner's as the headline (``"figures": "planner"``)."""
     plan, seq, tm = planned.plan, planned.sequence, planned.timing
     traj = plan.trajectory
     seg_len = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
@@ -36,8 +38,17 @@ def summary(planned: Planned, depth_map=None) -> dict[str, Any]:
                          "model_grinding_s_before": ref.before.time_s, "model_grinding_s_after": ref.after.time_s}
     if depth_map is not None:
         s = depth_map.stats
-        out.update({"mr_um": s.mr_um, "rms_um": s.rms_um, "within_tol": s.within_tol, "max_over_um": s.max_over_um,
-                    "cloud_points": len(depth_map.cloud), "poses": depth_map.poses,
-                    "h_min_mm": depth_map.h_range_mm[0], "h_max_mm": depth_map.h_range_mm[1],
-                    "bottomed_poses": depth_map.bottomed_poses})
+        out["planner"] = {"mr_um": s.mr_um, "rms_um": s.rms_um, "within_tol": s.within_tol,
+                          "max_over_um": s.max_over_um, "cloud_points": len(depth_map.cloud), "poses": depth_map.poses,
+                          "h_min_mm": depth_map.h_range_mm[0], "h_max_mm": depth_map.h_range_mm[1],
+                          "bottomed_poses": depth_map.bottomed_poses}
+        out.update({k: out["planner"][k] for k in ("mr_um", "rms_um", "within_tol", "max_over_um", "bottomed_poses")})
+        out["figures"] = "planner"
+    if verified is not None:
+        v = verified.to_dict()
+        out["verify"] = v
+        out.update({k: v[k] for k in ("mr_um", "rms_um", "within_tol", "max_over_um", "over_points")})
+        out["bottomed_poses"] = v["bottomed_steps"]
+        out["figures"] = "verifier"
+        out["planner_vs_verifier_rms_um"] = v["planner_vs_verifier_rms_um"]
     return out

@@ -27,11 +27,11 @@ def test_summary_and_report(planned, depth_map, tmp_path):
     for key in ("mr_um", "rms_um", "within_tol", "max_over_um"):
         assert s[key] == pytest.approx(getattr(want, key)), key
     assert 0.0 <= s["within_tol"] <= 1.0
-    assert s["cloud_points"] == len(depth_map.cloud)
+    assert s["planner"]["cloud_points"] == len(depth_map.cloud) and s["figures"] == "planner"
     names = write_report(planned, depth_map, s, tmp_path)
     for n in names:
         assert (tmp_path / n).stat().st_size > 500
-    assert "share within tolerance" in (tmp_path / "report.html").read_text()
+    assert "share of the face within tolerance" in (tmp_path / "report.html").read_text()
 
 
 def test_a_segmentation_plot_without_passes_shows_the_face(half_face):

@@ -1,0 +1,96 @@
+"""The verifier on every shipped model, greedy and global: its figures, the planner's own prediction beside
+them, their RMS difference at the verifier's points, the verifier's wall time, and its change when its
+resolution is halved.
+
+Each (model, mode) is planned by ``hubopt plan`` into ``DIR/verify_<model>_<mode>/`` (or read from a folder
+given with ``--plans``), then verified at the default resolution and, with ``--converge``, at the finer one
+(half the element size, station and integration steps).  Targets: no verified point above wanted +
+over-grind; on the default hub at least 92 % of the face within tolerance, verified; the verifier under 60 s
+on the default hub; halving its resolution changes the depth by under 0.5 um RMS.
+
+    python benchmarks/verify.py --json results/verify.json [--models hub5 hub10_twin] [--modes greedy global]
+    python benchmarks/verify.py --plans out/ other/ --json results/verify.json   # folders already planned
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import parser, write_json  # noqa: E402
+
+
+def verify_folder(folder: Path, converge: bool) -> dict:
+    """The verifier's figures of the plan in ``folder`` (and of the finer resolution)."""
+    import numpy as np
+
+    from hubopt.io.export import load_plan
+    from hubopt.pipeline.plan import load_face
+    from hubopt.pipeline.verification import verify_face
+    from hubopt.verify.verifier import part_mesh, verify
+    plan = load_plan(folder / "plan.json")
+    _, _, face = load_face(plan.model, plan.config, scale=plan.scale, axis=plan.axis)
+    t0 = time.perf_counter()
+    v = verify_face(plan, face)
+    wall = time.perf_counter() - t0
+    summary = json.loads((folder / "summary.json").read_text()) if (folder / "summary.json").is_file() else {}
+    row = {"model": Path(plan.model).stem, "spacing": plan.config.plan.spacing, "within_tol": v.stats.within_tol,
+           "max_over_um": v.stats.max_over_um, "over_points": v.over_points,
+           "planner_vs_verifier_rms_um": summary.get("planner_vs_verifier_rms_um"),
+           "planner_within_tol": summary.get("planner", {}).get("within_tol", summary.get("within_tol")),
+           "planner_max_over_um": summary.get("planner", {}).get("max_over_um", summary.get("max_over_um")),
+           "verify_wall_s": wall, "points": len(v.points), "steps": v.steps, "stations": v.stations}
+    if converge:
+        t0 = time.perf_counter()
+        fine = verify(plan.trajectory, plan.config.process, part_mesh(face), v.points, plan.config.verify.finer())
+        d = fine.depth_um - v.depth_um
+        edge = v.points.edge_mm <= plan.config.verify.edge_band_mm
+        row["finer"] = {"within_tol": fine.stats.within_tol, "max_over_um": fine.stats.max_over_um,
+                        "over_points": fine.over_points, "depth_change_rms_um": float(np.sqrt(np.mean(d ** 2))),
+                        "depth_change_rms_edge_um": float(np.sqrt(np.mean(d[edge] ** 2))),
+                        "depth_change_max_um": float(np.abs(d).max()), "wall_s": time.perf_counter() - t0}
+    return row
+
+
+def main() -> None:
+    ap = parser(__doc__.splitlines()[0], "results/verify.json")
+    ap.add_argument("--models", nargs="+", default=["hub5", "half_hub5", "hub6_swept", "hub10_twin"])
+    ap.add_argument("--modes", nargs="+", default=["greedy", "global"])
+    ap.add_argument("--plans", nargs="*", help="plan folders to verify instead of planning")
+    ap.add_argument("--out", default="results", help="where the plans are written")
+    ap.add_argument("--converge", action="store_true", help="also verify at the finer resolution")
+    args = ap.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    folders = [Path(p) for p in args.plans] if args.plans else []
+    if not args.plans:
+        from hubopt.geometry.hubgen import shipped_model_path
+        for model in args.models:
+            for mode in args.modes:
+                folder = Path(args.out) / f"verify_{model}_{mode}"
+                subprocess.run([sys.executable, "-m", "hubopt.cli", "--quiet", "plan", str(shipped_model_path(model)),
+                                "--spacing", mode, "--out", str(folder)], check=True)
+                folders.append(folder)
+    rows = []
+    for folder in folders:
+        row = verify_folder(folder, args.converge)
+        rows.append(row)
+        print(f"{row['model']} {row['spacing']}: verified {row['within_tol']:.1%} within tolerance, largest over-grind "
+              f"{row['max_over_um']:.2f} um at {row['over_points']} points (planner {row['planner_within_tol']:.1%}, "
+              f"{row['planner_max_over_um']:.2f} um); verifier {row['verify_wall_s']:.0f} s"
+              + (f"; finer: depth change {row['finer']['depth_change_rms_um']:.2f} um RMS" if "finer" in row else ""))
+    write_json(args.json, {"cases": rows,
+                           "targets": {"no_verified_over_grind": all(r["over_points"] == 0 for r in rows),
+                                       "default_hub_within_tol_92_pct": all(r["within_tol"] >= 0.92 for r in rows
+                                                                            if r["model"] == "hub5"),
+                                       "verify_under_60_s_default_hub": all(r["verify_wall_s"] < 60 for r in rows
+                                                                            if r["model"] == "hub5"),
+                                       "converged_under_0_5_um_rms": all(r["finer"]["depth_change_rms_um"] < 0.5
+                                                                         for r in rows if "finer" in r)}})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""The verifier's judgement of a plan (:mod:`hubopt.verify.verifier`), beside the planner's own prediction
+(:mod:`hubopt.verify.simulate`): one call for a plan just made (:func:`verify_planned`) and one for a plan
+read back from its folder (:func:`verify_saved`)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..geometry.face import Face
+from ..verify.simulate import DepthMap
+from ..verify.verifier import Verification, part_mesh, verify, verify_points
+from .plan import Plan, load_face, progress_bar
+
+WHAT_IS_NOT_MODELLED = (
+    "the force loop's dynamics (the set force is taken at every pose, touch-downs included)",
+    "paper wear (the Preston coefficient is constant)",
+    "the disc's and the pad's deformation beyond the Winkler pad model, and heat",
+    "the robot's path and speed errors (the program's poses and speeds are taken as executed)")
+"""What the verifier does not model: its figures are a simulation, not a measurement."""
+
+
+@dataclass(frozen=True)
+class Verified:
+    """The verifier's result and its comparison with the planner's prediction.
+
+    verification : the verifier's depth and figures; planner_um (k,) [um] or None : the planner's own simulated
+    depth at the verifier's points (linear between its points, nearest beyond); planner_vs_verifier_rms_um,
+    planner_minus_verifier_mean_um : their RMS and mean difference [um] (None without a prediction).
+    """
+
+    verification: Verification
+    planner_um: np.ndarray | None = field(default=None, repr=False)
+    planner_vs_verifier_rms_um: float | None = None
+    planner_minus_verifier_mean_um: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The figures as written to ``verify.json``."""
+        out = self.verification.to_dict()
+        out.update({"planner_vs_verifier_rms_um": self.planner_vs_verifier_rms_um,
+                    "planner_minus_verifier_mean_um": self.planner_minus_verifier_mean_um,
+                    "not_modelled": list(WHAT_IS_NOT_MODELLED)})
+        return out
+
+
+def verify_face(plan: Plan, face: Face, progress: bool = False) -> Verification:
+    """The verifier's replay of ``plan``'s program on the part of ``face``, at the points drawn with the
+    plan's seed and the resolution of its ``[verify]`` table."""
+    res = plan.config.verify
+    points = verify_points(face.region, face.mesh, res, seed=plan.config.plan.seed)
+    bar = progress_bar(progress, 100, "verification")
+
+    def tick(fraction: float) -> None:
+        bar.n = int(round(100 * fraction))
+        bar.refresh()
+    try:
+        return verify(plan.trajectory, plan.config.process, part_mesh(face), points, res, progress=tick)
+    finally:
+        bar.close()
+
+
+def compare(verification: Verification, depth_map: DepthMap | None) -> Verified:
+    """The verifier's result with the planner's simulated depth at its points and their differences."""
+    if depth_map is None:
+        return Verified(verification)
+    from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
+    xy = depth_map.cloud.points_mm[:, :2]
+    at = verification.points.points_mm[:, :2]
+    planner = LinearNDInterpolator(xy, depth_map.depth_um)(at)
+    bad = ~np.isfinite(planner)
+    if bad.any():
+        planner[bad] = NearestNDInterpolator(xy, depth_map.depth_um)(at[bad])
+    diff = planner - verification.depth_um
+    w = verification.points.area_mm2
+    return Verified(verification, planner, float(np.sqrt(np.average(diff ** 2, weights=w))),
+                    float(np.average(diff, weights=w)))
+
+
+def verify_planned(planned, depth_map: DepthMap | None = None, progress: bool = False) -> Verified:
+    """Verify a plan just made (:class:`~hubopt.pipeline.plan.Planned`) and compare it with the planner's
+    simulated ``depth_map``."""
+    return compare(verify_face(planned.plan, planned.face, progress), depth_map)
+
+
+def verify_saved(plan: Plan, progress: bool = False) -> tuple[Face, Verified]:
+    """Verify a plan read back from its file: its model is loaded again as the plan says (file, scale, axis)
+    and its face selected by the plan's own config."""
+    _, _, face = load_face(plan.model, plan.config, scale=plan.scale, axis=plan.axis)
+    return face, Verified(verify_face(plan, face, progress))

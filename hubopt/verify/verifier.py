@@ -1,0 +1,538 @@
+"""The verifier: an independent replay of a plan's robot program against the whole part.
+
+The planner predicts its depth with its own fast model (:mod:`hubopt.verify.simulate`, the removal matrices of
+the spacing and feed stages).  The verifier judges the plan.  It shares with the planner only the process
+parameters, the part's mesh and the program itself (waypoints, tool orientations, speeds); everything else is
+its own:
+
+* **the motion**: the tool moves linearly between waypoints with its orientation interpolated by slerp of the
+  program's quaternions (as a robot's linear move does); the executed speed is the largest profile at or below
+  the program's speeds with |dv/dt| <= A_max, v^2 linear in the arc length between waypoints (constant
+  acceleration), computed in closed form as the lower envelope of the acceleration cones of every waypoint of
+  a contact run; the time over every integration step is exact for that profile.
+* **the contact**: the disc's bottom face is cut into about ``elements`` equal-area elements (rings of equal
+  area, staggered); each element's gap is ray cast along the disc axis against the **whole part mesh**
+  (everything under the disc: a flange, a window's wall or the hub, not only the selected face), from the top
+  of the pad; h follows from its own force balance F = sum_i w max(0, h - g_i)^beta, solved by a safeguarded
+  Newton iteration at stations every ``step_mm`` along each contact move and, wherever h between two
+  neighbouring stations differs by more than ``h_tol_mm``, at the midpoints, down to 1/32 of the step.
+* **the removal**: at every integration step (``sub_mm`` along the move) the Preston rate K p |v| at the face
+  points under the disc, with p = E (max(0, h - g) / H)^beta from the point's own gap to the disc and v the
+  sliding speed of the disc over the point (spin plus feed, the feed's part neglected by the planner), times the
+  step's time.
+* **the points**: a seeded random sample of the face (uniform over its projection, ``spacing_mm`` apart on
+  average), with a denser one in a band along the face's edges, each point weighted by the face area it stands
+  for; no grid of the planner's.
+
+What the verifier does not model: the force loop's dynamics (the force is taken as the set force at every
+pose, landings included), paper wear (K constant), the disc's and pad's elastic deformation beyond the
+Winkler pad model, and the robot's path deviations.  Its figures are a simulation, not a measurement.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import shapely
+import trimesh
+
+from ..errors import InputError
+from ..model.figures import DepthStats, depth_stats
+from ..motion.trajectory import Trajectory
+from ..params import ProcessParams, _TomlMixin, spec
+
+log = logging.getLogger(__name__)
+
+_REFINE_LEVELS = 5
+"""The stations between which h is refined are halved at most this many times (to 1/32 of ``step_mm``)."""
+
+
+@dataclass(frozen=True)
+class Resolution(_TomlMixin):
+    """How finely the verifier resolves a plan (the ``[verify]`` table of a config file)."""
+
+    TABLE = "verify"
+
+    elements: int = spec(1600, "1", "disc elements of the force balance (equal areas)", lo=20, lo_open=False)
+    step_mm: float = spec(2.0, "mm", "spacing of the stations along the contact runs where h is solved", lo=0.0,
+                          hi=50.0)
+    h_tol_mm: float = spec(0.002, "mm", "h is solved between two stations where it is not linear within this",
+                           lo=0.0, hi=1.0)
+    sub_mm: float = spec(0.5, "mm", "integration step along the moves", lo=0.0, hi=10.0)
+    spacing_mm: float = spec(1.0, "mm", "mean spacing of the verifier's random face points", lo=0.05, hi=20.0,
+                             lo_open=False)
+    edge_spacing_mm: float = spec(0.5, "mm", "mean spacing of the extra points along the face's edges", lo=0.05,
+                                  hi=20.0, lo_open=False)
+    edge_band_mm: float = spec(3.0, "mm", "width of the band along the face's edges with the extra points", lo=0.0,
+                               hi=50.0)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.elements, bool) or not isinstance(self.elements, (int, np.integer)):
+            raise InputError(f"Resolution.elements = {self.elements!r}: expected a whole number >= 20")
+        super().__post_init__()
+
+    def finer(self) -> "Resolution":
+        """Half the element size, the station and integration steps and the h tolerance (the points kept)."""
+        return replace(self, elements=4 * self.elements, step_mm=self.step_mm / 2, h_tol_mm=self.h_tol_mm / 2,
+                       sub_mm=self.sub_mm / 2)
+
+
+@dataclass(frozen=True)
+class VerifyPoints:
+    """The verifier's face points: points_mm (k, 3) on the face, area_mm2 (k,) the face area (projected on the
+    wheel plane) each stands for, edge_mm (k,) the distance to the face's edge in the wheel plane, seed."""
+
+    points_mm: np.ndarray = field(repr=False)
+    area_mm2: np.ndarray = field(repr=False)
+    edge_mm: np.ndarray = field(repr=False)
+    seed: int
+
+    def __len__(self) -> int:
+        return len(self.points_mm)
+
+
+def _random_in(geom: shapely.Geometry, density: float, rng: np.random.Generator) -> np.ndarray:
+    """Uniform random points (k, 2) in a region with ``density`` points per mm^2 (a Poisson count)."""
+    if geom.is_empty or geom.area <= 0:
+        return np.zeros((0, 2))
+    x0, y0, x1, y1 = geom.bounds
+    n = rng.poisson(density * (x1 - x0) * (y1 - y0))
+    xy = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
+    return xy[shapely.contains_xy(geom, xy[:, 0], xy[:, 1])]
+
+
+def lift_onto(mesh: trimesh.Trimesh, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first hits (k, 3) [mm] from above, down the axis, of wheel-plane points (k, 2) on ``mesh``, and
+    which points hit (k,) bool."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    top = float(mesh.bounds[1, 2]) + 10.0
+    o = np.column_stack([xy, np.full(len(xy), top)])
+    d = np.tile([0.0, 0.0, -1.0], (len(xy), 1))
+    t = _first_hit(mesh, o, d)
+    ok = np.isfinite(t)
+    return o + np.where(ok, t, 0.0)[:, None] * d, ok
+
+
+def _first_hit(mesh: trimesh.Trimesh, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Distance (k,) [mm] along each ray to the nearest triangle (inf: none), recomputed in float64 on the
+    triangle's plane (the ray engine works in float32)."""
+    out = np.full(len(origins), np.inf)
+    if not len(origins):
+        return out
+    tri, ray = mesh.ray.intersects_id(origins, dirs, multiple_hits=False)[:2]
+    if len(ray):
+        v0 = mesh.vertices[mesh.faces[tri, 0]]
+        n = mesh.face_normals[tri]
+        den = np.einsum("ij,ij->i", n, dirs[ray])
+        ok = np.abs(den) > 1e-12
+        t = np.einsum("ij,ij->i", v0 - origins[ray], n) / np.where(ok, den, 1.0)
+        out[ray[ok]] = t[ok]
+    return out
+
+
+def verify_points(region: shapely.Geometry, face_mesh: trimesh.Trimesh, res: Resolution = Resolution(),
+                  seed: int = 0) -> VerifyPoints:
+    """The verifier's points on the face: uniform random over the projection ``region`` (mean spacing
+    ``res.spacing_mm``) and denser (``res.edge_spacing_mm``) within ``res.edge_band_mm`` of its edges, lifted
+    onto ``face_mesh``; each weighted by the projected area it stands for."""
+    rng = np.random.default_rng(seed)
+    d_in, d_edge = res.spacing_mm ** -2, res.edge_spacing_mm ** -2
+    band = region.intersection(region.boundary.buffer(res.edge_band_mm))
+    xy = np.vstack([_random_in(region, d_in, rng), _random_in(band, d_edge, rng)])
+    if not len(xy):
+        raise InputError("the face is too small for the verifier's points")
+    # Distance to the edges: to points every 0.05 mm along them (within 0.001 mm of the exact distance).
+    from scipy.spatial import cKDTree
+    edge_xy = shapely.get_coordinates(shapely.segmentize(region.boundary, 0.05))
+    edge = cKDTree(edge_xy).query(xy)[0]
+    density = d_in + np.where(edge <= res.edge_band_mm, d_edge, 0.0)
+    pts, ok = lift_onto(face_mesh, xy)
+    return VerifyPoints(pts[ok], 1.0 / density[ok], edge[ok], int(seed))
+
+
+@dataclass(frozen=True)
+class Verification:
+    """The verifier's depth at its points and what it found.
+
+    points : the points; depth_um (k,) [um]; stats : over the face area (area-weighted); over_points : points
+    above wanted + over-grind; stations : the poses where h was solved; steps : integration steps;
+    h_range_mm : the range of h; bottomed_steps : steps where h exceeds the pad's thickness (the pad bottoms
+    out: a collision of the disc with the part); untouched_steps : contact steps at which the disc meets
+    nothing; edge : the figures within ``edge_band_mm`` of the face's edges; resolution; wall_s [s].
+    """
+
+    points: VerifyPoints = field(repr=False)
+    depth_um: np.ndarray = field(repr=False)
+    stats: DepthStats
+    over_points: int
+    stations: int
+    steps: int
+    h_range_mm: tuple[float, float]
+    bottomed_steps: int
+    untouched_steps: int
+    edge: DepthStats
+    resolution: Resolution
+    wall_s: float
+
+    def to_dict(self) -> dict:
+        """The figures as JSON-ready data."""
+        s, e = self.stats, self.edge
+        return {"within_tol": s.within_tol, "mr_um": s.mr_um, "rms_um": s.rms_um, "max_over_um": s.max_over_um,
+                "max_depth_um": float(self.depth_um.max()), "over_points": self.over_points, "points": len(self.points),
+                "edge_within_tol": e.within_tol, "edge_max_over_um": e.max_over_um, "stations": self.stations,
+                "steps": self.steps, "h_min_mm": self.h_range_mm[0], "h_max_mm": self.h_range_mm[1],
+                "bottomed_steps": self.bottomed_steps, "untouched_steps": self.untouched_steps,
+                "seed": self.points.seed, "resolution": self.resolution.to_dict(), "wall_s": self.wall_s}
+
+
+# ------------------------------------------------------------------------------------------ the motion
+
+def executed_speed(traj: Trajectory, params: ProcessParams) -> np.ndarray:
+    """The executed speed (n,) [mm/s] at the waypoints: in contact runs the lower envelope of the cones
+    v^2 <= v_j^2 + 2 A_max |s - s_j| of every waypoint j of the run (v_j the program's speed, at most V_max),
+    which is the largest profile under the program's speeds within the acceleration limit; in the air the
+    program's speed."""
+    v = np.asarray(traj.speed_mm_s, float).copy()
+    if not np.all(np.isfinite(v) & (v > 0)):
+        raise InputError("the program has a waypoint without a positive finite speed")
+    cm = traj.contact_moves
+    c = np.where(traj.contact, np.minimum(v, params.v_max_mm_s), v)
+    ds = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    # Runs: maximal chains of contact moves, [a, b] waypoint ranges.
+    starts = np.flatnonzero(cm & ~np.concatenate([[False], cm[:-1]]))
+    ends = np.flatnonzero(cm & ~np.concatenate([cm[1:], [False]])) + 1
+    a2 = 2.0 * params.a_max_mm_s2
+    for a, b in zip(starts, ends):
+        idx = np.arange(a, b + 1)
+        c2 = c[idx] ** 2
+        for lo in range(0, len(idx), 512):
+            rows = idx[lo:lo + 512]
+            v[rows] = np.sqrt(np.min(c2[None, :] + a2 * np.abs(s[rows, None] - s[None, idx]), axis=1))
+    return v
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Spherical interpolation of unit quaternions (k, 4) (w, x, y, z) at fractions u (k,)."""
+    dot = np.einsum("ij,ij->i", q0, q1)
+    q1 = np.where((dot < 0)[:, None], -q1, q1)
+    dot = np.clip(np.abs(dot), -1.0, 1.0)
+    om = np.arccos(dot)
+    so = np.sin(om)
+    small = so < 1e-9
+    a = np.where(small, 1.0 - u, np.sin((1.0 - u) * om) / np.where(small, 1.0, so))
+    b = np.where(small, u, np.sin(u * om) / np.where(small, 1.0, so))
+    q = a[:, None] * q0 + b[:, None] * q1
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _axes(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (k, 3, 3) of unit quaternions (k, 4) (w, x, y, z)."""
+    w, x, y, z = q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
+
+
+@dataclass(frozen=True)
+class _Poses:
+    """Tool poses: contact points c (k, 3), disc axes (k, 3, 3) columns x_d, y_d, z_d, disc centres (k, 3)."""
+
+    contact: np.ndarray
+    axes: np.ndarray
+    centre: np.ndarray
+
+
+def _poses_at(traj: Trajectory, quats: np.ndarray, move: np.ndarray, u: np.ndarray, radius_mm: float) -> _Poses:
+    """The tool poses at fractions u along moves ``move`` (k,): position linear, orientation slerped.  The
+    program's tool frame is x_t = x_d, y_t = -y_d, z_t = -z_d with the TCP at the disc's rim contact point."""
+    p = traj.points_mm
+    c = p[move] + u[:, None] * (p[move + 1] - p[move])
+    R = _axes(_slerp(quats[move], quats[move + 1], u)) * np.array([1.0, -1.0, -1.0])
+    return _Poses(c, R, c - radius_mm * R[:, :, 0])
+
+
+# ----------------------------------------------------------------------------------------- the contact
+
+def disc_elements(n: int, radius_mm: float) -> np.ndarray:
+    """Centres (N, 2) [mm] in the disc plane of about n equal-area elements: rings of equal area (denser
+    towards the rim, where a tilted disc's patch is a thin crescent), each ring's elements staggered by half an
+    element from its neighbours'."""
+    rings = max(int(round(np.sqrt(n / 4.0))), 1)
+    per = max(int(round(n / rings)), 1)
+    i = np.arange(rings)
+    r = radius_mm * np.sqrt((i + 0.5) / rings)
+    th = (np.arange(per)[None, :] + 0.5 + 0.5 * (i[:, None] % 2)) * 2.0 * np.pi / per
+    rr = np.repeat(r, per)
+    return np.column_stack([rr * np.cos(th.ravel()), rr * np.sin(th.ravel())])
+
+
+class _ForceBalance:
+    """h(F) of the disc at many poses on the whole part mesh."""
+
+    def __init__(self, mesh: trimesh.Trimesh, params: ProcessParams, elements: int):
+        self.mesh, self.p = mesh, params
+        self.local = disc_elements(int(elements), params.disc_radius_mm)
+        area = np.pi * params.disc_radius_mm ** 2 / len(self.local)
+        self.w = params.stiffness_mpa * area / params.pad_thickness_mm ** params.beta   # [N / mm^beta]
+
+    def gaps(self, poses: _Poses) -> np.ndarray:
+        """Gaps (k, N) [mm] along -z_d from the elements to the part (inf: nothing), from the pad's top."""
+        ax = poses.axes
+        el = poses.centre[:, None, :] + self.local[None, :, 0, None] * ax[:, None, :, 0] \
+            + self.local[None, :, 1, None] * ax[:, None, :, 1]
+        down = np.repeat(-ax[:, :, 2], len(self.local), axis=0)
+        back = self.p.pad_thickness_mm
+        t = _first_hit(self.mesh, el.reshape(-1, 3) - back * down, down)
+        return (t - back).reshape(len(ax), len(self.local))
+
+    def solve(self, poses: _Poses, chunk: int = 256) -> np.ndarray:
+        """h (k,) [mm] with F(h) = the set force, nan where no element meets the part."""
+        out = np.full(len(poses.contact), np.nan)
+        for s in range(0, len(out), chunk):
+            sl = slice(s, s + chunk)
+            out[sl] = self._newton(self.gaps(_Poses(poses.contact[sl], poses.axes[sl], poses.centre[sl])))
+        return out
+
+    def _newton(self, g: np.ndarray) -> np.ndarray:
+        """h (k,) of F(h) = F for gaps (k, N): safeguarded Newton steps (bisection where a step leaves the
+        bracket), on each row's elements below the bracket's top only."""
+        w, F, beta = self.w, self.p.force_n, self.p.beta
+        g = np.sort(np.where(np.isfinite(g), g, np.inf), axis=1)
+        h = np.full(len(g), np.nan)
+        rows = np.flatnonzero(np.isfinite(g[:, 0]))
+        lo = g[rows, 0] + (F / (w * g.shape[1])) ** (1.0 / beta)     # every element at the nearest gap
+        hi = g[rows, 0] + (F / w) ** (1.0 / beta)                     # one element alone carries F
+        x = lo.copy()
+        for _ in range(100):
+            if not len(rows):
+                break
+            cols = max(int(np.max(np.sum(g[rows] < hi[:, None], axis=1))), 1)
+            pen = np.maximum(x[:, None] - g[rows, :cols], 0.0)
+            pb = pen ** beta
+            f = w * pb.sum(axis=1) - F
+            df = w * beta * (pb / np.where(pen > 0, pen, np.inf)).sum(axis=1)
+            lo = np.where(f < 0, x, lo)
+            hi = np.where(f > 0, x, hi)
+            step = x - f / np.where(df > 0, df, np.nan)
+            nxt = np.where((step > lo) & (step < hi), step, 0.5 * (lo + hi))
+            done = (np.abs(f) <= 1e-10 * F) | (hi - lo <= 1e-12)
+            h[rows[done]] = x[done]
+            keep = ~done
+            rows, x, lo, hi = rows[keep], nxt[keep], lo[keep], hi[keep]
+        h[rows] = x
+        return h
+
+
+@dataclass(frozen=True)
+class _Runs:
+    """The contact runs of a program by arc length: s_mm (n,) the arc position of every waypoint (along the
+    whole program), first (r,), last (r,) each run's first and last waypoint."""
+
+    s_mm: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
+
+    @classmethod
+    def of(cls, traj: Trajectory) -> "_Runs":
+        cm = traj.contact_moves
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1))])
+        first = np.flatnonzero(cm & ~np.concatenate([[False], cm[:-1]]))
+        last = np.flatnonzero(cm & ~np.concatenate([cm[1:], [False]])) + 1
+        return cls(s, first, last)
+
+    def locate(self, run: np.ndarray, s_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The move (k,) and the fraction along it (k,) of arc positions in the given runs."""
+        lo, hi = self.first[run], self.last[run] - 1
+        move = np.clip(np.searchsorted(self.s_mm, s_mm, side="right") - 1, lo, hi)
+        length = self.s_mm[move + 1] - self.s_mm[move]
+        u = np.where(length > 0, (s_mm - self.s_mm[move]) / np.where(length > 0, length, 1.0), 0.0)
+        return move, np.clip(u, 0.0, 1.0)
+
+
+def _stations(traj: Trajectory, runs: _Runs, fb: _ForceBalance, quats: np.ndarray, res: Resolution):
+    """h solved at stations along the contact runs: every ``step_mm`` of arc and at the runs' ends, and
+    between two stations where h is not linear within ``h_tol_mm`` (the second difference at either end, or a
+    midpoint off the chord, or contact at one end only), down to 1/32 of the step.  Returns the stations' run
+    (m,), arc position (m,) and h (m,) (nan: the disc meets nothing), sorted by arc position."""
+    R = fb.p.disc_radius_mm
+    sa, sb = runs.s_mm[runs.first], runs.s_mm[runs.last]
+    n = np.maximum(np.ceil((sb - sa) / res.step_mm).astype(int), 1)
+    run = np.repeat(np.arange(len(sa)), n + 1)
+    j = np.arange(len(run)) - np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
+    s = np.repeat(sa, n + 1) + j * np.repeat((sb - sa) / n, n + 1)
+
+    def solve(run_, s_):
+        move, u = runs.locate(run_, s_)
+        return fb.solve(_poses_at(traj, quats, move, u, R))
+
+    h = solve(run, s)
+    # Intervals (i, i + 1) of one run; the first level flags them by the second difference at their ends.
+    same = run[1:] == run[:-1]
+    d2 = np.zeros(len(h))
+    mid = np.flatnonzero(same[1:] & same[:-1]) + 1
+    d2[mid] = np.abs(h[mid - 1] - 2 * h[mid] + h[mid + 1]) / 2
+    d2 = np.where(np.isnan(d2), np.inf, d2)
+    ia = np.flatnonzero(same)
+    bad = (np.maximum(d2[ia], d2[ia + 1]) > res.h_tol_mm) | (np.isnan(h[ia]) != np.isnan(h[ia + 1]))
+    a_run, a_s, b_s, a_h, b_h = run[ia][bad], s[ia][bad], s[ia + 1][bad], h[ia][bad], h[ia + 1][bad]
+    runs_, ss, hs = [run], [s], [h]
+    for _ in range(_REFINE_LEVELS):
+        if not len(a_s):
+            break
+        ms = 0.5 * (a_s + b_s)
+        mh = solve(a_run, ms)
+        runs_.append(a_run)
+        ss.append(ms)
+        hs.append(mh)
+        off = np.abs(mh - 0.5 * (a_h + b_h))
+        again = ~(off <= res.h_tol_mm) & ~(np.isnan(a_h) & np.isnan(b_h) & np.isnan(mh))
+        a_run, a_s, b_s, a_h, b_h = (np.concatenate([a_run[again]] * 2), np.concatenate([a_s[again], ms[again]]),
+                                     np.concatenate([ms[again], b_s[again]]), np.concatenate([a_h[again], mh[again]]),
+                                     np.concatenate([mh[again], b_h[again]]))
+    run, s, h = np.concatenate(runs_), np.concatenate(ss), np.concatenate(hs)
+    order = np.lexsort((s, run))
+    return run[order], s[order], h[order]
+
+
+# ----------------------------------------------------------------------------------------- the removal
+
+class _Bins:
+    """The points sorted into square bins of the wheel plane, for the points near a disc."""
+
+    def __init__(self, xy: np.ndarray, size_mm: float):
+        self.size = float(size_mm)
+        self.x0 = xy.min(axis=0) - 1e-6
+        ij = np.floor((xy - self.x0) / self.size).astype(int)
+        self.nx, self.ny = ij.max(axis=0) + 1
+        code = ij[:, 0] * self.ny + ij[:, 1]
+        self.order = np.argsort(code, kind="stable")
+        self.start = np.searchsorted(code[self.order], np.arange(self.nx * self.ny + 1))
+
+    def near(self, centres_xy: np.ndarray, reach_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(pose (c,), point (c,)) index pairs of the points in the bins within ``reach_mm`` (k,) of each
+        centre (k, 2) (columns of bins over the reach's square)."""
+        lo = np.floor((centres_xy - reach_mm[:, None] - self.x0) / self.size).astype(int)
+        hi = np.floor((centres_xy + reach_mm[:, None] - self.x0) / self.size).astype(int)
+        lo = np.clip(lo, 0, [self.nx - 1, self.ny - 1])
+        hi = np.clip(hi, -1, [self.nx - 1, self.ny - 1])
+        ncol = np.maximum(hi[:, 0] - lo[:, 0] + 1, 0)
+        pose = np.repeat(np.arange(len(centres_xy)), ncol)
+        col = lo[pose, 0] + (np.arange(len(pose)) - np.repeat(np.cumsum(ncol) - ncol, ncol))
+        a = self.start[col * self.ny + lo[pose, 1]]
+        b = self.start[col * self.ny + np.maximum(hi[pose, 1], lo[pose, 1] - 1) + 1]
+        ln = np.maximum(b - a, 0)
+        total = int(ln.sum())
+        idx = np.arange(total) - np.repeat(np.cumsum(ln) - ln - a, ln)
+        return np.repeat(pose, ln), self.order[idx]
+
+
+def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, points: VerifyPoints,
+           res: Resolution = Resolution(), progress=None) -> Verification:
+    """Replay the program ``traj`` on ``part_mesh`` (the whole part, mm, wheel frame) and give the depth at
+    ``points`` (see the module).  progress : optional callable(fraction done)."""
+    t0 = time.perf_counter()
+    p = params
+    if len(traj) < 2 or not traj.contact_moves.any():
+        raise InputError("the program has no contact move: it grinds nothing")
+    quats = traj.orientations(p)
+    speed = executed_speed(traj, p)
+    fb = _ForceBalance(part_mesh, p, res.elements)
+    runs = _Runs.of(traj)
+    st_run, st_s, st_h = _stations(traj, runs, fb, quats, res)
+    if progress is not None:
+        progress(0.4)
+    # Integration steps: every contact move cut into equal parts at most sub_mm long; h at a step's middle
+    # linear in the arc between the stations of its run (nan next to a station that meets nothing).
+    P = traj.points_mm
+    moves = np.flatnonzero(traj.contact_moves)
+    seg_all = np.linalg.norm(P[moves + 1] - P[moves], axis=1)
+    moves, seg_all = moves[seg_all > 0], seg_all[seg_all > 0]
+    m = np.maximum(np.ceil(seg_all / res.sub_mm).astype(int), 1)
+    smv = np.repeat(moves, m)
+    k = np.arange(len(smv)) - np.repeat(np.cumsum(m) - m, m)
+    mm = np.repeat(m, m)
+    u_a, u_b = k / mm, (k + 1) / mm
+    u_mid = 0.5 * (u_a + u_b)
+    seg = np.repeat(seg_all, m)
+    s_mid = runs.s_mm[smv] + u_mid * seg
+    h = np.interp(s_mid, st_s, st_h)          # runs are disjoint in arc, so one interpolation serves them all
+    length = seg * (u_b - u_a)
+    v0, v1 = speed[smv] ** 2, speed[smv + 1] ** 2
+    va, vb = np.sqrt(v0 + (v1 - v0) * u_a), np.sqrt(v0 + (v1 - v0) * u_b)
+    dt = 2.0 * length / (va + vb)
+    vmid = np.sqrt(v0 + (v1 - v0) * u_mid)
+    dirs = (P[smv + 1] - P[smv]) / seg[:, None]
+    feed = dirs * vmid[:, None]
+    poses = _poses_at(traj, quats, smv, u_mid, p.disc_radius_mm)
+    solved = len(st_s)
+
+    pts = points.points_mm
+    depth = np.zeros(len(pts))
+    bins = _Bins(pts[:, :2], 4.0)
+    R, H, E, beta = p.disc_radius_mm, p.pad_thickness_mm, p.stiffness_mpa, p.beta
+    om = p.spindle_rad_s
+    live = np.isfinite(h)
+    hz = np.where(live, h, 0.0)
+    tilt_xy = np.linalg.norm(poses.axes[:, :2, 2], axis=1)
+    reach = R + np.maximum(hz, 0.0) * tilt_xy / np.maximum(np.abs(poses.axes[:, 2, 2]), 0.2) + 0.5
+    chunk = 256
+    steps = np.flatnonzero(live)
+    E_k = p.preston_k * E / H ** beta
+    for s in range(0, len(steps), chunk):
+        st = steps[s:s + chunk]
+        pose, q_all = bins.near(poses.centre[st, :2], reach[st])
+        bounds = np.searchsorted(pose, np.arange(len(st) + 1))
+        for j, i in enumerate(st):
+            q = q_all[bounds[j]:bounds[j + 1]]
+            if not len(q):
+                continue
+            local = (pts[q] - poses.centre[i]) @ poses.axes[i]          # (a, b, -gap) in {d}
+            pen = hz[i] + local[:, 2]
+            half = 0.5 * length[i]
+            a, b = local[:, 0], local[:, 1]
+            rho2 = a * a + b * b
+            under = (pen > 0) & (rho2 <= (R + half) ** 2)
+            if not under.any():
+                continue
+            q, a, b, pen = q[under], a[under], b[under], pen[under]
+            rho = np.sqrt(rho2[under])
+            # The rate jumps where the disc's rim passes a point: the share of the step for which the point is
+            # under the disc, its radius linear along the step (the point moves by -dirs in {d}), weights it.
+            e = dirs[i] @ poses.axes[i][:, :2]
+            slope = np.abs(a * e[0] + b * e[1]) / np.maximum(rho, 1e-9) * length[i]
+            share = np.clip((R - rho) / np.maximum(slope, 1e-12) + 0.5, 0.0, 1.0)
+            # Sliding speed of the disc over the point: spin about z_d plus the tool's feed (in {d}).
+            fd = feed[i] @ poses.axes[i]
+            slide = np.hypot(fd[0] - om * b, fd[1] + om * a)
+            depth[q] += share * E_k * pen ** beta * slide * dt[i]
+        if progress is not None:
+            progress(0.4 + 0.6 * min(s + chunk, len(steps)) / len(steps))
+    stats = depth_stats(depth, p.target_depth_um, p.max_over_um, float(dt.sum()), weights=points.area_mm2)
+    near_edge = points.edge_mm <= res.edge_band_mm
+    edge = (depth_stats(depth[near_edge], p.target_depth_um, p.max_over_um, weights=points.area_mm2[near_edge])
+            if near_edge.any() else stats)
+    over = int(np.sum(depth > p.target_depth_um + p.max_over_um + 1e-9))
+    hr = (float(np.nanmin(h)), float(np.nanmax(h))) if live.any() else (0.0, 0.0)
+    bottomed = int(np.sum(hz > H))
+    out = Verification(points, depth, stats, over, solved, len(h), hr, bottomed, int((~live).sum()), edge, res,
+                       time.perf_counter() - t0)
+    log.info("verifier: %d stations, %d steps, %d points; %.1f %% within tolerance, largest over-grind %.2f um "
+             "(%d points), %.1f s", solved, len(h), len(pts), 100 * stats.within_tol, stats.max_over_um, over,
+             out.wall_s)
+    if bottomed:
+        log.warning("verifier: at %d of %d steps the pad bottoms out (h up to %.1f mm, above its thickness %.1f mm)",
+                    bottomed, len(h), hr[1], H)
+    return out
+
+
+def part_mesh(face) -> trimesh.Trimesh:
+    """The whole part as the verifier meets it: the part's mesh, with the selected face's triangles replaced by
+    the face's mesh where it was smoothed (:func:`hubopt.geometry.face.smooth_face`)."""
+    surface_mesh = face.surface.mesh
+    if len(face.mesh.faces) == len(face.faces):
+        return surface_mesh
+    rest = np.setdiff1d(np.arange(len(surface_mesh.faces)), face.faces)
+    return trimesh.util.concatenate([surface_mesh.submesh([rest], append=True), face.mesh])

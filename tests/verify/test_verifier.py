@@ -1,0 +1,204 @@
+"""The verifier: against converged references on a flat plate (h, contact area, patch width and length, peak
+depth of a pass) and on convex and concave cylinders across the feed; its figures change little when its
+resolution is halved; it catches a spot that a coarse cloud misses; ``hubopt verify`` re-verifies a folder."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import shapely
+from scipy.integrate import quad
+from scipy.optimize import brentq
+
+from hubopt.cli import main
+from hubopt.geometry.cloud import FaceCloud
+from hubopt.model.contact import DiscGrid, MeshSurface
+from hubopt.motion.trajectory import time_parameterise
+from hubopt.params import ProcessParams
+from hubopt.verify.simulate import simulate
+from hubopt.verify.verifier import (
+    Resolution,
+    VerifyPoints,
+    _ForceBalance,
+    _poses_at,
+    executed_speed,
+    verify,
+    verify_points,
+)
+
+from ..helpers import cylinder_mesh, heightfield, straight_pass
+
+P = ProcessParams()
+PLATE = heightfield(lambda x, y: 0.0 * x, np.linspace(-150, 150, 61), np.linspace(-100, 100, 41))
+
+
+def _across(x: float, half_mm: float = 45.0, n: int = 181, z=lambda y: 0.0 * y) -> VerifyPoints:
+    """Points on a line across the feed (along y) at x [mm], on the surface z(y)."""
+    y = np.linspace(-half_mm, half_mm, n)
+    pts = np.column_stack([np.full(n, x), y, z(y)])
+    return VerifyPoints(pts, np.ones(n), np.full(n, 100.0), 0)
+
+
+def _plate_reference():
+    """The plate's contact in closed form and by adaptive quadrature: the tilted disc's gap over the plane is
+    g = (R - x) tan(w) at disc coordinate x (along x_d), so the patch is the disc's segment x > c0 =
+    R - h / tan(w); F(h) = E / H^beta * int_c0^R ((x - c0) tan w)^beta 2 sqrt(R^2 - x^2) dx."""
+    R, tw = P.disc_radius_mm, np.tan(P.tilt_rad)
+
+    def force(h):
+        c0 = R - h / tw
+        return P.stiffness_mpa / P.pad_thickness_mm ** P.beta * quad(
+            lambda x: ((x - c0) * tw) ** P.beta * 2 * np.sqrt(R * R - x * x), c0, R, epsabs=1e-12, limit=200)[0]
+    h = brentq(lambda h: force(h) - P.force_n, 1e-3, 2 * R * tw, xtol=1e-13)
+    c0 = R - h / tw
+    area = R * R * np.arccos(c0 / R) - c0 * np.sqrt(R * R - c0 * c0)
+    return h, area, 2 * np.sqrt(R * R - c0 * c0), (R - c0) * np.cos(P.tilt_rad)
+
+
+def test_plate_contact_agrees_with_the_closed_form():
+    """h within 0.1 %, the contact area within 1 %, the patch's width and length within one element's size."""
+    h_ref, area_ref, width_ref, length_ref = _plate_reference()
+    traj = straight_pass(-10.0, 10.0, 0.0, 10.0)
+    q = traj.orientations(P)
+    poses = _poses_at(traj, q, np.array([10]), np.array([0.0]), P.disc_radius_mm)
+    fb = _ForceBalance(PLATE, P, Resolution().elements)
+    g = fb.gaps(poses)[0]
+    h = fb.solve(poses)[0]
+    assert h == pytest.approx(h_ref, rel=1e-3)
+    inside = g < h
+    el_area = np.pi * P.disc_radius_mm ** 2 / len(g)
+    assert inside.sum() * el_area == pytest.approx(area_ref, rel=0.01)
+    # The elements in contact span the patch less one element: an arc of the rim's ring across the feed, a
+    # ring's width along it.
+    rings = int(round(np.sqrt(len(g) / 4.0)))
+    arc = 2 * np.pi * P.disc_radius_mm / (len(g) // rings)
+    ring = P.disc_radius_mm * (1 - np.sqrt(1 - 1 / rings))
+    xy = fb.local[inside]
+    assert abs(np.ptp(xy[:, 1]) + arc - width_ref) < arc
+    assert abs((np.ptp(xy[:, 0]) + ring) * np.cos(P.tilt_rad) - length_ref) < 2 * ring
+
+
+def test_plate_pass_peak_depth_agrees_with_quadrature():
+    """The depth across one straight pass at 10 mm/s: its peak against the adaptive quadrature of the Preston
+    rate along the feed, K p (omega rho) / v, within 0.5 %; its width against the chord of the patch."""
+    h_ref, _, width_ref, _ = _plate_reference()
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    pts = _across(0.0, n=361)
+    v = verify(traj, P, PLATE, pts)
+    fr = _poses_at(traj, traj.orientations(P), np.array([80]), np.array([0.0]), P.disc_radius_mm)
+    c, ax = fr.centre[0], fr.axes[0]
+
+    def depth(y):
+        def rate(x):        # the tool at the origin + x along the feed, the point at (0, y, 0)
+            rel = np.array([-x, y, 0.0]) - c
+            a, b, gap = rel @ ax[:, 0], rel @ ax[:, 1], -(rel @ ax[:, 2])
+            rho = np.hypot(a, b)
+            if rho > P.disc_radius_mm or gap >= h_ref:
+                return 0.0
+            pressure = P.stiffness_mpa * ((h_ref - gap) / P.pad_thickness_mm) ** P.beta
+            return P.preston_k * pressure * P.spindle_rad_s * rho
+        return quad(rate, -20.0, 20.0, limit=400, points=[0.0])[0] / 10.0
+    k = int(np.argmax(v.depth_um))
+    assert v.depth_um[k] == pytest.approx(depth(pts.points_mm[k, 1]), rel=5e-3)
+    ground = pts.points_mm[v.depth_um > 0.01, 1]
+    assert abs(np.ptp(ground) - width_ref) < 1.0
+
+
+@pytest.mark.parametrize("convex", [True, False])
+def test_cylinders_across_the_feed_agree_with_the_converged_planner_model(convex):
+    """On a cylinder of radius 150 mm curving along the feed, convex and concave, the verifier's depth across
+    a pass agrees with the planner's contact model at a converged resolution (21,600 elements, h solved at
+    every 0.2 mm pose, the exact swept rate) within 0.5 um RMS and its peak within 1 %."""
+    mesh = cylinder_mesh(150.0, convex, axis="y")
+    sign = -1.0 if convex else 1.0
+    surface_z = lambda x: sign * (150.0 - np.sqrt(150.0 ** 2 - x ** 2))       # noqa: E731
+    x = np.arange(-30.0, 30.0 + 1e-9, 1.0)
+    pts_tr = np.column_stack([x, np.zeros_like(x), surface_z(x)])
+    nrm = np.column_stack([-sign * x / 150.0, np.zeros_like(x), np.sqrt(1 - (x / 150.0) ** 2)])
+    nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    fwd = np.column_stack([nrm[:, 2], np.zeros_like(x), -nrm[:, 0]])
+    from hubopt.motion.trajectory import Trajectory
+    traj = Trajectory(pts_tr, nrm, fwd, np.full(len(x), 10.0), np.ones(len(x), bool), np.zeros(len(x), int))
+    # Points over the face where the patch passes (on the concave face it rests on the disc's raised side).
+    gx, gy = np.meshgrid(np.arange(-100.0, 40.0, 2.0), np.arange(-45.0, 45.5, 1.0), indexing="ij")
+    grid = np.column_stack([gx.ravel(), gy.ravel(), surface_z(gx.ravel())])
+    pts = VerifyPoints(grid, np.ones(len(grid)), np.full(len(grid), 100.0), 0)
+    v = verify(traj, P, mesh, pts)
+    cloud = FaceCloud(pts.points_mm, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), 0.5)
+    ref = simulate(traj, time_parameterise(traj, P), cloud, P, MeshSurface(mesh), step_mm=0.2, grid=DiscGrid(60, 360),
+                   h_every=1)
+    assert v.depth_um.max() > 10.0
+    assert np.sqrt(np.mean((v.depth_um - ref.depth_um) ** 2)) < 0.5
+    assert v.depth_um.max() == pytest.approx(ref.depth_um.max(), rel=0.01)
+
+
+@pytest.mark.parametrize("case", ["plate", "convex"])
+def test_halving_the_resolution_changes_the_depth_little(case):
+    """Half the element size, the station and integration steps and the h tolerance: the depth across a pass
+    with a slowed stretch changes by less than 0.5 um RMS."""
+    mesh = PLATE if case == "plate" else cylinder_mesh(150.0, True, axis="x")
+    speed = np.where(np.abs(np.arange(-60.0, 60.0 + 1e-9) - 5.0) < 4.0, 6.0, 12.0)
+    traj = straight_pass(-60.0, 60.0, 0.0, speed)
+    z = (lambda y: 0.0 * y) if case == "plate" else (lambda y: np.sqrt(150.0 ** 2 - y ** 2) - 150.0)
+    pts = _across(0.0, z=z)
+    coarse, fine = verify(traj, P, mesh, pts), verify(traj, P, mesh, pts, Resolution().finer())
+    assert coarse.depth_um.max() > 10.0
+    assert np.sqrt(np.mean((coarse.depth_um - fine.depth_um) ** 2)) < 0.5
+
+
+def test_executed_speed_is_the_acceleration_limited_profile():
+    """The closed-form envelope equals the forward-backward time parameterisation of the planner, and keeps
+    |d(v^2)/ds| <= 2 A_max along contact moves."""
+    rng = np.random.default_rng(3)
+    traj = straight_pass(0.0, 200.0, 0.0, rng.uniform(2.0, 60.0, 201))
+    v = executed_speed(traj, P)
+    assert np.allclose(v, time_parameterise(traj, P).speed_mm_s, rtol=1e-12)
+    assert np.all(np.abs(np.diff(v ** 2)) <= 2 * P.a_max_mm_s2 * 1.0 + 1e-9)
+    assert np.all(v <= P.v_max_mm_s + 1e-12)
+
+
+def test_a_slowed_spot_is_caught_where_a_coarse_cloud_misses_it():
+    """A pass planned under the limit, its feed halved over 1 mm: the verifier's own points find depth above
+    wanted + over-grind near the spot; the planner's simulation on a 16 mm grid, whose lines miss the spot's
+    band, finds none."""
+    p = dataclasses.replace(P, target_depth_um=25.0, max_over_um=15.0)          # limit 40 um; the pass gives 39
+    x = np.arange(-80.0, 80.0 + 1e-9, 1.0)
+    speed = np.where((x > 10.0) & (x <= 11.0), 5.0, 10.0)
+    traj = straight_pass(-80.0, 80.0, 0.0, speed)
+    even = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    region = shapely.box(-60.0, -50.0, 60.0, 50.0)
+    pts = verify_points(region, PLATE, Resolution(), seed=5)
+    assert verify(even, p, PLATE, pts).over_points == 0
+    v = verify(traj, p, PLATE, pts)
+    assert v.over_points > 0 and v.stats.max_over_um > 1.0
+    over = pts.points_mm[v.depth_um > 40.0]
+    assert np.all((over[:, 0] > 0.0) & (over[:, 0] < 16.0))
+    gx, gy = np.meshgrid(np.arange(-48.0, 49.0, 16.0), np.arange(-48.0, 49.0, 2.0), indexing="ij")
+    grid = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    cloud = FaceCloud(grid, np.tile([0.0, 0.0, 1.0], (len(grid), 1)), 16.0)
+    planner = simulate(traj, time_parameterise(traj, p), cloud, p, MeshSurface(PLATE))
+    assert planner.stats.max_over_um == 0.0
+
+
+def test_verify_command_reverifies_a_written_plan(planned, small_hub, tmp_path, capsys):
+    """``hubopt verify OUTDIR`` loads the plan and its model, writes verify.json and the depth map; a folder
+    whose model is gone is refused in one line, nothing written."""
+    from hubopt.io.export import save_plan
+    model = tmp_path / "small_hub.ply"
+    small_hub.export(model)
+    folder = tmp_path / "plan"
+    folder.mkdir()
+    save_plan(dataclasses.replace(planned.plan, model=str(model)), folder / "plan.json")
+    assert main(["--quiet", "verify", str(folder)]) == 0
+    data = json.loads((folder / "verify.json").read_text())
+    assert 0.0 < data["within_tol"] <= 1.0 and data["points"] > 1000 and data["max_over_um"] >= 0.0
+    assert data["not_modelled"] and (folder / "depth_map.png").stat().st_size > 10_000
+    assert "verified:" in capsys.readouterr().out
+    model.unlink()
+    (folder / "verify.json").unlink()
+    assert main(["--quiet", "verify", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "is not there" in err and len(err.strip().splitlines()) == 1
+    assert not (folder / "verify.json").exists()
