@@ -10,6 +10,7 @@ on the default hub; halving its resolution changes the depth by under 0.5 um RMS
 
     python benchmarks/verify.py --json results/verify.json [--models hub5 hub10_twin] [--modes greedy global]
     python benchmarks/verify.py --plans out/ other/ --json results/verify.json   # folders already planned
+    python benchmarks/verify.py --plans --merge a.json b.json --json results/verify.json  # join runs
 """
 from __future__ import annotations
 
@@ -31,24 +32,34 @@ def verify_folder(folder: Path, converge: bool) -> dict:
     from hubopt.io.export import load_plan
     from hubopt.pipeline.plan import load_face
     from hubopt.pipeline.verification import verify_face
-    from hubopt.verify.verifier import part_mesh, verify
+    from hubopt.verify.verifier import part_mesh, verify, verify_points
     plan = load_plan(folder / "plan.json")
     _, _, face = load_face(plan.model, plan.config, scale=plan.scale, axis=plan.axis)
-    t0 = time.perf_counter()
-    v = verify_face(plan, face)
-    wall = time.perf_counter() - t0
     summary = json.loads((folder / "summary.json").read_text()) if (folder / "summary.json").is_file() else {}
-    row = {"model": Path(plan.model).stem, "spacing": plan.config.plan.spacing, "within_tol": v.stats.within_tol,
-           "max_over_um": v.stats.max_over_um, "over_points": v.over_points,
+    if (folder / "verify.json").is_file():
+        # hubopt plan verified it: its figures, and its points drawn again (the same seed) for the finer run.
+        ver = json.loads((folder / "verify.json").read_text())
+        points = verify_points(face.region, face.mesh, plan.config.verify, seed=ver["seed"])
+        v = None
+    else:
+        t0 = time.perf_counter()
+        v = verify_face(plan, face)
+        ver = dict(v.to_dict(), wall_s=time.perf_counter() - t0)
+        points = v.points
+    row = {"model": Path(plan.model).stem, "spacing": plan.config.plan.spacing, "within_tol": ver["within_tol"],
+           "max_over_um": ver["max_over_um"], "over_points": ver["over_points"],
            "planner_vs_verifier_rms_um": summary.get("planner_vs_verifier_rms_um"),
            "planner_within_tol": summary.get("planner", {}).get("within_tol", summary.get("within_tol")),
            "planner_max_over_um": summary.get("planner", {}).get("max_over_um", summary.get("max_over_um")),
-           "verify_wall_s": wall, "points": len(v.points), "steps": v.steps, "stations": v.stations}
+           "verify_wall_s": ver["wall_s"], "points": ver["points"], "steps": ver["steps"], "stations": ver["stations"],
+           "tighten_rounds": summary.get("tighten_rounds", []), "planning_s": summary.get("planning_s")}
     if converge:
+        if v is None:
+            v = verify(plan.trajectory, plan.config.process, part_mesh(face), points, plan.config.verify)
         t0 = time.perf_counter()
-        fine = verify(plan.trajectory, plan.config.process, part_mesh(face), v.points, plan.config.verify.finer())
+        fine = verify(plan.trajectory, plan.config.process, part_mesh(face), points, plan.config.verify.finer())
         d = fine.depth_um - v.depth_um
-        edge = v.points.edge_mm <= plan.config.verify.edge_band_mm
+        edge = points.edge_mm <= plan.config.verify.edge_band_mm
         row["finer"] = {"within_tol": fine.stats.within_tol, "max_over_um": fine.stats.max_over_um,
                         "over_points": fine.over_points, "depth_change_rms_um": float(np.sqrt(np.mean(d ** 2))),
                         "depth_change_rms_edge_um": float(np.sqrt(np.mean(d[edge] ** 2))),
@@ -63,10 +74,11 @@ def main() -> None:
     ap.add_argument("--plans", nargs="*", help="plan folders to verify instead of planning")
     ap.add_argument("--out", default="results", help="where the plans are written")
     ap.add_argument("--converge", action="store_true", help="also verify at the finer resolution")
+    ap.add_argument("--merge", nargs="*", default=[], help="JSON files of other runs whose cases to add")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    folders = [Path(p) for p in args.plans] if args.plans else []
-    if not args.plans:
+    folders = [Path(p) for p in args.plans] if args.plans is not None else []
+    if args.plans is None:
         from hubopt.geometry.hubgen import shipped_model_path
         for model in args.models:
             for mode in args.modes:
@@ -78,10 +90,13 @@ def main() -> None:
     for folder in folders:
         row = verify_folder(folder, args.converge)
         rows.append(row)
+        write_json(args.json, {"cases": rows, "partial": True})
         print(f"{row['model']} {row['spacing']}: verified {row['within_tol']:.1%} within tolerance, largest over-grind "
               f"{row['max_over_um']:.2f} um at {row['over_points']} points (planner {row['planner_within_tol']:.1%}, "
               f"{row['planner_max_over_um']:.2f} um); verifier {row['verify_wall_s']:.0f} s"
               + (f"; finer: depth change {row['finer']['depth_change_rms_um']:.2f} um RMS" if "finer" in row else ""))
+    for other in args.merge:
+        rows += json.loads(Path(other).read_text())["cases"]
     write_json(args.json, {"cases": rows,
                            "targets": {"no_verified_over_grind": all(r["over_points"] == 0 for r in rows),
                                        "default_hub_within_tol_92_pct": all(r["within_tol"] >= 0.92 for r in rows

@@ -46,7 +46,10 @@ def small_hub() -> trimesh.Trimesh:
 
 @pytest.fixture(scope="session")
 def planned(small_hub):
-    return plan_hub(surface=surface_from_mesh(small_hub, "small_hub"), config=FAST)
+    """The small hub planned with the verify-and-tighten rounds."""
+    import dataclasses
+    return plan_hub(surface=surface_from_mesh(small_hub, "small_hub"),
+                    config=dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, tighten_rounds=3)))
 
 
 @pytest.fixture(scope="session")

@@ -205,8 +205,8 @@ def _times(stats: dict) -> str:
 
 def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
                 time_weight: float = 0.01, max_iter: int = 300, over_weight: float = 0.0,
-                over_margin_um: float = 0.0, over_rounds: int = 1, knot_every: int = 3
-                ) -> tuple[Trajectory, FeedRefinement]:
+                over_margin_um: float = 0.0, over_rounds: int = 1, knot_every: int = 3,
+                limit_um: np.ndarray | None = None) -> tuple[Trajectory, FeedRefinement]:
     """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
     the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
 
@@ -214,7 +214,10 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     iteration limit (hub5 greedy: 50 iterations); over_weight, over_margin_um [um]: the over-grind stage
     (see the module; 0: none), over_rounds: how many times it adds the points that the last solve brought
     near the limit; knot_every: the feed is planned at every knot_every-th contact waypoint of each run (and
-    its ends), v^2 linear in the arc length between (see the module).  Returns the
+    its ends), v^2 linear in the arc length between (see the module); limit_um (m,) [um]: a limit of the
+    over-grind stage at each of the model's points below wanted + over-grind - over_margin_um (the
+    verify-and-tighten rounds of :func:`hubopt.pipeline.plan.tighten_motion`; held as hard constraints).
+    Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
@@ -233,7 +236,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     area = np.asarray(model.in_area, bool)
     reached = np.flatnonzero(hit & area)
     Ar = sp.csr_matrix(A[reached])
-    Ao = sp.csr_matrix(A[np.flatnonzero(hit)])          # all reached points: the over-grind limit's rows
+    hit_rows = np.flatnonzero(hit)
+    Ao = sp.csr_matrix(A[hit_rows])                     # all reached points: the over-grind limit's rows
     k = len(reached)
     if n == 0 or k == 0:
         raise InputError("feed refinement: the trajectory reaches no face point")
@@ -242,7 +246,14 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     aim = p.target_depth_um + aim_um
     v_lo, v_hi = SLOWEST_FEED_MM_S, p.v_max_mm_s
     lim = p.target_depth_um + p.max_over_um - over_margin_um
-    rows = np.zeros(0, int)
+    if limit_um is None:
+        lim_o = np.full(len(hit_rows), lim)
+    else:
+        limit_um = np.asarray(limit_um, float)
+        if limit_um.shape != (A.shape[0],) or not np.all(np.isfinite(limit_um)):
+            raise InputError(f"refine limit_um: expected {A.shape[0]} finite limits [um], got shape {limit_um.shape}")
+        lim_o = np.minimum(limit_um[hit_rows], lim)
+    rows = np.flatnonzero(lim_o < lim)                  # tightened points: held from the first solve
     if int(knot_every) != knot_every or knot_every < 1:
         raise InputError(f"refine knot_every = {knot_every!r}: expected a whole number >= 1")
     knots, K, L = _knots(traj, model, int(knot_every))
@@ -265,18 +276,22 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     if np.any(knot_of[ramped] < 0):
         raise ValueError("feed refinement: a landing or lift ramp at a waypoint that is no knot")
 
+    def pose_slowness(x, Ma, Mb, scale: float):
+        """The poses' mean slowness [s/mm] for squared speeds scale Ma x and scale Mb x at their shares' ends."""
+        return 2.0 / np.sqrt(scale) / (ca.sqrt(ca.mtimes(Ma, x)) + ca.sqrt(ca.mtimes(Mb, x)))
+
     def objective(x, Ma, Mb, scale: float, ramp_at: np.ndarray, rows: np.ndarray):
         """The objective [um^2] of x, whose squared speeds [mm^2/s^2] at the poses' shares' ends are
         scale Ma x and scale Mb x and at the ramps' ends scale x[ramp_at], with the over-grind term at
         ``rows`` of Ao."""
-        sig_p = 2.0 / np.sqrt(scale) / (ca.sqrt(ca.mtimes(Ma, x)) + ca.sqrt(ca.mtimes(Mb, x)))
+        sig_p = pose_slowness(x, Ma, Mb, scale)
         f = (ca.bilin(H, sig_p, sig_p) - 2 * ca.dot(b, sig_p) + aim ** 2
              + time_weight * (ca.dot(ca.DM(model.pose_mm), sig_p)
                               + ca.dot(ca.DM(ramp[ramped]), (x[ramp_at.tolist()] * scale) ** -0.5)))
         if rows.size:
             # The squared excess, max(0, d - lim)^2: once differentiable, which Ipopt takes (its second
             # derivative jumps at the limit).
-            excess = ca.fmax(ca.mtimes(to_casadi_sparse(sp.csr_matrix(Ao[rows])), sig_p) - lim, 0.0)
+            excess = ca.fmax(ca.mtimes(to_casadi_sparse(sp.csr_matrix(Ao[rows])), sig_p) - ca.DM(lim_o[rows]), 0.0)
             f = f + over_weight * ca.sumsqr(excess) / k
         return f
 
@@ -296,10 +311,22 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         """sigma [s/mm] at the waypoints from sigma at the knots (v^2 linear between)."""
         return 1.0 / np.sqrt(K @ np.asarray(sig_k, float) ** -2.0)
 
+    # The tightened points' limits are hard constraints (convex: the depth is convex in w): the penalty alone
+    # trades them against the mean square.
+    hard = np.flatnonzero(lim_o < lim)
+
     def solve(name, rows_, x0):
         f = objective(w, WaK, WbK, w_ref, knot_of[ramped], rows_)
-        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": g}, opts)
-        sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=-1.0, ubg=1.0)
+        gg, lbg, ubg, o = g, -1.0, 1.0, opts
+        if hard.size:
+            cut = ca.mtimes(to_casadi_sparse(sp.csr_matrix(Ao[hard])), pose_slowness(w, WaK, WbK, w_ref)) - \
+                ca.DM(lim_o[hard])
+            gg = ca.vertcat(g, cut)
+            lbg = np.concatenate([np.full(g.shape[0], -1.0), np.full(hard.size, -np.inf)])
+            ubg = np.concatenate([np.full(g.shape[0], 1.0), np.zeros(hard.size)])
+            o = {**opts, "ipopt.jac_d_constant": "no"}
+        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, o)
+        sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=lbg, ubg=ubg)
         st = solver.stats()
         log.debug("feed refinement: %s %s", name, _times(st))
         return st["return_status"], int(st["iter_count"]), np.asarray(sol["x"]).ravel()
@@ -313,7 +340,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     status, iters, w1 = solve("refine", rows, v0 ** 2 / w_ref)
     for _ in range(over_rounds if over_weight > 0 else 0):
         d1 = Ao @ model.pose_slowness(at_waypoints(slowness(w1)))
-        new = np.setdiff1d(np.flatnonzero(d1 > lim - OVER_BAND_UM), rows)
+        new = np.setdiff1d(np.flatnonzero(d1 > lim_o - OVER_BAND_UM), rows)
         if not new.size:
             break
         rows = np.union1d(rows, new).astype(int)
@@ -336,7 +363,13 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     refined = replace(traj, speed_mm_s=speed)
     sig1 = 1.0 / time_parameterise(refined, p).speed_mm_s[model.waypoints]
     executed = ca.Function("refine_objective", [u], [objective(u, Wa, Wb, 1.0, ramped, rows)])
-    if float(executed(sig1 ** -2.0)) >= float(executed(sig0 ** -2.0)):
+
+    def violation(sig):
+        """Total excess [um] of the hard limits for slowness (n,) [s/mm] at the contact waypoints."""
+        return float(np.sum(np.maximum(Ao[hard] @ model.pose_slowness(sig) - lim_o[hard], 0.0))) if hard.size else 0.0
+    # Better: less excess over the hard limits, or as little and a lower objective.
+    v0_, v1_ = violation(sig0), violation(sig1)
+    if v1_ > v0_ + 1e-6 or (v1_ >= v0_ - 1e-6 and float(executed(sig1 ** -2.0)) >= float(executed(sig0 ** -2.0))):
         log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
         sig1, refined = sig0, traj
     after = model.depth(sig1)

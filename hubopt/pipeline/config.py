@@ -82,6 +82,14 @@ class PlanConfig(_TomlMixin):
     refine_over_margin_um: float = spec(6.0, "um", "the feed refinement holds the depth this far under wanted + "
                                         "over-grind, for what its model does not resolve (h at landings, the "
                                         "depth between its points)", lo=0.0, lo_open=False)
+    tighten_rounds: int = spec(3, "1", "verify-and-tighten rounds after the feed refinement: the verifier (on its "
+                               "own points, of another seed than the final verification's) finds where the depth "
+                               "exceeds wanted + over-grind - verify_guard_um, the refinement lowers its limit at "
+                               "its own points there by the excess and solves again (0: none)", lo=0, hi=20,
+                               lo_open=False, hi_open=False)
+    verify_guard_um: float = spec(1.0, "um", "the rounds hold the verified depth this far under wanted + "
+                                  "over-grind: twice the RMS change of the verifier's depth when its resolution "
+                                  "is halved", lo=0.0, lo_open=False, hi=20.0)
     sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
     sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.0)
     seed: int = spec(0, "1", "seed of every random choice", lo=0, lo_open=False)
@@ -92,6 +100,10 @@ class PlanConfig(_TomlMixin):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        for name in ("seed", "tighten_rounds"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise InputError(f"PlanConfig.{name} = {v!r}: expected a whole number")
         if self.gap_min_mm > self.gap_max_mm:
             raise InputError(f"PlanConfig.gap_min_mm = {self.gap_min_mm} mm is above gap_max_mm = "
                              f"{self.gap_max_mm} mm")

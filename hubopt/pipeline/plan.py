@@ -7,7 +7,9 @@ stages, each with one typed result:
 3. :func:`sequence_cells` -> :class:`Sequenced`: the sub-regions' order and path types;
 4. :func:`trajectory_of` -> :class:`Motion`: the waypoints and their timing;
 5. :func:`refine_motion` -> :class:`Motion`: the feed planned again over the whole face;
-6. :func:`assemble_plan` -> :class:`Plan`: what is saved; :func:`simulate_plan` replays it.
+   :func:`tighten_motion`: verified and refined again where the verifier finds excess (bounded rounds);
+6. :func:`assemble_plan` -> :class:`Plan`: what is saved; :func:`simulate_plan` replays it (the planner's
+   prediction) and :func:`verify_trajectory` judges it (the verifier).
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ from ..motion.refine import FeedRefinement, feed_model, refine_feed
 from ..motion.trajectory import Timing, Trajectory, build_trajectory, drop_bottomed, time_parameterise
 from ..planning.sequencing import MoveModel, Sequence, sequence
 from ..verify.simulate import simulate
+from ..verify.verifier import Verification, part_mesh, verify, verify_points
 from .cells import CellPlan, CellPlans, DepthPrediction, plan_cells
 from .config import Config
 
@@ -64,7 +67,8 @@ class Plan:
 
 @dataclass(frozen=True)
 class Planned:
-    """A plan with the working objects it came from (for the simulator, the report and notebooks)."""
+    """A plan with the working objects it came from (for the simulator, the report and notebooks);
+    tightening : the verify-and-tighten rounds (:func:`tighten_motion`), one dict each."""
 
     plan: Plan
     surface: Surface = field(repr=False)
@@ -76,6 +80,7 @@ class Planned:
     prediction: DepthPrediction = field(repr=False)
     stage_s: dict = field(default_factory=dict)
     refinement: FeedRefinement | None = field(default=None, repr=False)
+    tightening: tuple = ()
 
 
 def progress_bar(enabled: bool, total: int, desc: str):
@@ -189,6 +194,67 @@ def refine_motion(motion: Motion, layout: Layout, config: Config) -> Motion:
     return Motion(traj, time_parameterise(traj, p), refinement)
 
 
+def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, progress: bool = False,
+                      desc: str = "verification") -> Verification:
+    """The verifier's replay of ``traj`` on the part of ``face`` (:func:`hubopt.verify.verifier.verify`), at its
+    points drawn with ``seed`` and the resolution of the config's ``[verify]`` table."""
+    res = config.verify
+    points = verify_points(face.region, face.mesh, res, seed=seed)
+    bar = progress_bar(progress, 100, desc)
+
+    def tick(fraction: float) -> None:
+        bar.n = int(round(100 * fraction))
+        bar.refresh()
+    try:
+        return verify(traj, config.process, part_mesh(face), points, res, progress=tick)
+    finally:
+        bar.close()
+
+
+def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: bool = False
+                   ) -> tuple[Motion, tuple[dict, ...]]:
+    """Verify and tighten, at most ``[plan] tighten_rounds`` times: the verifier replays the refined
+    trajectory on its own points (seed ``seed + 1 + round``, never those of the final verification); where its
+    depth exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit at each of its own points
+    within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less e, and the feed is
+    refined again from the last one.  Stops when no verified point exceeds.  Returns the motion and one dict per
+    round (verified within tolerance, points over, largest excess [um], model points tightened)."""
+    cfg, p = config.plan, config.process
+    if motion.refinement is None or cfg.tighten_rounds == 0:
+        return motion, ()
+    from scipy.spatial import cKDTree
+    model = motion.refinement.model
+    tree = cKDTree(model.points_mm)
+    limit = np.full(len(model.points_mm), p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um)
+    bound = p.target_depth_um + p.max_over_um - cfg.verify_guard_um
+    rounds = []
+    for r in range(cfg.tighten_rounds):
+        v = verify_trajectory(motion.trajectory, layout.face, config, cfg.seed + 1 + r, progress,
+                              f"verify and tighten {r + 1}")
+        excess = v.depth_um - bound
+        bad = np.flatnonzero(excess > 0)
+        row = {"round": r + 1, "within_tol": v.stats.within_tol, "points_over_guard": int(bad.size),
+               "largest_excess_um": float(max(excess.max(), 0.0)), "over_points": v.over_points}
+        if not bad.size:
+            rounds.append(row)
+            break
+        depth = motion.refinement.depth_after_um
+        near = tree.query_ball_point(v.points.points_mm[bad], cfg.refine_spacing_mm)
+        for i, js in zip(bad, near):
+            js = np.asarray(js if js else [tree.query(v.points.points_mm[i])[1]], int)
+            limit[js] = np.minimum(limit[js], depth[js] - excess[i])
+        row["model_points_tightened"] = int(np.sum(limit < limit.max()))
+        traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
+                                       over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
+                                       knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit)
+        motion = Motion(traj, time_parameterise(traj, p), refinement)
+        rounds.append(row)
+        log.info("verify and tighten, round %d: %d verified points over wanted + over-grind - %g um (largest excess "
+                 "%.2f um); %d model points tightened", r + 1, bad.size, cfg.verify_guard_um, row["largest_excess_um"],
+                 row["model_points_tightened"])
+    return motion, tuple(rounds)
+
+
 def assemble_plan(layout: Layout, config: Config, cells: CellPlans, sequenced: Sequenced, motion: Motion,
                   planning_s: float) -> Plan:
     """The :class:`Plan` of the stages' results: the sub-regions' plans by cell index, the visiting order and
@@ -221,17 +287,19 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     cells = timed("spacing_s", plan_cells, layout.segmentation, layout.face, layout.lifter, config, progress)
     sequenced = timed("sequencing_and_trajectory_s", sequence_cells, cells.passes, layout, config)
     motion = timed("sequencing_and_trajectory_s", trajectory_of, sequenced, layout, config)
+    rounds: tuple[dict, ...] = ()
     if config.plan.refine == "face":
         bar = progress_bar(progress, 1, "feed refinement")
         motion = timed("refine_s", refine_motion, motion, layout, config)
         bar.update(1)
         bar.close()
+        motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress)
     plan = assemble_plan(layout, config, cells, sequenced, motion, time.perf_counter() - t_all)
     log.info("plan: %d sub-regions, %d passes, %d lifts, %.0f s grinding + %.0f s moves", len(sequenced.cells),
              sum(len(c.levels_mm) for c in plan.cells), sequenced.sequence.lifts, motion.timing.contact_s,
              motion.timing.air_s)
     return Planned(plan, layout.surface, layout.face, layout.segmentation, sequenced.paths, sequenced.sequence,
-                   motion.timing, cells.prediction, stage, motion.refinement)
+                   motion.timing, cells.prediction, stage, motion.refinement, rounds)
 
 
 def simulate_plan(planned: Planned, progress: bool = False, spacing_mm: float | None = None,

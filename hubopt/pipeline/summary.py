@@ -36,6 +36,8 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
                          "model_within_tol_after": ref.after.within_tol,
                          "model_rms_um_before": ref.before.rms_um, "model_rms_um_after": ref.after.rms_um,
                          "model_grinding_s_before": ref.before.time_s, "model_grinding_s_after": ref.after.time_s}
+    if planned.tightening:
+        out["tighten_rounds"] = list(planned.tightening)
     if depth_map is not None:
         s = depth_map.stats
         out["planner"] = {"mr_um": s.mr_um, "rms_um": s.rms_um, "within_tol": s.within_tol,

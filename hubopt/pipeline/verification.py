@@ -10,8 +10,8 @@ import numpy as np
 
 from ..geometry.face import Face
 from ..verify.simulate import DepthMap
-from ..verify.verifier import Verification, part_mesh, verify, verify_points
-from .plan import Plan, load_face, progress_bar
+from ..verify.verifier import Verification
+from .plan import Plan, load_face, verify_trajectory
 
 WHAT_IS_NOT_MODELLED = (
     "the force loop's dynamics (the set force is taken at every pose, touch-downs included)",
@@ -47,17 +47,7 @@ class Verified:
 def verify_face(plan: Plan, face: Face, progress: bool = False) -> Verification:
     """The verifier's replay of ``plan``'s program on the part of ``face``, at the points drawn with the
     plan's seed and the resolution of its ``[verify]`` table."""
-    res = plan.config.verify
-    points = verify_points(face.region, face.mesh, res, seed=plan.config.plan.seed)
-    bar = progress_bar(progress, 100, "verification")
-
-    def tick(fraction: float) -> None:
-        bar.n = int(round(100 * fraction))
-        bar.refresh()
-    try:
-        return verify(plan.trajectory, plan.config.process, part_mesh(face), points, res, progress=tick)
-    finally:
-        bar.close()
+    return verify_trajectory(plan.trajectory, face, plan.config, plan.config.plan.seed, progress)
 
 
 def compare(verification: Verification, depth_map: DepthMap | None) -> Verified:
