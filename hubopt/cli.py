@@ -154,6 +154,9 @@ def cmd_plan(args: argparse.Namespace) -> None:
     keys = ("sub_regions", "passes", "lifts", "grinding_s", "total_s", "planning_s")
     print(json.dumps({k: figures[k] for k in keys}, indent=2))
     _print_figures(figures["verify"], figures.get("planner"))
+    if figures.get("tighten_rounds"):
+        print("verify and tighten: points over the guard by round: "
+              + ", ".join(str(r["points_over_guard"]) for r in figures["tighten_rounds"]))
     print(f"wrote {out}/: plan.json, waypoints.csv, program.mod, report.html (+ PNGs), summary.json, verify.json, "
           "config.toml")
 

@@ -68,6 +68,10 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
     names.append("planner_depth_map.png")
     rows = "\n".join(f"<tr><td>{html.escape(label)}</td><td>{fmt.format(summary[key])}</td></tr>"
                      for key, label, fmt in SUMMARY_ROWS if key in summary)
+    rounds = summary.get("tighten_rounds", [])
+    tighten = (f"<p>Verify and tighten: {len(rounds)} round(s) on the verifier's points of other seeds; verified "
+               "points over wanted + over-grind less the guard, by round: "
+               + ", ".join(str(r["points_over_guard"]) for r in rounds) + ".</p>") if rounds else ""
     from ..pipeline.verification import WHAT_IS_NOT_MODELLED
     missing = "".join(f"<li>{html.escape(t)}</li>" for t in WHAT_IS_NOT_MODELLED)
     maps = ('<h2>Verified depth on the face</h2><img src="depth_map.png">'
@@ -81,6 +85,7 @@ img{{max-width:100%}}</style></head><body>
 <p>Spacing: {html.escape(summary['spacing'])}; wanted depth {p.target_depth_um:g} um, over-grind limit
 {p.max_over_um:g} um, force {p.force_n:g} N. {html.escape(source)}</p>
 {_figures_table(summary)}
+{tighten}
 <p>The verifier does not model: </p><ul>{missing}</ul>
 <p>Its figures are a simulation, not a measurement of a ground part.</p>
 <table>{rows}</table>

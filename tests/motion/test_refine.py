@@ -139,6 +139,26 @@ def test_over_grind_stage_holds_every_point_under_the_limit():
         refine_feed(traj, timing, model, P, over_weight=1.0, over_margin_um=P.max_over_um + 1.0)
 
 
+def test_tightened_limits_hold_as_hard_constraints():
+    """Per-point limits below the over-grind limit (the verify-and-tighten rounds) hold exactly at those points
+    (to Ipopt's tolerance), however the mean square pulls; a wrong shape is refused."""
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    timing = time_parameterise(traj, P)
+    xs, ys = np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0)
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    model = feed_model(traj, PLANE, pts, P)
+    _, free = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=100.0)
+    limit = np.full(len(pts), P.target_depth_um + P.max_over_um)
+    tight = np.flatnonzero((np.abs(pts[:, 0]) < 10.0) & (np.abs(pts[:, 1]) < 6.0))
+    limit[tight] = free.depth_after_um[tight] - 8.0
+    _, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=100.0, limit_um=limit)
+    assert np.all(held.depth_after_um[tight] <= limit[tight] + 0.05)
+    assert held.depth_after_um[tight].max() < free.depth_after_um[tight].max() - 7.0
+    with pytest.raises(InputError, match="limit_um"):
+        refine_feed(traj, timing, model, P, limit_um=limit[:-1])
+
+
 def test_refined_feed_agrees_with_the_simulator_and_improves_the_face(planned, depth_map):
     """The feed refinement's own model (2 mm points, 1.5 mm poses) against the simulator (its cloud and pose
     step) over the whole small hub: mean within 2 um, RMS within 10 um.  And the refined feed puts
