@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -247,6 +247,11 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
                                        over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
                                        knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit)
+        # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
+        first = motion.refinement
+        refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,
+                             iterations=first.iterations + refinement.iterations,
+                             wall_s=first.wall_s + refinement.wall_s)
         motion = Motion(traj, time_parameterise(traj, p), refinement)
         rounds.append(row)
         log.info("verify and tighten, round %d: %d verified points over wanted + over-grind - %g um (largest excess "

@@ -36,7 +36,9 @@ def test_global_mode_plans_rings_by_the_level_search(planned, level_search):
 
 
 def test_same_input_and_seed_give_the_same_plan(small_hub, planned):
-    again = plan_hub(surface=surface_from_mesh(small_hub, "small_hub"), config=FAST)
+    """The fixture's plan again (with its verify-and-tighten rounds): the same plan, the rounds' too."""
+    again = plan_hub(surface=surface_from_mesh(small_hub, "small_hub"), config=planned.plan.config)
+    assert again.tightening == planned.tightening
     d1, d2 = plan_to_dict(planned.plan), plan_to_dict(again.plan)
     d1.pop("planning_s"), d2.pop("planning_s")
     for c in d1["cells"] + d2["cells"]:
