@@ -37,6 +37,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import shapely
 import trimesh
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..model.figures import DepthStats, depth_stats
@@ -144,7 +146,6 @@ def verify_points(region: shapely.Geometry, face_mesh: trimesh.Trimesh, res: Res
     if not len(xy):
         raise InputError("the face is too small for the verifier's points")
     # Distance to the edges: to points every 0.05 mm along them (within 0.001 mm of the exact distance).
-    from scipy.spatial import cKDTree
     edge_xy = shapely.get_coordinates(shapely.segmentize(region.boundary, 0.05))
     edge = cKDTree(edge_xy).query(xy)[0]
     density = d_in + np.where(edge <= res.edge_band_mm, d_edge, 0.0)
@@ -197,43 +198,17 @@ def executed_speed(traj: Trajectory, params: ProcessParams) -> np.ndarray:
     v = np.asarray(traj.speed_mm_s, float).copy()
     if not np.all(np.isfinite(v) & (v > 0)):
         raise InputError("the program has a waypoint without a positive finite speed")
-    cm = traj.contact_moves
     c = np.where(traj.contact, np.minimum(v, params.v_max_mm_s), v)
-    ds = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(ds)])
-    # Runs: maximal chains of contact moves, [a, b] waypoint ranges.
-    starts = np.flatnonzero(cm & ~np.concatenate([[False], cm[:-1]]))
-    ends = np.flatnonzero(cm & ~np.concatenate([cm[1:], [False]])) + 1
+    runs = _Runs.of(traj)
+    s = runs.s_mm
     a2 = 2.0 * params.a_max_mm_s2
-    for a, b in zip(starts, ends):
+    for a, b in zip(runs.first, runs.last):
         idx = np.arange(a, b + 1)
         c2 = c[idx] ** 2
         for lo in range(0, len(idx), 512):
             rows = idx[lo:lo + 512]
             v[rows] = np.sqrt(np.min(c2[None, :] + a2 * np.abs(s[rows, None] - s[None, idx]), axis=1))
     return v
-
-
-def _slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Spherical interpolation of unit quaternions (k, 4) (w, x, y, z) at fractions u (k,)."""
-    dot = np.einsum("ij,ij->i", q0, q1)
-    q1 = np.where((dot < 0)[:, None], -q1, q1)
-    dot = np.clip(np.abs(dot), -1.0, 1.0)
-    om = np.arccos(dot)
-    so = np.sin(om)
-    small = so < 1e-9
-    a = np.where(small, 1.0 - u, np.sin((1.0 - u) * om) / np.where(small, 1.0, so))
-    b = np.where(small, u, np.sin(u * om) / np.where(small, 1.0, so))
-    q = a[:, None] * q0 + b[:, None] * q1
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
-
-
-def _axes(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (k, 3, 3) of unit quaternions (k, 4) (w, x, y, z)."""
-    w, x, y, z = q.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
 
 
 @dataclass(frozen=True)
@@ -250,7 +225,9 @@ def _poses_at(traj: Trajectory, quats: np.ndarray, move: np.ndarray, u: np.ndarr
     program's tool frame is x_t = x_d, y_t = -y_d, z_t = -z_d with the TCP at the disc's rim contact point."""
     p = traj.points_mm
     c = p[move] + u[:, None] * (p[move + 1] - p[move])
-    R = _axes(_slerp(quats[move], quats[move + 1], u)) * np.array([1.0, -1.0, -1.0])
+    # Slerp: the first orientation turned by the fraction u of the shortest rotation to the second.
+    r0, r1 = (Rotation.from_quat(q[:, [1, 2, 3, 0]]) for q in (quats[move], quats[move + 1]))
+    R = (r0 * Rotation.from_rotvec((r0.inv() * r1).as_rotvec() * u[:, None])).as_matrix() * np.array([1.0, -1.0, -1.0])
     return _Poses(c, R, c - radius_mm * R[:, :, 0])
 
 
@@ -355,8 +332,9 @@ class _Runs:
 def _stations(traj: Trajectory, runs: _Runs, fb: _ForceBalance, quats: np.ndarray, res: Resolution):
     """h solved at stations along the contact runs: every ``step_mm`` of arc and at the runs' ends, and
     between two stations where h is not linear within ``h_tol_mm`` (the second difference at either end, or a
-    midpoint off the chord, or contact at one end only), down to 1/32 of the step.  Returns the stations' run
-    (m,), arc position (m,) and h (m,) (nan: the disc meets nothing), sorted by arc position."""
+    midpoint off the chord, or contact at one end only), down to 1/32 of the step.  Returns the stations'
+    arc positions (m,) and h (m,) (nan: the disc meets nothing), sorted by arc position (the runs are disjoint
+    in arc)."""
     R = fb.p.disc_radius_mm
     sa, sb = runs.s_mm[runs.first], runs.s_mm[runs.last]
     n = np.maximum(np.ceil((sb - sa) / res.step_mm).astype(int), 1)
@@ -394,7 +372,7 @@ def _stations(traj: Trajectory, runs: _Runs, fb: _ForceBalance, quats: np.ndarra
                                      np.concatenate([mh[again], b_h[again]]))
     run, s, h = np.concatenate(runs_), np.concatenate(ss), np.concatenate(hs)
     order = np.lexsort((s, run))
-    return run[order], s[order], h[order]
+    return s[order], h[order]
 
 
 # ----------------------------------------------------------------------------------------- the removal
@@ -441,7 +419,7 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     speed = executed_speed(traj, p)
     fb = _ForceBalance(part_mesh, p, res.elements)
     runs = _Runs.of(traj)
-    st_run, st_s, st_h = _stations(traj, runs, fb, quats, res)
+    st_s, st_h = _stations(traj, runs, fb, quats, res)
     if progress is not None:
         progress(0.4)
     # Integration steps: every contact move cut into equal parts at most sub_mm long; h at a step's middle
