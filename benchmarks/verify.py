@@ -34,7 +34,7 @@ def verify_folder(folder: Path, converge: bool) -> dict:
     from hubopt.pipeline.verification import verify_face
     from hubopt.verify.verifier import part_mesh, verify, verify_points
     plan = load_plan(folder / "plan.json")
-    _, _, face = load_face(plan.model, plan.config, scale=plan.scale, axis=plan.axis)
+    _, _, face = load_face(plan.model, plan.config, scale=plan.scale, model_to_wheel=plan.model_to_wheel)
     summary = json.loads((folder / "summary.json").read_text()) if (folder / "summary.json").is_file() else {}
     if (folder / "verify.json").is_file():
         # hubopt plan verified it: its figures, and its points drawn again (the same seed) for the finer run.

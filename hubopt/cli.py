@@ -75,7 +75,7 @@ def cmd_layout(args: argparse.Namespace) -> None:
     config = dataclasses.replace(config, plan=dataclasses.replace(
         config.plan, sweep=args.sweep, sweep_angle_deg=args.angle, r_mm=args.r, pass_gap_mm=args.gap,
         sequencing="auto", seed=args.seed))
-    layout = layout_face(args.model, config, scale=args.scale)
+    layout = layout_face(args.model, config, scale=args.scale, axis=_axis(args.axis))
     seg, moves = layout.segmentation, config.moves
     cells = layout_cells(seg, layout.lifter, args.gap, 1.0)
     sequenced = sequence_cells(dict(enumerate(cells)), layout, config)
@@ -102,6 +102,8 @@ def cmd_layout(args: argparse.Namespace) -> None:
 
 
 def _axis(text: str):
+    if text == "auto":
+        return "auto"
     named = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
              "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
     if text in named:
@@ -111,11 +113,11 @@ def _axis(text: str):
     except ValueError:
         v = ()
     if len(v) != 3:
-        raise InputError(f"--axis {text!r}: expected x, y, z, -x, -y, -z or three numbers 'ax,ay,az'")
+        raise InputError(f"--axis {text!r}: expected auto, x, y, z, -x, -y, -z or three numbers 'ax,ay,az'")
     return v
 
 
-def cmd_plan(args: argparse.Namespace) -> None:
+def cmd_plan(args: argparse.Namespace) -> int:
     """The whole plan of a hub: face, segmentation, spacing and dwell, sequencing, trajectory, simulation,
     robot program and report, written to --out (all or nothing)."""
     import dataclasses
@@ -159,19 +161,33 @@ def cmd_plan(args: argparse.Namespace) -> None:
               + ", ".join(str(r["points_over_guard"]) for r in figures["tighten_rounds"]))
     print(f"wrote {out}/: plan.json, waypoints.csv, program.mod, report.html (+ PNGs), summary.json, verify.json, "
           "config.toml")
+    return _gate_line(figures["gate"])
+
+
+def _gate_line(gate: dict) -> int:
+    """Print the quality gate's warning as the last line (stderr) and give the exit status: 0 or 3."""
+    if gate["passed"]:
+        return 0
+    print(f"hubopt: warning: the plan fails the quality gate ({'; '.join(gate['reasons'])}); it is written, but "
+          "check it before running it", file=sys.stderr)
+    return 3
 
 
 def _print_figures(verify: dict, planner: dict | None) -> None:
     """The verifier's headline figures, with the planner's prediction beside them when known."""
     def beside(key, fmt):
         return f" (planner {fmt.format(planner[key])})" if planner and key in planner else ""
+    if "reachable_share" in verify:
+        print(f"reach: {verify['reachable_share']:.1%} of the face reachable with the tool clear; "
+              f"{verify['within_tol_reachable']:.1%} of the reachable face within tolerance; the tool strikes the "
+              f"part at {verify['collisions']} of {verify['collision_poses']} poses")
     print(f"verified: {verify['within_tol']:.1%} of the face within tolerance{beside('within_tol', '{:.1%}')}; "
           f"largest over-grind {verify['max_over_um']:.2f} um{beside('max_over_um', '{:.2f}')} at "
           f"{verify['over_points']} of {verify['points']} points; MR {verify['mr_um']:.2f} um, "
           f"RMS {verify['rms_um']:.2f} um{beside('rms_um', '{:.2f}')}")
 
 
-def cmd_verify(args: argparse.Namespace) -> None:
+def cmd_verify(args: argparse.Namespace) -> int:
     """Verify a written plan again: its program replayed on its model by the verifier; writes verify.json,
     depth_map.png and depth_histogram.png into the plan's folder (all or nothing)."""
     from .io.export import load_plan
@@ -201,6 +217,8 @@ def cmd_verify(args: argparse.Namespace) -> None:
         _publish(tmp, folder)
     _print_figures(figures, planner)
     print(f"wrote {folder}/: verify.json, depth_map.png, depth_histogram.png")
+    from .pipeline.summary import quality_gate
+    return _gate_line(quality_gate(figures, plan.config.plan.min_within))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -221,6 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     lay.add_argument("--r", type=float, default=1.0, help="sweep spacing [mm]")
     lay.add_argument("--gap", type=float, default=10.0, help="pass gap [mm]")
     lay.add_argument("--scale", type=float, default=1.0, help="factor to mm (1000 for a file in metres)")
+    lay.add_argument("--axis", default="auto", help="the wheel axis in the file, towards the face (as for plan)")
     lay.add_argument("--seed", type=int, default=0)
     lay.add_argument("--out", default="out", help="output folder")
     lay.set_defaults(func=cmd_layout)
@@ -229,8 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--config", help="TOML file with [process], [moves], [face] and [plan] tables")
     pl.add_argument("--spacing", choices=["greedy", "paper_greedy", "global"], help="overrides [plan] spacing")
     pl.add_argument("--scale", type=float, default=1.0, help="factor to mm (1000 for a file in metres)")
-    pl.add_argument("--axis", default="z", help="the wheel axis in the file, towards the face: x, y, z, -x, ... "
-                                                "or 'ax,ay,az' (default z)")
+    pl.add_argument("--axis", default="auto", help="the wheel axis in the file, towards the face: auto (the axis of "
+                    "symmetry and the styled side, found from the mesh), x, y, z, -x, ... or 'ax,ay,az' (default auto)")
     pl.add_argument("--force-control", action="store_true",
                     help="write the contact moves as ABB Force Control pressure moves (marked in the program)")
     pl.add_argument("--out", default="out", help="output folder")
@@ -250,11 +269,10 @@ def main(argv: list[str] | None = None) -> int:
     for noisy in ("trimesh", "matplotlib"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
     try:
-        args.func(args)
+        return int(args.func(args) or 0)
     except (InputError, SolveError, ValueError, OSError) as exc:
         print(f"hubopt: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -12,7 +13,9 @@ import trimesh
 from shapely.geometry import Polygon
 
 from ..errors import InputError
-from ..params import _TomlMixin, spec
+from ..model.contact import MeshSurface
+from ..model.tool import Clearance, ToolShape
+from ..params import ProcessParams, _TomlMixin, spec
 from .surface import Surface
 
 log = logging.getLogger(__name__)
@@ -51,6 +54,33 @@ class Face:
     @property
     def area_mm2(self) -> float:
         return float(self.region.area)
+
+    @cached_property
+    def part_mesh(self) -> trimesh.Trimesh:
+        """The whole part as the tool meets it: the part's mesh, with the selected face's triangles replaced by
+        the face's mesh where it was smoothed (:func:`smooth_face`)."""
+        surface_mesh = self.surface.mesh
+        if len(self.mesh.faces) == len(self.faces):
+            return surface_mesh
+        rest = np.setdiff1d(np.arange(len(surface_mesh.faces)), self.faces)
+        return trimesh.util.concatenate([surface_mesh.submesh([rest], append=True), self.mesh])
+
+    def contact_surface(self, pad_thickness_mm: float) -> MeshSurface:
+        """What the pad presses on: the whole part (:attr:`part_mesh`), each element's ray cast from the pad's
+        top (``pad_thickness_mm`` behind it), so a flange, a window's wall or the hub under the disc is met
+        where it stands."""
+        cache = self.__dict__.setdefault("_contact", {})
+        if pad_thickness_mm not in cache:
+            cache[pad_thickness_mm] = MeshSurface(self.part_mesh, backoff_mm=float(pad_thickness_mm))
+        return cache[pad_thickness_mm]
+
+    def clearance(self, tool: ToolShape, params: ProcessParams) -> Clearance:
+        """The collision tests of the tool's plate and housing against the whole part (built once per tool)."""
+        cache = self.__dict__.setdefault("_clearance", {})
+        key = (tool, params.pad_thickness_mm, params.disc_radius_mm, params.force_n, params.tilt_rad)
+        if key not in cache:
+            cache[key] = Clearance(self.part_mesh, tool, params)
+        return cache[key]
 
 
 def select_face(surface: Surface, rule: FaceRule = FaceRule()) -> Face:
@@ -105,7 +135,7 @@ def facet_angle_deg(mesh: trimesh.Trimesh) -> float:
     return float(np.median(a)) if a.size else 0.0
 
 
-def smooth_face(face: Face, max_facet_deg: float, coarse: str = "refuse") -> Face:
+def smooth_face(face: Face, max_facet_deg: float, coarse: str = "smooth", min_hole_mm2: float = 1.0) -> Face:
     """The face as it is when its facets are at most ``max_facet_deg`` [deg] apart (:func:`facet_angle_deg`);
     otherwise refused (``coarse = "refuse"``, with what to do) or Loop-subdivided until they meet it
     (``coarse = "smooth"``)."""
@@ -115,7 +145,8 @@ def smooth_face(face: Face, max_facet_deg: float, coarse: str = "refuse") -> Fac
     if coarse == "refuse":
         raise InputError(f"{face.surface.source}: the face mesh is coarse (neighbouring facets {angle:.1f} deg apart, "
                          f"more than max_facet_deg = {max_facet_deg:g}): its faceted normals make the contact "
-                         "model jump; export it finer, or set coarse = \"smooth\" in the [plan] table to refine it")
+                         "model jump; export it finer, or set coarse = \"smooth\" in the [plan] table (the default) "
+                         "to refine it")
     mesh = face.mesh
     for _ in range(4):
         mesh = mesh.subdivide_loop(iterations=1)
@@ -123,4 +154,7 @@ def smooth_face(face: Face, max_facet_deg: float, coarse: str = "refuse") -> Fac
             break
     log.info("coarse face: facets %.1f deg apart; Loop-subdivided to %.1f deg (%d triangles)", angle,
              facet_angle_deg(mesh), len(mesh.faces))
-    return dataclasses.replace(face, mesh=mesh)
+    # Loop subdivision pulls the mesh's open edges in: the region is the smoothed mesh's own projection, so every
+    # pass over it has the face under it.
+    region = project(mesh, min_hole_mm2).intersection(face.region)
+    return dataclasses.replace(face, mesh=mesh, region=region if region.is_valid else region.buffer(0))

@@ -3,6 +3,7 @@ spaced ds, with surface normals), the four zig-zag path types of the paper's Fig
 without segmentation (the paper's case A) for comparison."""
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -11,6 +12,8 @@ import trimesh
 
 from ..errors import InputError
 from .segmentation import Cell, Segmentation, SweepSegment, _overlap, level_segments, region_edges
+
+log = logging.getLogger(__name__)
 
 PATH_TYPES = (1, 2, 3, 4)
 """1: start at the start of the first pass; 2: at the end of the first pass; 3: at the start of the last
@@ -183,11 +186,29 @@ def pass_segment(seg: Segmentation, cell: Cell, level: float, step_mm: float = 0
 
 def cell_passes(seg: Segmentation, cell: Cell, levels: np.ndarray, lifter: SurfaceLifter, ds_mm: float
                 ) -> list[Pass]:
-    """The passes of a cell at the given sweep levels (ascending), each unbroken, on the surface."""
+    """The passes of a cell at the given sweep levels (ascending), each unbroken, on the surface.  A pass whose
+    curve finds no surface under it (the projection covers a crack or a sliver of the mesh that the face's
+    triangles do not) is moved to the nearest level within 2 mm and the cell's range that does; failing that,
+    InputError says what is wrong with the model."""
     out = []
+    lo, hi = cell_levels(seg, cell)
     for lv in np.asarray(levels, float):
-        s = pass_segment(seg, cell, float(lv))
-        out.append(polyline_on_surface(s.line, lifter, ds_mm, cell.index, float(lv), s.closed))
+        tries = [float(lv)] + [float(np.clip(lv + d, lo, hi)) for d in (0.5, -0.5, 1.0, -1.0, 2.0, -2.0)]
+        for level in tries:
+            s = pass_segment(seg, cell, level)
+            try:
+                out.append(polyline_on_surface(s.line, lifter, ds_mm, cell.index, level, s.closed))
+                break
+            except InputError:
+                continue
+        else:
+            raise InputError(f"sub-region {cell.index}: no surface of the face under its pass at level {lv:.3f} mm "
+                             "(nor within 2 mm of it): the face's projection there covers a gap between its "
+                             "triangles, so the mesh has holes or shells that do not meet; repair the export, or "
+                             "raise [face] min_hole_mm2 to leave such slivers out of the face")
+        if level != lv:
+            log.info("sub-region %d: its pass at level %.3f mm moved to %.3f mm, where the face's mesh lies under it",
+                     cell.index, lv, level)
     return out
 
 

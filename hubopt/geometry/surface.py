@@ -1,15 +1,17 @@
 """Loading a hub model: meshes (STL, OBJ, PLY) with trimesh, point clouds (PLY, PCD) with open3d; units
-checked (mm); an oriented point cloud sampled from the mesh (the paper's starting point)."""
+checked (mm); the wheel frame found (:mod:`hubopt.geometry.frame`); an oriented point cloud sampled from the
+mesh (the paper's starting point)."""
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from ..errors import InputError
+from .frame import find_frame
 
 log = logging.getLogger(__name__)
 
@@ -26,11 +28,15 @@ class Surface:
     mesh : trimesh.Trimesh (for a loaded point cloud: the mesh reconstructed from it)
     source : str, the file it came from
     watertight : bool
+    model_to_wheel : (4, 4) the rigid transform from the file's coordinates times the scale to the wheel frame
+    frame_why : how the wheel frame was found
     """
 
     mesh: trimesh.Trimesh
     source: str
     watertight: bool
+    model_to_wheel: np.ndarray = field(default_factory=lambda: np.eye(4), repr=False)
+    frame_why: str = "the mesh is given in the wheel frame"
 
     @property
     def extent_mm(self) -> float:
@@ -51,34 +57,24 @@ def _check_units(mesh: trimesh.Trimesh, source: str, check: bool) -> None:
 
 
 def _check_axis(mesh: trimesh.Trimesh, source: str) -> None:
-    """A wheel is round about its axis (z) and flatter along it than across: refuse a model that is not,
-    with what to do (its axis is probably another one)."""
+    """A wheel is flatter along its axis (z) than across: refuse a model that is not, with what to do."""
     ex, ey, ez = (float(v) for v in mesh.extents)
     across = max(ex, ey)
     if min(ex, ey) < 0.3 * across or ez > 1.2 * across:
-        raise InputError(f"{source}: the model is {ex:.0f} x {ey:.0f} x {ez:.0f} mm along x, y, z; a wheel is round "
-                         "about its axis and flatter along it, so its axis is not z here: pass the direction of the "
-                         "wheel's axis (towards the face) with --axis (axis=... in Python), e.g. --axis x")
+        raise InputError(f"{source}: the model is {ex:.0f} x {ey:.0f} x {ez:.0f} mm along x, y, z of the wheel frame; "
+                         "a wheel is round about its axis and flatter along it: pass the direction of the wheel's "
+                         "axis (towards the face) with --axis (axis=... in Python), e.g. --axis x")
 
 
-def _axis_to_z(mesh: trimesh.Trimesh, axis) -> None:
-    a = np.asarray(axis, float)
-    if a.shape != (3,) or not np.isfinite(a).all() or np.linalg.norm(a) == 0:
-        raise InputError(f"wheel axis = {axis!r}: expected three numbers, not all zero")
-    a = a / np.linalg.norm(a)
-    if np.allclose(a, [0, 0, 1]):
-        return
-    R = trimesh.geometry.align_vectors(a, [0.0, 0.0, 1.0])
-    mesh.apply_transform(R)
+def load_surface(path: str | Path, scale: float = 1.0, axis="auto", check_units: bool = True,
+                 model_to_wheel: np.ndarray | None = None) -> Surface:
+    """Load a mesh or point cloud as a :class:`Surface` in mm in the wheel frame (axis z, towards the face;
+    origin on the axis).
 
-
-def load_surface(path: str | Path, scale: float = 1.0, axis=(0.0, 0.0, 1.0), check_units: bool = True,
-                 centre: bool = False) -> Surface:
-    """Load a mesh or point cloud as a :class:`Surface` in mm with the wheel axis along z.
-
-    scale : factor to mm (1000 for a file in metres); axis : the wheel axis in the file's frame (pointing
-    to the front face); centre : move the centre of the bounds in x, y to the origin (for a whole wheel
-    modelled off its axis; wrong for a half hub, so off by default).
+    scale : factor to mm (1000 for a file in metres); axis : "auto" (found by
+    :func:`~hubopt.geometry.frame.find_frame`) or the wheel axis (3,) in the file's frame, pointing to the face
+    (the centre is then still found); model_to_wheel : (4, 4) a transform recorded by an earlier load, applied
+    as it is (``axis`` is then not used).
     """
     p = Path(path)
     if not p.exists():
@@ -107,17 +103,23 @@ def load_surface(path: str | Path, scale: float = 1.0, axis=(0.0, 0.0, 1.0), che
     if scale != 1.0:
         mesh.apply_scale(scale)
     _check_units(mesh, str(p), check_units)
-    _axis_to_z(mesh, axis)
+    if model_to_wheel is None:
+        frame = find_frame(mesh, axis, str(p))
+        model_to_wheel, why = frame.model_to_wheel, frame.why
+    else:
+        model_to_wheel = np.asarray(model_to_wheel, float)
+        if model_to_wheel.shape != (4, 4) or not np.isfinite(model_to_wheel).all():
+            raise InputError(f"model_to_wheel: expected a finite 4 x 4 matrix, got shape {model_to_wheel.shape}")
+        why = "the recorded model_to_wheel"
+    mesh.apply_transform(model_to_wheel)
+    log.info("%s: wheel frame: %s", p.name, why)
     if check_units:
         _check_axis(mesh, str(p))
-    if centre:
-        b = mesh.bounds
-        mesh.apply_translation([-(b[0, 0] + b[1, 0]) / 2, -(b[0, 1] + b[1, 1]) / 2, 0.0])
     watertight = bool(mesh.is_watertight)
     if not watertight:
         log.warning("%s: the mesh is not watertight; the face is selected by normals and visibility, which "
                     "works on open meshes too", p)
-    return Surface(mesh, str(p), watertight)
+    return Surface(mesh, str(p), watertight, model_to_wheel, why)
 
 
 def surface_from_mesh(mesh: trimesh.Trimesh, source: str = "<mesh>") -> Surface:

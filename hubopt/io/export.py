@@ -67,7 +67,7 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
     """The plan as JSON-ready data (arrays as lists, units those of the dataclasses)."""
     t = plan.trajectory
     return {"format": PLAN_FORMAT, "version": plan.version, "model": plan.model, "scale": plan.scale,
-            "axis": list(plan.axis), "config": plan.config.to_dict(),
+            "axis": list(plan.axis), "model_to_wheel": _arr(plan.model_to_wheel), "config": plan.config.to_dict(),
             "planning_s": plan.planning_s, "order": _arr(plan.order), "types": _arr(plan.types),
             "cells": [_cell_to_dict(c) for c in plan.cells],
             "trajectory": {"points_mm": _arr(t.points_mm), "normals": _arr(t.normals), "feed_dir": _arr(t.feed_dir),
@@ -88,7 +88,20 @@ def plan_from_dict(d: dict[str, Any]) -> Plan:
                       np.array(tr["contact"], bool), np.array(tr["cell"], int))
     return Plan(d["model"], Config.from_dict(cfg), tuple(_cell_from_dict(c) for c in d["cells"]),
                 np.array(d["order"], int), np.array(d["types"], int), traj, float(d["planning_s"]), v,
-                float(d.get("scale", 1.0)), tuple(float(a) for a in d.get("axis", (0.0, 0.0, 1.0))))
+                float(d.get("scale", 1.0)), tuple(float(a) for a in d.get("axis", (0.0, 0.0, 1.0))),
+                _frame(d))
+
+
+def _frame(d: dict[str, Any]) -> np.ndarray:
+    """The plan's model_to_wheel; for a plan without one, the rotation of its recorded axis to z."""
+    if "model_to_wheel" in d:
+        m = np.array(d["model_to_wheel"], float)
+        if m.shape != (4, 4) or not np.isfinite(m).all():
+            raise InputError(f"plan: model_to_wheel must be a finite 4 x 4 matrix, got shape {m.shape}")
+        return m
+    import trimesh
+    a = np.array(d.get("axis", (0.0, 0.0, 1.0)), float)
+    return np.eye(4) if np.allclose(a, [0, 0, 1]) else trimesh.geometry.align_vectors(a, [0.0, 0.0, 1.0])
 
 
 def save_plan(plan: Plan, path: str | Path) -> None:
@@ -150,6 +163,9 @@ def write_rapid(plan: Plan, path: str | Path, force_control: bool = False, tool:
     lines = [f"MODULE {RAPID_MODULE}",
              f"  ! hubopt plan of {Path(plan.model).name}: {len(t)} waypoints, force {force:g} N.",
              "  ! Positions in mm in the work object (the wheel frame, axis z); orientations include the tilt.",
+             "  ! The wheel frame from the CAD model's frame (model coordinates x scale " f"{plan.scale:g} to mm):",
+             *[f"  !   model_to_wheel row {i + 1}: " + " ".join(f"{v:.6g}" for v in row)
+               for i, row in enumerate(np.round(np.asarray(plan.model_to_wheel, float), 9) + 0.0)],
              "  ! Set the tool data (TCP at the disc's contact point) and the work object to your cell.",
              f"  PERS tooldata {tool} := [TRUE,[[0,0,200],[1,0,0,0]],[5,[0,0,80],[1,0,0,0],0,0,0]];",
              f"  PERS wobjdata {wobj} := [FALSE,TRUE,\"\",[[0,0,0],[1,0,0,0]],[[0,0,0],[1,0,0,0]]];"]

@@ -148,3 +148,20 @@ def plot_depth_histogram(depth_um: np.ndarray, wanted_um: float, over_um: float,
     ax.legend()
     ax.set_title(title or "simulated depth over the face")
     return fig if fig is not None else ax.figure
+
+
+def plot_reach(points_mm: np.ndarray, reachable: np.ndarray, title: str = "", ax=None):
+    """The reachability map (wheel-plane view): face points a clear tool pose touches in grey, the others red."""
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(8, 7))
+    r = np.asarray(reachable, bool)
+    ax.scatter(points_mm[r, 0], points_mm[r, 1], s=0.5, color="0.75", label="reachable", rasterized=True)
+    ax.scatter(points_mm[~r, 0], points_mm[~r, 1], s=1.5, color="r", label="unreachable with this tool",
+               rasterized=True)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.legend(loc="upper right", markerscale=6)
+    ax.set_title(title or "reachable face")
+    return fig if fig is not None else ax.figure

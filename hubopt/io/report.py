@@ -10,14 +10,17 @@ from typing import Any
 
 from ..pipeline.plan import Planned
 from ..verify.simulate import DepthMap
-from .plot import plot_depth_histogram, plot_face_depth, plot_segmentation
+from .plot import plot_depth_histogram, plot_face_depth, plot_reach, plot_segmentation
 
 SUMMARY_ROWS = (("sub_regions", "sub-regions", "{:d}"), ("passes", "passes", "{:d}"), ("lifts", "lifts", "{:d}"),
                 ("interval_mm", "interval moves [mm]", "{:.0f}"), ("grinding_s", "grinding time [s]", "{:.0f}"),
                 ("total_s", "total time [s]", "{:.0f}"), ("bottomed_poses", "poses with the pad bottomed out", "{:d}"),
                 ("planning_s", "planning wall time [s]", "{:.1f}"))
 
-FIGURE_ROWS = (("within_tol", "share of the face within tolerance", "{:.1%}"),
+FIGURE_ROWS = (("within_tol_reachable", "share of the reachable face within tolerance", "{:.1%}"),
+               ("within_tol", "share of the whole face within tolerance", "{:.1%}"),
+               ("reachable_share", "share of the face the tool reaches clear of the part", "{:.1%}"),
+               ("collisions", "poses where the tool strikes the part", "{:d}"),
                ("max_over_um", "largest over-grind [um]", "{:.2f}"), ("mr_um", "MR [um]", "{:.2f}"),
                ("rms_um", "RMS [um]", "{:.2f}"))
 """The headline figures: the verifier's, the planner's own prediction beside them and the difference."""
@@ -66,6 +69,19 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
     fig.savefig(out / "planner_depth_map.png", dpi=100)
     plt.close(fig)
     names.append("planner_depth_map.png")
+    reach = ""
+    if planned.reach is not None:
+        fig = plot_reach(planned.reach.points_mm, planned.reach.reachable,
+                         title=f"{planned.reach.share:.1%} of the face reachable with the tool clear of the part")
+        fig.savefig(out / "reach_map.png", dpi=100)
+        plt.close(fig)
+        names.append("reach_map.png")
+        reach = '<h2>What the tool reaches</h2><img src="reach_map.png">'
+    gate = summary.get("gate")
+    banner = ("" if gate is None or gate["passed"] else
+              '<p style="background:#fdd;padding:8px"><b>Quality gate failed:</b> '
+              + html.escape("; ".join(gate["reasons"])) + ". The program is written; check it before running it.</p>")
+    frame = summary.get("frame", {})
     rows = "\n".join(f"<tr><td>{html.escape(label)}</td><td>{fmt.format(summary[key])}</td></tr>"
                      for key, label, fmt in SUMMARY_ROWS if key in summary)
     rounds = summary.get("tighten_rounds", [])
@@ -82,6 +98,8 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
 <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}td,th{{padding:2px 12px}}
 img{{max-width:100%}}</style></head><body>
 <h1>hubopt plan: {html.escape(Path(planned.plan.model).name)}</h1>
+{banner}
+<p>Wheel frame: {html.escape(frame.get("why", ""))}.</p>
 <p>Spacing: {html.escape(summary['spacing'])}; wanted depth {p.target_depth_um:g} um, over-grind limit
 {p.max_over_um:g} um, force {p.force_n:g} N. {html.escape(source)}</p>
 {_figures_table(summary)}
@@ -91,6 +109,7 @@ img{{max-width:100%}}</style></head><body>
 <table>{rows}</table>
 <h2>Sub-regions, passes and lifted moves</h2><img src="layout.png">
 {maps}
+{reach}
 <h2>The planner's prediction on the face</h2><img src="planner_depth_map.png">
 </body></html>
 """

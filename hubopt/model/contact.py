@@ -259,9 +259,13 @@ def fit_quadric(points: np.ndarray, origin: np.ndarray, normal: np.ndarray, x_di
 
 @dataclass(frozen=True)
 class MeshSurface:
-    """A triangle mesh (trimesh.Trimesh) in mm; gaps by ray casting (embree when installed)."""
+    """A triangle mesh (trimesh.Trimesh) in mm; gaps by ray casting (embree when installed), each ray from
+    ``backoff_mm`` behind its origin: for the whole part, the pad's thickness (what lies higher than the pad's
+    top is not pressed on but struck, a matter for :mod:`hubopt.geometry.clearance`); for the face alone, far
+    enough to find it from anywhere near it."""
 
     mesh: object
+    backoff_mm: float = RAY_BACKOFF_MM
 
     @cached_property
     def _planes(self) -> tuple[np.ndarray, np.ndarray]:
@@ -274,7 +278,7 @@ class MeshSurface:
         """Distances along ``direction`` (3,), or one direction per origin (k, 3), to the first hit [mm]."""
         o = np.asarray(origins, float)
         d = np.broadcast_to(np.asarray(direction, float), o.shape)
-        o = o - RAY_BACKOFF_MM * d
+        o = o - self.backoff_mm * d
         # The first hit only: from 50 mm behind, it is the nearest one (on 2e5 random rays over the default face,
         # identical to the least of all hits, and 3.2 times faster).
         tri, idx_ray = self.mesh.ray.intersects_id(o, np.ascontiguousarray(d), multiple_hits=False)[:2]
@@ -284,7 +288,7 @@ class MeshSurface:
             v0, n = self._planes[0][tri], self._planes[1][tri]
             t = np.einsum("ij,ij->i", v0 - o[idx_ray], n) / np.einsum("ij,ij->i", n, d[idx_ray])
             np.minimum.at(out, idx_ray, np.where(t > 0, t, np.inf))
-        return out - RAY_BACKOFF_MM
+        return out - self.backoff_mm
 
 
 def element_points(frames: ToolFrames, params: ProcessParams, grid: DiscGrid

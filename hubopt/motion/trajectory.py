@@ -19,7 +19,7 @@ there; :func:`drop_bottomed` moves its touch-down to the first waypoint where h(
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -38,7 +38,9 @@ class Trajectory:
     """Waypoints of a whole plan.
 
     points_mm (n, 3); normals (n, 3): the surface normal under each waypoint; feed_dir (n, 3): unit direction
-    of travel along the surface; speed_mm_s (n,): speed of the move arriving at each waypoint; contact (n,)
+    of travel along the surface, or its reverse where the disc tilts to the other side (its contact edge
+    trailing, :func:`clear_trajectory`); it sets the tool's orientation only; speed_mm_s (n,): speed of the
+    move arriving at each waypoint; contact (n,)
     bool: the tool presses on the face at the waypoint; cell (n,) int: the sub-region (-1 for moves between
     sub-regions).  The force while in contact is the process parameters' ``force_n``.
     """
@@ -205,6 +207,140 @@ def drop_bottomed(traj: Trajectory, surface: GapSurface, params: ProcessParams, 
     return out, dropped
 
 
+def _runs(contact: np.ndarray) -> list[tuple[int, int]]:
+    """[first, last] waypoint of every contact run."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(contact, int), [0]])))
+    return list(zip(edges[::2], edges[1::2] - 1))
+
+
+def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: MoveParams
+                     ) -> tuple[Trajectory, dict]:
+    """The trajectory with the tool kept clear of the part (``clearance``: a
+    :class:`~hubopt.model.tool.Clearance`).
+
+    Per contact run, the disc tilts to the side that meets the part at fewer waypoints (its ``feed_dir``
+    reversed over the whole run when the other side wins: the same depth, the footprint mirrored along the
+    feed).  The waypoints that still collide are left out and the run is split there: the tool lifts
+    ``moves.lift_mm`` off the last clear waypoint and lands on the next.  Returns the trajectory and counts
+    (runs turned, waypoints left out, runs left out whole)."""
+    c = np.asarray(traj.contact, bool)
+    keep = np.ones(len(traj), bool)
+    feed = np.array(traj.feed_dir, float, copy=True)
+    turned = 0
+    for a, b in _runs(c):
+        ks = np.arange(a, b + 1)
+        hit = clearance.collides(traj.points_mm[ks], traj.normals[ks], feed[ks], params)
+        if hit.any():
+            other = clearance.collides(traj.points_mm[ks], traj.normals[ks], -feed[ks], params)
+            if other.sum() < hit.sum():
+                # the run and its landing and lift-off above it turn together: no turn of the tool in between
+                ramp = [k for k in (a - 1, b + 1) if 0 <= k < len(traj) and not c[k]]
+                feed[ks] = -feed[ks]
+                feed[ramp] = -feed[ramp]
+                hit = other
+                turned += 1
+        keep[ks[hit]] = False
+    counts = {"runs_turned": turned, "waypoints_left_out": int((c & ~keep).sum()), "runs_left_out": 0}
+    if keep.all():
+        return replace(traj, feed_dir=feed), counts
+    up = np.array([0.0, 0.0, moves.lift_mm])
+    P, N, D, V, C, K = [], [], [], [], [], []
+
+    def add(k: int, lift: bool, speed: float | None = None) -> None:
+        P.append(traj.points_mm[k] + (up if lift else 0.0))
+        N.append(traj.normals[k])
+        D.append(feed[k])
+        V.append(traj.speed_mm_s[k] if speed is None else speed)
+        C.append(bool(c[k]) and not lift)
+        K.append(traj.cell[k])
+    runs = {a: b for a, b in _runs(c)}
+    k = 0
+    while k < len(traj):
+        if k not in runs:
+            add(k, False)
+            k += 1
+            continue
+        a, b = k, runs[k]
+        pieces = _runs(keep[a:b + 1])
+        if not pieces:
+            counts["runs_left_out"] += 1
+        for j, (p0, p1) in enumerate(pieces):
+            if j > 0:                                        # land on the next clear piece
+                add(a + p0, True, moves.travel_mm_s)
+            for i in range(a + p0, a + p1 + 1):
+                add(i, False)
+            if j + 1 < len(pieces):                          # lift off before the part that collides
+                add(a + p1, True, moves.landing_mm_s)
+        k = b + 1
+    out = Trajectory(np.array(P), np.array(N), np.array(D), np.array(V, float), np.array(C, bool), np.array(K, int))
+    log.info("tool clearance: %d contact runs tilted to the other side, %d contact waypoints left out where the tool "
+             "would strike the part (%d runs whole)", turned, counts["waypoints_left_out"], counts["runs_left_out"])
+    return out, counts
+
+
+def move_poses(traj: Trajectory, first: int, last: int, params: ProcessParams, step_mm: float = 2.0
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Disc frames (k, 3, 3) and centres (k, 3) [mm] every ``step_mm`` along the moves from waypoint ``first``
+    to ``last``: position linear, orientation slerped between the waypoints' (as the robot moves)."""
+    P = traj.points_mm[first:last + 1]
+    _, d_axes, _ = tool_axes(P, traj.normals[first:last + 1], traj.feed_dir[first:last + 1], params)
+    L = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    m = np.maximum(np.ceil(L / step_mm).astype(int), 1)
+    move = np.concatenate([np.repeat(np.arange(len(L)), m), [max(len(P) - 2, 0)]])
+    u = np.concatenate([(np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m)) / np.repeat(m, m), [1.0]])
+    if len(P) == 1:
+        return d_axes, P - params.disc_radius_mm * d_axes[:, :, 0]
+    r0, r1 = Rotation.from_matrix(d_axes[move]), Rotation.from_matrix(d_axes[move + 1])
+    R = (r0 * Rotation.from_rotvec((r0.inv() * r1).as_rotvec() * u[:, None])).as_matrix()
+    c = P[move] + u[:, None] * (P[move + 1] - P[move])
+    return R, c - params.disc_radius_mm * R[:, :, 0]
+
+
+def safe_air_moves(traj: Trajectory, clearance, params: ProcessParams, moves: MoveParams, safe_z_mm: float
+                   ) -> tuple[Trajectory, int]:
+    """The trajectory with every stretch of moves in the air that would strike the part (``clearance``, tested
+    every 2 mm with the orientation slerped, landing and lift-off included) routed over it: straight up
+    ``lift_mm`` off the last contact waypoint, up to ``safe_z_mm``, across at that height (where the tool turns),
+    down to ``lift_mm`` above the next contact waypoint and straight down onto it.  Returns the trajectory and
+    the number of stretches rerouted."""
+    c = np.asarray(traj.contact, bool)
+    n = len(traj)
+    rows: list = []                          # (source waypoint, z or None: its own, contact)
+    done = 0
+    pos = 0
+    for a, b in _runs(~c):
+        rows += [(k, None, bool(c[k])) for k in range(pos, a)]
+        lo, hi = max(a - 1, 0), min(b + 1, n - 1)
+        if clearance.collides_frames(*move_poses(traj, lo, hi, params)).any():
+            done += 1
+            if a > 0:                                    # off the last contact waypoint
+                z0 = float(traj.points_mm[a - 1, 2])
+                rows += [(a - 1, z0 + moves.lift_mm, False), (a - 1, max(safe_z_mm, z0 + moves.lift_mm), False)]
+            else:                                        # from the start position
+                rows += [(a, None, False), (a, max(safe_z_mm, float(traj.points_mm[a, 2])), False)]
+            if b < n - 1:                                # onto the next one
+                z1 = float(traj.points_mm[b + 1, 2])
+                rows += [(b + 1, max(safe_z_mm, z1 + moves.lift_mm), False), (b + 1, z1 + moves.lift_mm, False)]
+        else:
+            rows += [(k, None, False) for k in range(a, b + 1)]
+        pos = b + 1
+    rows += [(k, None, bool(c[k])) for k in range(pos, n)]
+    if not done:
+        return traj, 0
+    ks = np.array([k for k, _, _ in rows], int)
+    pts = traj.points_mm[ks].copy()
+    moved = np.array([z is not None for _, z, _ in rows])
+    pts[moved, 2] = [z for _, z, _ in rows if z is not None]
+    speed = traj.speed_mm_s[ks].copy()
+    speed[moved] = moves.travel_mm_s
+    contact = np.array([ct for _, _, ct in rows], bool)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9])     # no zero-length move
+    ks, pts, speed, contact = ks[keep], pts[keep], speed[keep], contact[keep]
+    out = Trajectory(pts, traj.normals[ks], traj.feed_dir[ks], speed, contact, traj.cell[ks])
+    log.info("tool clearance: %d stretches in the air routed over the part (at z = %.1f mm)", done, safe_z_mm)
+    return out, done
+
+
 def time_parameterise(traj: Trajectory, params: ProcessParams) -> Timing:
     """Executed speeds and times: in contact the largest profile at or below the planned speeds with
     |dv/dt| <= A_max (boundary speeds of a contact run free: the ramps match them); in the air the planned
@@ -251,7 +387,8 @@ class PoseSamples:
     """Tool poses sampled along the contact moves of a trajectory, by the midpoint rule.
 
     points_mm (k, 3), normals (k, 3) (interpolated between the move's ends), dirs (k, 3): the move's unit
-    direction; move (k,) int: the index k of the move k -> k + 1 that holds the pose; u (k,): its place along
+    direction, reversed where the waypoint's ``feed_dir`` opposes it (the disc tilted to the other side); move
+    (k,) int: the index k of the move k -> k + 1 that holds the pose; u (k,): its place along
     the move (0 at waypoint k, 1 at k + 1); length_mm (k,): the length of the move that the pose stands for.
     """
 
@@ -295,5 +432,8 @@ def contact_poses(traj: Trajectory, step_mm: float) -> PoseSamples:
     u = (np.arange(len(move)) - first + 0.5) / np.repeat(m, m)
     n = traj.normals[move] * (1 - u)[:, None] + traj.normals[move + 1] * u[:, None]
     d = np.repeat(seg / L[:, None], m, axis=0)
+    # The disc tilts to the side its waypoint's feed_dir says (reversed where clear_trajectory turned a run).
+    side = np.where(np.einsum("ij,ij->i", traj.feed_dir[move], d) < 0, -1.0, 1.0)
+    d = d * side[:, None]
     return PoseSamples(a[move] + u[:, None] * (a[move + 1] - a[move]), n / np.linalg.norm(n, axis=1, keepdims=True),
                        d, move, u, np.repeat(L / m, m))

@@ -27,7 +27,7 @@ from ..errors import SolveError
 from ..geometry.face import Face
 from ..geometry.passes import Pass, SurfaceLifter, cell_levels, cell_passes
 from ..geometry.segmentation import Cell, Segmentation
-from ..model.contact import MeshSurface, Plane, plane_frames, solve_contact
+from ..model.contact import Plane, plane_frames, solve_contact
 from ..model.figures import BELOW_TOL_UM, DepthStats
 from ..model.removal import footprint
 from ..params import ProcessParams
@@ -168,8 +168,8 @@ def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: Surface
     # profiles are measured along the passes.  A closed one's at its middle station (the cost would be ~150
     # stations a ring, and the NLP's graph one B-spline per sample).
     stations = t_mid if closed else profile_stations(run, cfg)
-    table = profile_table(family, stations, lo, hi, lifter, MeshSurface(face.mesh), params, plane_profile,
-                          cfg.profile_step_mm)
+    table = profile_table(family, stations, lo, hi, lifter, face.contact_surface(params.pad_thickness_mm), params,
+                          plane_profile, cfg.profile_step_mm)
     model = SpacingModel(run, table, aimed)
     try:
         if closed and cfg.level_search != "off":

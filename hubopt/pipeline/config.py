@@ -1,5 +1,5 @@
-"""The configuration of a plan: the tables [process], [moves], [face], [plan] and [verify] of a TOML file, every field
-with its unit, meaning and valid range."""
+"""The configuration of a plan: the tables [process], [moves], [tool], [face], [plan] and [verify] of a TOML file,
+every field with its unit, meaning and valid range."""
 from __future__ import annotations
 
 import dataclasses
@@ -13,6 +13,7 @@ import numpy as np
 from ..errors import InputError
 from ..geometry.face import FaceRule
 from ..geometry.segmentation import Arcs, Lines, SweepFamily
+from ..model.tool import ToolShape
 from ..params import MoveParams, ProcessParams, _TomlMixin, choice, spec
 from ..planning.sequencing import METHODS
 from ..verify.verifier import Resolution
@@ -56,8 +57,8 @@ class PlanConfig(_TomlMixin):
     max_facet_deg: float = spec(2.0, "deg", "median angle between neighbouring facets of the face (creases over 30 "
                                 "deg not counted) above which the mesh counts as coarse: faceted normals and "
                                 "facets make the contact model jump", lo=0.0)
-    coarse: str = choice("refuse", ("refuse", "smooth"), "a coarse face mesh: refuse it, or smooth it by Loop "
-                         "subdivision until its facets meet max_facet_deg")
+    coarse: str = choice("smooth", ("smooth", "refuse"), "a coarse face mesh (a CAD export's faceting): smooth it by "
+                         "Loop subdivision until its facets meet max_facet_deg, or refuse it")
     min_cell_mm2: float = spec(50.0, "mm^2", "sub-regions smaller than this get no passes (their neighbours' "
                                "footprints cover them)", lo=0.0, lo_open=False)
     level_search: str = choice("closed", ("closed", "polish", "off"), "pass levels of a closed (ring) "
@@ -93,6 +94,12 @@ class PlanConfig(_TomlMixin):
     sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
     sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.0)
     seed: int = spec(0, "1", "seed of every random choice", lo=0, lo_open=False)
+    min_within: float = spec(0.85, "1", "quality gate: the least verified share of the reachable face within "
+                             "tolerance; below it, or with any verified point over the limit or any collision, "
+                             "hubopt plan warns and exits with status 3", lo=0.0, hi=1.0, lo_open=False,
+                             hi_open=False)
+    reach_spacing_mm: float = spec(4.0, "mm", "spacing of the face points at which the reachability map tests "
+                                   "whether a clear tool pose touches them", lo=0.0)
 
     def sweep_family(self) -> SweepFamily:
         """The sweep family: concentric arcs about the axis, or lines at ``sweep_angle_deg``."""
@@ -109,16 +116,18 @@ class PlanConfig(_TomlMixin):
                              f"{self.gap_max_mm} mm")
 
 
-_TABLES = {"process": ProcessParams, "moves": MoveParams, "face": FaceRule, "plan": PlanConfig, "verify": Resolution}
+_TABLES = {"process": ProcessParams, "moves": MoveParams, "tool": ToolShape, "face": FaceRule, "plan": PlanConfig,
+           "verify": Resolution}
 
 
 @dataclass(frozen=True)
 class Config:
-    """Everything a plan depends on: one table each in a TOML file ([process], [moves], [face], [plan],
+    """Everything a plan depends on: one table each in a TOML file ([process], [moves], [tool], [face], [plan],
     [verify])."""
 
     process: ProcessParams = ProcessParams()
     moves: MoveParams = MoveParams()
+    tool: ToolShape = ToolShape()
     face: FaceRule = FaceRule()
     plan: PlanConfig = PlanConfig()
     verify: Resolution = Resolution()

@@ -25,14 +25,22 @@ from ..geometry.face import Face, select_face, smooth_face
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_contact_move, zigzag
 from ..geometry.segmentation import Segmentation, segment
 from ..geometry.surface import Surface, load_surface
-from ..model.contact import MeshSurface
 from ..motion.refine import FeedRefinement, feed_model, refine_feed
-from ..motion.trajectory import Timing, Trajectory, build_trajectory, drop_bottomed, time_parameterise
+from ..motion.trajectory import (
+    Timing,
+    Trajectory,
+    build_trajectory,
+    clear_trajectory,
+    drop_bottomed,
+    safe_air_moves,
+    time_parameterise,
+)
 from ..planning.sequencing import MoveModel, Sequence, sequence
 from ..verify.simulate import simulate
 from ..verify.verifier import Verification, part_mesh, verify, verify_points
 from .cells import CellPlan, CellPlans, DepthPrediction, plan_cells
 from .config import Config
+from .reach import Reach, reach_map
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +58,9 @@ class Plan:
     order : the sub-regions with passes (indices into ``cells``) in visiting order; types (n,) : each one's path
     type 1-4 (indexed like ``cells``; 0 for a sub-region without passes); trajectory : the waypoints;
     planning_s : wall time of the planning [s]; scale, axis (3,) : how the model file was read into the wheel
-    frame (:func:`~hubopt.geometry.surface.load_surface`).
+    frame (:func:`~hubopt.geometry.surface.load_surface`; axis: the wheel's axis in the file, towards the face);
+    model_to_wheel (4, 4) : the rigid transform from the file's coordinates times ``scale`` to the wheel frame,
+    in which the waypoints are written.
     """
 
     model: str
@@ -63,12 +73,15 @@ class Plan:
     version: int = PLAN_VERSION
     scale: float = 1.0
     axis: tuple = (0.0, 0.0, 1.0)
+    model_to_wheel: np.ndarray = field(default_factory=lambda: np.eye(4))
 
 
 @dataclass(frozen=True)
 class Planned:
     """A plan with the working objects it came from (for the simulator, the report and notebooks);
-    tightening : the verify-and-tighten rounds (:func:`tighten_motion`), one dict each."""
+    tightening : the verify-and-tighten rounds (:func:`tighten_motion`), one dict each; reach : the reachability
+    map (:func:`~hubopt.pipeline.reach.reach_map`); clearance : what the tool clearance changed in the
+    trajectory (:func:`~hubopt.motion.trajectory.clear_trajectory`)."""
 
     plan: Plan
     surface: Surface = field(repr=False)
@@ -81,6 +94,8 @@ class Planned:
     stage_s: dict = field(default_factory=dict)
     refinement: FeedRefinement | None = field(default=None, repr=False)
     tightening: tuple = ()
+    reach: Reach | None = field(default=None, repr=False)
+    clearance: dict = field(default_factory=dict)
 
 
 def progress_bar(enabled: bool, total: int, desc: str):
@@ -95,7 +110,8 @@ class Layout:
 
     model : the model file (or the surface's source); surface : the part in the wheel frame [mm]; face : the
     front face to grind; segmentation : its sub-regions by the configured sweep family; lifter : lifts
-    wheel-plane points onto the face mesh; scale, axis : how the model file was read.
+    wheel-plane points onto the face mesh; scale : how the model file was read (the frame is the surface's
+    ``model_to_wheel``).
     """
 
     model: str
@@ -104,33 +120,38 @@ class Layout:
     segmentation: Segmentation = field(repr=False)
     lifter: SurfaceLifter = field(repr=False)
     scale: float = 1.0
-    axis: tuple = (0.0, 0.0, 1.0)
+
+    @property
+    def axis(self) -> tuple:
+        """The wheel's axis (3,) in the model file, towards the face."""
+        return tuple(float(a) for a in self.surface.model_to_wheel[2, :3])
 
 
 def layout_face(model: str | Path | None, config: Config, *, surface: Surface | None = None, scale: float = 1.0,
-                axis=(0.0, 0.0, 1.0)) -> Layout:
+                axis="auto") -> Layout:
     """Load the model (or take ``surface``), select its face, smooth a coarse one as the config says, and
-    segment it.  ``model`` None: the shipped default hub.  scale : factor to mm; axis (3,) : the wheel axis in
-    the file, towards the face."""
+    segment it.  ``model`` None: the shipped default hub.  scale : factor to mm; axis : "auto" (the wheel frame
+    found from the mesh) or the wheel axis (3,) in the file, towards the face."""
     cfg = config.plan
     model, surface, face = load_face(model, config, surface=surface, scale=scale, axis=axis)
     seg = segment(face.region, cfg.sweep_family(), cfg.r_mm, min_width_mm=2 * config.process.disc_radius_mm)
-    return Layout(model, surface, face, seg, SurfaceLifter(face.mesh), float(scale),
-                  tuple(float(a) for a in np.ravel(axis)))
+    return Layout(model, surface, face, seg, SurfaceLifter(face.mesh), float(scale))
 
 
 def load_face(model: str | Path | None, config: Config, *, surface: Surface | None = None, scale: float = 1.0,
-              axis=(0.0, 0.0, 1.0)) -> tuple[str, Surface, Face]:
+              axis="auto", model_to_wheel: np.ndarray | None = None) -> tuple[str, Surface, Face]:
     """The model file's path (absolute; ``model`` None: the shipped default hub), the part in the wheel frame
-    and its front face, smoothed where coarse as the config says (see :func:`layout_face`)."""
+    and its front face, smoothed where coarse as the config says (see :func:`layout_face`; model_to_wheel : a
+    recorded frame, used instead of finding one)."""
     from ..geometry.hubgen import DEFAULT_MODEL, shipped_model_path
     if surface is None:
         path = Path(model) if model is not None else Path(shipped_model_path(DEFAULT_MODEL))
-        surface = load_surface(path, scale=scale, axis=axis)
+        surface = load_surface(path, scale=scale, axis=axis, model_to_wheel=model_to_wheel)
         model = str(path.resolve())
     else:
         model = surface.source
-    face = smooth_face(select_face(surface, config.face), config.plan.max_facet_deg, config.plan.coarse)
+    face = smooth_face(select_face(surface, config.face), config.plan.max_facet_deg, config.plan.coarse,
+                       config.face.min_hole_mm2)
     return str(model), surface, face
 
 
@@ -162,20 +183,28 @@ def sequence_cells(passes: dict[int, list[Pass]], layout: Layout, config: Config
 
 @dataclass(frozen=True)
 class Motion:
-    """The executed trajectory and its timing; the feed refinement's result when it ran."""
+    """The executed trajectory and its timing; the feed refinement's result when it ran; clearance: what
+    :func:`~hubopt.motion.trajectory.clear_trajectory` changed (counts)."""
 
     trajectory: Trajectory = field(repr=False)
     timing: Timing = field(repr=False)
     refinement: FeedRefinement | None = field(default=None, repr=False)
+    clearance: dict = field(default_factory=dict)
 
 
 def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motion:
-    """The waypoints of the sequenced paths with landings, lifts and travel, less the waypoints that would
-    bottom out the pad, timed under the feed and acceleration limits."""
+    """The waypoints of the sequenced paths with landings, lifts and travel, with the tool kept clear of the
+    part (each run's tilt side chosen, what still strikes left out; moves in the air that would strike it
+    routed over the part's top + ``lift_mm``), less the waypoints that would bottom out the pad, timed under the
+    feed and acceleration limits."""
     p = config.process
     traj = build_trajectory(list(sequenced.paths), sequenced.sequence, p, config.moves, layout.lifter)
-    traj, _ = drop_bottomed(traj, MeshSurface(layout.face.mesh), p)
-    return Motion(traj, time_parameterise(traj, p))
+    clear = layout.face.clearance(config.tool, p)
+    traj, counts = clear_trajectory(traj, clear, p, config.moves)
+    traj, _ = drop_bottomed(traj, layout.face.contact_surface(p.pad_thickness_mm), p)
+    safe_z = float(layout.face.part_mesh.bounds[1, 2]) + config.moves.lift_mm
+    traj, counts["air_stretches_raised"] = safe_air_moves(traj, clear, p, config.moves, safe_z)
+    return Motion(traj, time_parameterise(traj, p), clearance=counts)
 
 
 def refine_motion(motion: Motion, layout: Layout, config: Config) -> Motion:
@@ -186,18 +215,20 @@ def refine_motion(motion: Motion, layout: Layout, config: Config) -> Motion:
     cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
     edge = edge_cloud(face.region, lifter, cfg.refine_spacing_mm / 2)
     dense = face_cloud(face.region, lifter, cfg.sim_spacing_mm)
-    removal = feed_model(motion.trajectory, MeshSurface(face.mesh), cloud.points_mm, p, cfg.refine_step_mm,
-                         held_mm=np.vstack([edge.points_mm, dense.points_mm]))
+    removal = feed_model(motion.trajectory, face.contact_surface(p.pad_thickness_mm), cloud.points_mm, p,
+                         cfg.refine_step_mm, held_mm=np.vstack([edge.points_mm, dense.points_mm]))
     traj, refinement = refine_feed(motion.trajectory, motion.timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
                                    over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
                                    knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)))
-    return Motion(traj, time_parameterise(traj, p), refinement)
+    return Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
 
 
 def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, progress: bool = False,
-                      desc: str = "verification") -> Verification:
+                      desc: str = "verification", reach=None) -> Verification:
     """The verifier's replay of ``traj`` on the part of ``face`` (:func:`hubopt.verify.verifier.verify`), at its
-    points drawn with ``seed`` and the resolution of the config's ``[verify]`` table."""
+    points drawn with ``seed`` and the resolution of the config's ``[verify]`` table.  reach : a
+    :class:`~hubopt.pipeline.reach.Reach` map; with it the verifier also counts the poses where the tool strikes
+    the part and gives the figures over the reachable face."""
     res = config.verify
     points = verify_points(face.region, face.mesh, res, seed=seed)
     bar = progress_bar(progress, 100, desc)
@@ -205,8 +236,11 @@ def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, p
     def tick(fraction: float) -> None:
         bar.n = int(round(100 * fraction))
         bar.refresh()
+    extra = {}
+    if reach is not None:
+        extra = {"clearance": face.clearance(config.tool, config.process), "reachable": reach.at(points.points_mm)}
     try:
-        return verify(traj, config.process, part_mesh(face), points, res, progress=tick)
+        return verify(traj, config.process, part_mesh(face), points, res, progress=tick, **extra)
     finally:
         bar.close()
 
@@ -252,7 +286,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,
                              iterations=first.iterations + refinement.iterations,
                              wall_s=first.wall_s + refinement.wall_s)
-        motion = Motion(traj, time_parameterise(traj, p), refinement)
+        motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
         rounds.append(row)
         log.info("verify and tighten, round %d: %d verified points over wanted + over-grind - %g um (largest excess "
                  "%.2f um); %d model points tightened", r + 1, bad.size, cfg.verify_guard_um, row["largest_excess_um"],
@@ -271,11 +305,12 @@ def assemble_plan(layout: Layout, config: Config, cells: CellPlans, sequenced: S
     types = np.zeros(len(planned_cells), int)
     types[[pos[i] for i in sequenced.cells]] = seq.types
     return Plan(layout.model, config, tuple(cells.plans[i] for i in planned_cells), order, types, motion.trajectory,
-                planning_s, scale=layout.scale, axis=layout.axis)
+                planning_s, scale=layout.scale, axis=layout.axis,
+                model_to_wheel=np.array(layout.surface.model_to_wheel, float))
 
 
 def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surface: Surface | None = None,
-             scale: float = 1.0, axis=(0.0, 0.0, 1.0), progress: bool = False) -> Planned:
+             scale: float = 1.0, axis="auto", progress: bool = False) -> Planned:
     """Plan a hub: the face and its sub-regions, every sub-region's spacing and dwell, their sequence, the
     trajectory and (``[plan] refine = "face"``) its feed refinement.  ``model`` None: the shipped default hub;
     scale, axis: see :func:`layout_face`; progress: tqdm bars."""
@@ -289,6 +324,7 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
         return out
 
     layout = timed("face_and_segmentation_s", layout_face, model, config, surface=surface, scale=scale, axis=axis)
+    reach = timed("reach_s", reach_map, layout.face, layout.lifter, config)
     cells = timed("spacing_s", plan_cells, layout.segmentation, layout.face, layout.lifter, config, progress)
     sequenced = timed("sequencing_and_trajectory_s", sequence_cells, cells.passes, layout, config)
     motion = timed("sequencing_and_trajectory_s", trajectory_of, sequenced, layout, config)
@@ -304,7 +340,7 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
              sum(len(c.levels_mm) for c in plan.cells), sequenced.sequence.lifts, motion.timing.contact_s,
              motion.timing.air_s)
     return Planned(plan, layout.surface, layout.face, layout.segmentation, sequenced.paths, sequenced.sequence,
-                   motion.timing, cells.prediction, stage, motion.refinement, rounds)
+                   motion.timing, cells.prediction, stage, motion.refinement, rounds, reach, motion.clearance)
 
 
 def simulate_plan(planned: Planned, progress: bool = False, spacing_mm: float | None = None,
@@ -319,7 +355,8 @@ def simulate_plan(planned: Planned, progress: bool = False, spacing_mm: float | 
         bar.n = k
         bar.refresh()
     dm = simulate(planned.plan.trajectory, planned.timing, cloud, planned.plan.config.process,
-                  MeshSurface(planned.face.mesh), step_mm or cfg.sim_step_mm, progress=tick)
+                  planned.face.contact_surface(planned.plan.config.process.pad_thickness_mm),
+                  step_mm or cfg.sim_step_mm, progress=tick)
     bar.close()
     return dm
 

@@ -46,11 +46,34 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
                           "bottomed_poses": depth_map.bottomed_poses}
         out.update({k: out["planner"][k] for k in ("mr_um", "rms_um", "within_tol", "max_over_um", "bottomed_poses")})
         out["figures"] = "planner"
+    out["frame"] = {"axis": list(plan.axis), "model_to_wheel": np.asarray(plan.model_to_wheel, float).tolist(),
+                    "why": planned.surface.frame_why}
+    out["clearance"] = dict(planned.clearance)
+    if planned.reach is not None:
+        out["reachable_share"] = planned.reach.share
     if verified is not None:
         v = verified.to_dict()
         out["verify"] = v
-        out.update({k: v[k] for k in ("mr_um", "rms_um", "within_tol", "max_over_um", "over_points")})
+        out.update({k: v[k] for k in ("mr_um", "rms_um", "within_tol", "max_over_um", "over_points", "collisions",
+                                      "reachable_share", "within_tol_reachable", "within_tol_face")})
         out["bottomed_poses"] = v["bottomed_steps"]
         out["figures"] = "verifier"
         out["planner_vs_verifier_rms_um"] = v["planner_vs_verifier_rms_um"]
+        out["gate"] = quality_gate(v, plan.config.plan.min_within)
     return out
+
+
+def quality_gate(verify: dict, min_within: float) -> dict[str, Any]:
+    """The quality gate over the verifier's figures (``verify.json``'s keys): it passes when the verified share
+    of the reachable face within tolerance is at least ``min_within``, no verified point is over the limit and
+    the tool strikes the part nowhere.  {"passed": bool, "reasons": [one line each]}."""
+    reasons = []
+    if verify["within_tol_reachable"] < min_within:
+        reasons.append(f"{verify['within_tol_reachable']:.1%} of the reachable face within tolerance, below "
+                       f"[plan] min_within = {min_within:.0%}")
+    if verify["over_points"] > 0:
+        reasons.append(f"{verify['over_points']} verified points over the limit (up to {verify['max_over_um']:.1f} um "
+                       "over)")
+    if verify.get("collisions", 0) > 0:
+        reasons.append(f"the tool strikes the part at {verify['collisions']} of {verify['collision_poses']} poses")
+    return {"passed": not reasons, "min_within": min_within, "reasons": reasons}

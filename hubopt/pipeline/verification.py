@@ -9,9 +9,11 @@ from typing import Any
 import numpy as np
 
 from ..geometry.face import Face
+from ..geometry.passes import SurfaceLifter
 from ..verify.simulate import DepthMap
 from ..verify.verifier import Verification
 from .plan import Plan, load_face, verify_trajectory
+from .reach import Reach, reach_map
 
 WHAT_IS_NOT_MODELLED = (
     "the force loop's dynamics (the set force is taken at every pose, touch-downs included)",
@@ -44,10 +46,13 @@ class Verified:
         return out
 
 
-def verify_face(plan: Plan, face: Face, progress: bool = False) -> Verification:
+def verify_face(plan: Plan, face: Face, progress: bool = False, reach: Reach | None = None) -> Verification:
     """The verifier's replay of ``plan``'s program on the part of ``face``, at the points drawn with the
-    plan's seed and the resolution of its ``[verify]`` table."""
-    return verify_trajectory(plan.trajectory, face, plan.config, plan.config.plan.seed, progress)
+    plan's seed and the resolution of its ``[verify]`` table, with the tool's collisions counted and the
+    figures over the reachable face (``reach``: the map, made here when not given)."""
+    if reach is None:
+        reach = reach_map(face, SurfaceLifter(face.mesh), plan.config)
+    return verify_trajectory(plan.trajectory, face, plan.config, plan.config.plan.seed, progress, reach=reach)
 
 
 def compare(verification: Verification, depth_map: DepthMap | None) -> Verified:
@@ -70,11 +75,11 @@ def compare(verification: Verification, depth_map: DepthMap | None) -> Verified:
 def verify_planned(planned, depth_map: DepthMap | None = None, progress: bool = False) -> Verified:
     """Verify a plan just made (:class:`~hubopt.pipeline.plan.Planned`) and compare it with the planner's
     simulated ``depth_map``."""
-    return compare(verify_face(planned.plan, planned.face, progress), depth_map)
+    return compare(verify_face(planned.plan, planned.face, progress, planned.reach), depth_map)
 
 
 def verify_saved(plan: Plan, progress: bool = False) -> tuple[Face, Verified]:
-    """Verify a plan read back from its file: its model is loaded again as the plan says (file, scale, axis)
+    """Verify a plan read back from its file: its model is loaded again as the plan says (file, scale, frame)
     and its face selected by the plan's own config."""
-    _, _, face = load_face(plan.model, plan.config, scale=plan.scale, axis=plan.axis)
+    _, _, face = load_face(plan.model, plan.config, scale=plan.scale, model_to_wheel=plan.model_to_wheel)
     return face, Verified(verify_face(plan, face, progress))

@@ -161,7 +161,9 @@ class Verification:
     above wanted + over-grind; stations : the poses where h was solved; steps : integration steps;
     h_range_mm : the range of h; bottomed_steps : steps where h exceeds the pad's thickness (the pad bottoms
     out: a collision of the disc with the part); untouched_steps : contact steps at which the disc meets
-    nothing; edge : the figures within ``edge_band_mm`` of the face's edges; resolution; wall_s [s].
+    nothing; edge : the figures within ``edge_band_mm`` of the face's edges; resolution; wall_s [s];
+    collisions / collision_poses : the poses where the tool's plate or housing meets the part, of those tested;
+    reachable (k,) bool : which points a clear tool pose touches (None: no map); params : the process.
     """
 
     points: VerifyPoints = field(repr=False)
@@ -176,6 +178,26 @@ class Verification:
     edge: DepthStats
     resolution: Resolution
     wall_s: float
+    collisions: int = 0
+    collision_poses: int = 0
+    reachable: np.ndarray | None = field(default=None, repr=False)
+    params: ProcessParams | None = field(default=None, repr=False)
+
+    @property
+    def reach_stats(self) -> DepthStats:
+        """The figures over the reachable face (the points that a clear tool pose touches; all without a map)."""
+        if self.reachable is None or self.reachable.all() or not self.reachable.any():
+            return self.stats
+        r, p = self.reachable, self.params
+        return depth_stats(self.depth_um[r], p.target_depth_um, p.max_over_um, weights=self.points.area_mm2[r])
+
+    @property
+    def reachable_share(self) -> float:
+        """Share of the face's area that a clear tool pose touches (1 without a reachability map)."""
+        if self.reachable is None:
+            return 1.0
+        a = self.points.area_mm2
+        return float(a[self.reachable].sum() / a.sum())
 
     def to_dict(self) -> dict:
         """The figures as JSON-ready data."""
@@ -185,7 +207,10 @@ class Verification:
                 "edge_within_tol": e.within_tol, "edge_max_over_um": e.max_over_um, "stations": self.stations,
                 "steps": self.steps, "h_min_mm": self.h_range_mm[0], "h_max_mm": self.h_range_mm[1],
                 "bottomed_steps": self.bottomed_steps, "untouched_steps": self.untouched_steps,
-                "seed": self.points.seed, "resolution": self.resolution.to_dict(), "wall_s": self.wall_s}
+                "seed": self.points.seed, "resolution": self.resolution.to_dict(), "wall_s": self.wall_s,
+                "collisions": self.collisions, "collision_poses": self.collision_poses,
+                "reachable_share": self.reachable_share, "within_tol_reachable": self.reach_stats.within_tol,
+                "within_tol_face": s.within_tol}
 
 
 # ------------------------------------------------------------------------------------------ the motion
@@ -407,10 +432,30 @@ class _Bins:
         return np.repeat(pose, ln), self.order[idx]
 
 
+def collisions(traj: Trajectory, quats: np.ndarray, clearance, radius_mm: float, step_mm: float = 2.0
+               ) -> tuple[int, int]:
+    """(poses where the tool's plate or housing meets the part, poses tested): the program's poses at every
+    waypoint and every ``step_mm`` along every move, contact and air (``clearance``: a
+    :class:`~hubopt.model.tool.Clearance`)."""
+    P = traj.points_mm
+    L = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    m = np.maximum(np.ceil(L / step_mm).astype(int), 1)
+    move = np.repeat(np.arange(len(L)), m)
+    u = (np.arange(len(move)) - np.repeat(np.cumsum(m) - m, m)) / np.repeat(m, m)
+    move = np.concatenate([move, [len(P) - 2]])
+    u = np.concatenate([u, [1.0]])
+    poses = _poses_at(traj, quats, move, u, radius_mm)
+    hit = clearance.collides_frames(poses.axes, poses.centre)
+    return int(hit.sum()), len(hit)
+
+
 def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, points: VerifyPoints,
-           res: Resolution = Resolution(), progress=None) -> Verification:
+           res: Resolution = Resolution(), progress=None, clearance=None, reachable: np.ndarray | None = None
+           ) -> Verification:
     """Replay the program ``traj`` on ``part_mesh`` (the whole part, mm, wheel frame) and give the depth at
-    ``points`` (see the module).  progress : optional callable(fraction done)."""
+    ``points`` (see the module).  progress : optional callable(fraction done); clearance : a
+    :class:`~hubopt.model.tool.Clearance` to count the poses where the tool strikes the part; reachable (k,)
+    bool : which points a clear pose touches (for the figures over the reachable face)."""
     t0 = time.perf_counter()
     p = params
     if len(traj) < 2 or not traj.contact_moves.any():
@@ -495,11 +540,14 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     over = int(np.sum(depth > p.target_depth_um + p.max_over_um + 1e-9))
     hr = (float(np.nanmin(h)), float(np.nanmax(h))) if live.any() else (0.0, 0.0)
     bottomed = int(np.sum(hz > H))
+    hits, tested = collisions(traj, quats, clearance, p.disc_radius_mm) if clearance is not None else (0, 0)
     out = Verification(points, depth, stats, over, solved, len(h), hr, bottomed, int((~live).sum()), edge, res,
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, hits, tested, reachable, p)
     log.info("verifier: %d stations, %d steps, %d points; %.1f %% within tolerance, largest over-grind %.2f um "
              "(%d points), %.1f s", solved, len(h), len(pts), 100 * stats.within_tol, stats.max_over_um, over,
              out.wall_s)
+    if hits:
+        log.warning("verifier: at %d of %d poses the tool's plate or housing meets the part", hits, tested)
     if bottomed:
         log.warning("verifier: at %d of %d steps the pad bottoms out (h up to %.1f mm, above its thickness %.1f mm)",
                     bottomed, len(h), hr[1], H)
@@ -507,10 +555,5 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
 
 
 def part_mesh(face) -> trimesh.Trimesh:
-    """The whole part as the verifier meets it: the part's mesh, with the selected face's triangles replaced by
-    the face's mesh where it was smoothed (:func:`hubopt.geometry.face.smooth_face`)."""
-    surface_mesh = face.surface.mesh
-    if len(face.mesh.faces) == len(face.faces):
-        return surface_mesh
-    rest = np.setdiff1d(np.arange(len(surface_mesh.faces)), face.faces)
-    return trimesh.util.concatenate([surface_mesh.submesh([rest], append=True), face.mesh])
+    """The whole part as the verifier meets it (:attr:`hubopt.geometry.face.Face.part_mesh`)."""
+    return face.part_mesh

@@ -87,7 +87,7 @@ def test_metres_refused_with_advice(tmp_path):
     m.export(path)
     with pytest.raises(InputError, match="metres.*scale=1000"):
         load_surface(path)
-    s = load_surface(path, scale=1000.0)
+    s = load_surface(path, scale=1000.0, axis=(0.0, 0.0, 1.0))       # a plain cylinder has no styled side
     assert s.extent_mm == pytest.approx(420.0, rel=1e-6)
 
 
@@ -114,18 +114,47 @@ def test_open_mesh_is_handled(tmp_path):
     assert face.region.area > 0.9 * front_region_exact(*MODELS["half_hub5"]).area
 
 
-def test_wheel_axis_not_z(tmp_path):
+@pytest.mark.parametrize("to", ["x", "-x", "y", "-y", "-z", "tilted"])
+def test_wheel_frame_found_in_any_orientation(tmp_path, to):
+    """A hub written with its axis along each direction (and once tilted and moved off the origin) is brought
+    back to the wheel frame: the same heights along the axis and radii (to 0.25 mm, an axis within about 0.03 deg
+    when tilted; exact along a coordinate axis), and the same face."""
     mesh = trimesh.load(shipped_model_path("half_hub5"))
-    mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))   # axis now -y
-    path = tmp_path / "side.ply"
-    mesh.export(path)
+    turn = {"x": ([0, 1, 0], np.pi / 2), "-x": ([0, 1, 0], -np.pi / 2), "y": ([1, 0, 0], -np.pi / 2),
+            "-y": ([1, 0, 0], np.pi / 2), "-z": ([1, 0, 0], np.pi), "tilted": ([1, 2, 0.5], 0.7)}[to]
+    M = trimesh.transformations.rotation_matrix(turn[1], turn[0])
+    if to == "tilted":
+        M[:3, 3] = [35.0, -12.0, 60.0]
+    moved = mesh.copy()
+    moved.apply_transform(M)
+    path = tmp_path / "wheel.ply"
+    moved.export(path)
+    s = load_surface(path)
+    back = trimesh.transformations.transform_points(moved.vertices, s.model_to_wheel)
+    r0, r1 = np.hypot(*mesh.vertices[:, :2].T), np.hypot(*back[:, :2].T)
+    tol = 0.25 if to == "tilted" else 1e-6
+    assert np.abs(r1 - r0).max() < tol
+    dz = back[:, 2] - mesh.vertices[:, 2]
+    assert np.ptp(dz) < tol                               # the axial coordinate up to a shift
     true_area = front_region_exact(*MODELS["half_hub5"]).area
-    try:    # with the wrong axis, what faces +z is not the wheel's face
-        assert select_face(load_surface(path)).region.area < 0.5 * true_area
-    except InputError:
-        pass
-    face = select_face(load_surface(path, axis=(0.0, -1.0, 0.0)))
-    assert face.region.area == pytest.approx(true_area, rel=0.01)
+    assert select_face(s).region.area == pytest.approx(true_area, rel=0.01)
+    assert s.frame_why.startswith("axis")
+
+
+def test_wheel_frame_refuses_what_is_not_a_wheel(tmp_path):
+    box = trimesh.creation.box((400.0, 400.0, 60.0))
+    path = tmp_path / "box.stl"
+    box.export(path)
+    with pytest.raises(InputError, match="round.*--axis"):
+        load_surface(path)
+    # A round part with its disc mid-width on a closed mesh: the side is not clear, both flags named.
+    tube = trimesh.creation.annulus(r_min=150.0, r_max=200.0, height=120.0)
+    disc = trimesh.creation.cylinder(radius=160.0, height=10.0)
+    trimesh.util.concatenate([tube, disc]).export(tmp_path / "mid.stl")
+    with pytest.raises(InputError, match="--axis z or --axis -z"):
+        load_surface(tmp_path / "mid.stl")
+    # an explicit axis wins
+    assert load_surface(tmp_path / "mid.stl", axis=(0.0, 0.0, -1.0)).model_to_wheel[2, 2] == pytest.approx(-1.0)
 
 
 def test_point_cloud_round_trip(tmp_path):

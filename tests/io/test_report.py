@@ -31,7 +31,9 @@ def test_summary_and_report(planned, depth_map, tmp_path):
     names = write_report(planned, depth_map, s, tmp_path)
     for n in names:
         assert (tmp_path / n).stat().st_size > 500
-    assert "share of the face within tolerance" in (tmp_path / "report.html").read_text()
+    page = (tmp_path / "report.html").read_text()
+    assert "share of the whole face within tolerance" in page and "reach_map.png" in names
+    assert "Quality gate failed" not in page                  # no verification: no gate
 
 
 def test_a_segmentation_plot_without_passes_shows_the_face(half_face):

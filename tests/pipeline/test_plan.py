@@ -49,12 +49,14 @@ def test_same_input_and_seed_give_the_same_plan(small_hub, planned):
 # ----------------------------------------------------------------------------------------- CAD exports
 
 
-def test_coarse_mesh_is_refused_then_smoothed():
+def test_coarse_mesh_is_smoothed_or_refused():
     from hubopt.geometry.face import facet_angle_deg, select_face
     surf = surface_from_mesh(dish(24, 4), "coarse")
+    refuse = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, coarse="refuse"))
     with pytest.raises(InputError, match="coarse.*smooth"):
-        plan_hub(surface=surf, config=FAST)
-    cfg = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, coarse="smooth"))
+        plan_hub(surface=surf, config=refuse)
+    cfg = FAST
+    assert cfg.plan.coarse == "smooth"                                        # the default
     pl = plan_hub(surface=surf, config=cfg)
     assert facet_angle_deg(pl.face.mesh) <= cfg.plan.max_facet_deg
     assert len(pl.face.mesh.faces) > len(select_face(surf).mesh.faces)        # subdivided
@@ -91,7 +93,8 @@ def test_axis_not_z_is_refused_then_planned(tmp_path):
     m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))   # axis now along +x
     path = tmp_path / "sideways.stl"
     m.export(path)
-    with pytest.raises(InputError, match="axis"):
+    # round about x, but both sides alike: the styled side is not clear, and both flags are named
+    with pytest.raises(InputError, match="--axis x or --axis -x"):
         plan_hub(path, FAST)
     pl = plan_hub(path, FAST, axis=(1.0, 0.0, 0.0))
     assert len(pl.plan.trajectory) > 100
@@ -128,7 +131,7 @@ def _bad_inputs(tmp_path):
         "unreadable file": ([str(garbage)], "cannot read|no triangles"),
         "unknown format": ([str(unknown)], "unknown model format"),
         "mesh in metres": ([str(metres)], "metres"),
-        "face out of reach": ([str(steep)], "no triangle faces the front"),
+        "face out of reach": ([str(steep), "--axis", "z"], "no triangle faces the front"),
         "unknown config key": ([str(good), "--config", str(bad_key)], "unknown key.*foo"),
         "wrong unit": ([str(good), "--config", str(bad_unit)], "unit 'kg'"),
     }

@@ -191,11 +191,18 @@ def test_verify_command_reverifies_a_written_plan(planned, small_hub, tmp_path, 
     folder = tmp_path / "plan"
     folder.mkdir()
     save_plan(dataclasses.replace(planned.plan, model=str(model)), folder / "plan.json")
-    assert main(["--quiet", "verify", str(folder)]) == 0
+    code = main(["--quiet", "verify", str(folder)])
     data = json.loads((folder / "verify.json").read_text())
     assert 0.0 < data["within_tol"] <= 1.0 and data["points"] > 1000 and data["max_over_um"] >= 0.0
     assert data["not_modelled"] and (folder / "depth_map.png").stat().st_size > 10_000
-    assert "verified:" in capsys.readouterr().out
+    # the exit status is the quality gate's over the figures it wrote: 0, or 3 with a warning as the last line
+    from hubopt.pipeline.summary import quality_gate
+    gate = quality_gate(data, planned.plan.config.plan.min_within)
+    assert code == (0 if gate["passed"] else 3)
+    out = capsys.readouterr()
+    assert "verified:" in out.out
+    if not gate["passed"]:
+        assert out.err.strip().splitlines()[-1].startswith("hubopt: warning: the plan fails the quality gate")
     model.unlink()
     (folder / "verify.json").unlink()
     assert main(["--quiet", "verify", str(folder)]) == 2

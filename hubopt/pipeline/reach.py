@@ -1,0 +1,66 @@
+"""Which parts of the face the tool can reach: at every point of a grid over the face, the tool is posed with
+its contact edge there, feeding in each of eight directions (every 45 degrees in the wheel plane, so either
+tilt side of a pass in any direction); the point is reachable when one of these poses keeps the plate and
+the housing clear of the part (:class:`~hubopt.model.tool.Clearance`)."""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..geometry.cloud import face_cloud
+from ..geometry.face import Face
+from ..geometry.passes import SurfaceLifter
+from .config import Config
+
+log = logging.getLogger(__name__)
+
+DIRECTIONS = 8
+
+
+@dataclass(frozen=True)
+class Reach:
+    """The reachability map: grid points (m, 3) [mm] on the face, reachable (m,) bool, the grid's spacing [mm]
+    (each point stands for spacing^2 of projected area)."""
+
+    points_mm: np.ndarray = field(repr=False)
+    reachable: np.ndarray = field(repr=False)
+    spacing_mm: float
+
+    @property
+    def share(self) -> float:
+        """Reachable share of the face's projected area."""
+        return float(self.reachable.mean()) if len(self.reachable) else 1.0
+
+    def at(self, points_mm: np.ndarray) -> np.ndarray:
+        """(k,) bool: reachable at the grid point nearest each point (k, 3) in the wheel plane."""
+        from scipy.spatial import cKDTree
+        if not len(self.points_mm):
+            return np.ones(len(points_mm), bool)
+        _, j = cKDTree(self.points_mm[:, :2]).query(np.asarray(points_mm, float)[:, :2])
+        return self.reachable[j]
+
+
+def reach_map(face: Face, lifter: SurfaceLifter, config: Config) -> Reach:
+    """The reachability map of ``face`` for the config's tool, on a grid ``[plan] reach_spacing_mm`` apart."""
+    p = config.process
+    cloud = face_cloud(face.region, lifter, config.plan.reach_spacing_mm)
+    clear = face.clearance(config.tool, p)
+    reachable = np.zeros(len(cloud), bool)
+    todo = np.arange(len(cloud))
+    for k in range(DIRECTIONS):
+        if not todo.size:
+            break
+        a = 2 * np.pi * k / DIRECTIONS
+        feed = np.tile([np.cos(a), np.sin(a), 0.0], (todo.size, 1))
+        nrm = cloud.normals[todo]
+        # a feed along the normal has no tangent direction: tilt it off (such a point is a wall, not face)
+        feed = np.where((np.abs(np.einsum("ij,ij->i", feed, nrm)) > 0.999)[:, None], [0.0, 0.0, 1.0], feed)
+        ok = ~clear.collides(cloud.points_mm[todo], nrm, feed, p)
+        reachable[todo[ok]] = True
+        todo = todo[~ok]
+    out = Reach(cloud.points_mm, reachable, cloud.spacing_mm)
+    log.info("reach: %.1f %% of the face reachable with the tool clear of the part (%d grid points, %g mm)",
+             100 * out.share, len(cloud), cloud.spacing_mm)
+    return out

@@ -1,0 +1,156 @@
+"""Real-wheel behaviour: contact against the whole part, the tool's clearance, the reachable face, the quality
+gate, and CAD exports as they come (open, many shells, metres, any axis)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+
+from hubopt.geometry.hubgen import HubSpec, build_hub
+from hubopt.geometry.surface import surface_from_mesh
+from hubopt.model.contact import (
+    DiscGrid,
+    MeshSurface,
+    approach_many,
+    element_gaps,
+    element_weights,
+    force_exact,
+    tool_frames,
+)
+from hubopt.model.tool import Clearance, ToolShape
+from hubopt.motion.trajectory import clear_trajectory
+from hubopt.params import MoveParams, ProcessParams
+from hubopt.pipeline.plan import plan_hub
+from hubopt.pipeline.summary import quality_gate
+from hubopt.pipeline.verification import verify_planned
+
+from ..helpers import FAST, SMALL, straight_pass
+
+WALL_X = (60.0, 80.0)
+
+
+def plate_with_wall(height: float = 50.0) -> trimesh.Trimesh:
+    """A 400 x 400 mm plate, its top at z = 0, with a wall across it at x in WALL_X standing ``height`` mm."""
+    plate = trimesh.creation.box((400.0, 400.0, 10.0))
+    plate.apply_translation([0.0, 0.0, -5.0])
+    wall = trimesh.creation.box((WALL_X[1] - WALL_X[0], 400.0, height))
+    wall.apply_translation([np.mean(WALL_X), 0.0, height / 2])
+    return trimesh.util.concatenate([plate, wall])
+
+
+def test_a_wall_under_the_housing_is_a_collision_and_the_other_side_is_clear():
+    p, tool = ProcessParams(), ToolShape()
+    clear = Clearance(plate_with_wall(), tool, p)
+    up = np.array([[0.0, 0.0, 1.0]])
+    at = np.array([[0.0, 0.0, 0.0]])
+    # feeding +x the disc lies behind the contact (x < 0), away from the wall: clear
+    assert not clear.collides(at, up, np.array([[1.0, 0.0, 0.0]]), p)[0]
+    # feeding -x the disc and the housing above it reach x = 2 R: over the wall
+    assert clear.collides(at, up, np.array([[-1.0, 0.0, 0.0]]), p)[0]
+    # a wall lower than the plate's bottom (the pad's top less the approach) is not struck
+    low = Clearance(plate_with_wall(height=0.5 * (p.pad_thickness_mm - clear.h_mm) - tool.clearance_mm), tool, p)
+    assert not low.collides(at, up, np.array([[-1.0, 0.0, 0.0]]), p)[0]
+
+
+def test_clear_trajectory_turns_a_run_to_its_clear_side():
+    p = ProcessParams()
+    clear = Clearance(plate_with_wall(), ToolShape(), p)
+    run = straight_pass(-50.0, 40.0, 0.0, 10.0)
+    # the same pass fed towards -x: its disc, ahead of the wall-side end, strikes the wall
+    back = dataclasses.replace(run, points_mm=run.points_mm[::-1].copy(), feed_dir=-run.feed_dir)
+    assert clear.collides(back.points_mm, back.normals, back.feed_dir, p).any()
+    out, counts = clear_trajectory(back, clear, p, MoveParams())
+    assert counts["runs_turned"] == 1 and counts["waypoints_left_out"] == 0
+    assert not clear.collides(out.points_mm, out.normals, out.feed_dir, p).any()
+    np.testing.assert_array_equal(out.points_mm, back.points_mm)          # the path is the same, the tilt turned
+    # walled in on both sides, the waypoints that strike either way are left out and the run is split by a lift
+    both = trimesh.util.concatenate([plate_with_wall(), plate_with_wall().apply_translation([-140.0, 0.0, 0.0])])
+    boxed = Clearance(both, ToolShape(), p)
+    out, counts = clear_trajectory(back, boxed, p, MoveParams())
+    assert counts["waypoints_left_out"] > 0
+    c = out.contact
+    assert not boxed.collides(out.points_mm[c], out.normals[c], out.feed_dir[c], p).any()
+
+
+def test_the_pad_rests_on_a_ledge_beside_the_face():
+    """Contact against the whole part: a ledge 2 mm high under the tilted disc's raised side, 10 mm behind the
+    contact point (not part of the face), carries force, so the approach is smaller than on the face alone; the
+    force balance holds on the part."""
+    p = ProcessParams()
+    face = trimesh.creation.box((400.0, 400.0, 10.0))
+    face.apply_translation([0.0, 0.0, -5.0])
+    ledge = trimesh.creation.box((140.0, 400.0, 2.0))
+    ledge.apply_translation([-80.0, 0.0, 1.0])                            # x in [-150, -10], behind the contact
+    part = trimesh.util.concatenate([face, ledge])
+    fr = tool_frames(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), p)
+    whole = MeshSurface(part, backoff_mm=p.pad_thickness_mm)
+    alone = MeshSurface(face, backoff_mm=p.pad_thickness_mm)
+    grid = DiscGrid(30, 180)
+    h_whole, h_alone = approach_many([fr], whole, p, grid)[0], approach_many([fr], alone, p, grid)[0]
+    assert h_whole < h_alone - 0.1
+    g = element_gaps(fr, whole, p, grid)
+    rho, th, area = grid.elements(p.disc_radius_mm)
+    assert force_exact(h_whole, g, element_weights(area, p), p.beta) == pytest.approx(p.force_n, rel=1e-3)
+
+
+DEEP = dataclasses.replace(SMALL, lip_height_mm=30.0)
+"""The small hub with its rim's lip standing 30 mm above the flange: higher than the spokes (8 mm)."""
+
+
+@pytest.fixture(scope="module")
+def deep_planned():
+    return plan_hub(surface=surface_from_mesh(build_hub(DEEP), "deep"), config=FAST)
+
+
+def test_deep_dish_hub_is_planned_clear_of_its_lip(deep_planned):
+    """On a hub whose lip stands above the spokes the planned program never strikes the part, in the verifier's
+    replay (every 2 mm along every move); what the tool cannot reach is mapped and left out of the figures over
+    the reachable face."""
+    v = verify_planned(deep_planned).verification
+    assert v.collision_poses > 1000
+    assert v.collisions == 0
+    assert 0.5 < v.reachable_share < 1.0                                   # next to the lip, the housing strikes
+    assert v.reach_stats.within_tol >= v.stats.within_tol
+    free = plan_hub(surface=surface_from_mesh(build_hub(SMALL), "flat"), config=FAST)
+    assert free.reach.share > deep_planned.reach.share
+
+
+def test_quality_gate_reasons():
+    ok = {"within_tol_reachable": 0.9, "over_points": 0, "max_over_um": 0.0, "collisions": 0, "collision_poses": 9}
+    assert quality_gate(ok, 0.85)["passed"]
+    low = quality_gate(dict(ok, within_tol_reachable=0.8), 0.85)
+    assert not low["passed"] and "min_within" in low["reasons"][0]
+    assert not quality_gate(dict(ok, over_points=2, max_over_um=3.0), 0.85)["passed"]
+    assert len(quality_gate(dict(ok, collisions=4, over_points=1), 0.85)["reasons"]) == 2
+
+
+def test_open_multishell_export_in_metres_with_another_axis(tmp_path):
+    """An OBJ in metres of several open shells, its axis along y: planned with the scale alone."""
+    from hubopt.cli import main
+    hub = build_hub(HubSpec(**{**dataclasses.asdict(SMALL), "sections": 96}))
+    keep = np.flatnonzero(hub.face_normals[:, 2] > -0.5)                   # no underside: open
+    hub = hub.submesh([keep], append=True)
+    ang = np.arctan2(hub.triangles_center[:, 1], hub.triangles_center[:, 0])
+    shells = [hub.submesh([np.flatnonzero((ang >= a) & (ang < a + np.pi / 2))], append=True)
+              for a in np.arange(-np.pi, np.pi - 1e-9, np.pi / 2)]
+    scene = trimesh.Scene()
+    for k, s in enumerate(shells):
+        s = s.copy()
+        s.apply_scale(1e-3)
+        s.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))      # z -> y
+        scene.add_geometry(s, geom_name=f"shell{k}")
+    path = tmp_path / "wheel_m.obj"
+    scene.export(path)
+    out = tmp_path / "plan"
+    cfg = tmp_path / "fast.toml"
+    FAST.to_toml(cfg)
+    code = main(["--quiet", "plan", str(path), "--scale", "1000", "--config", str(cfg), "--out", str(out)])
+    assert code in (0, 3)
+    import json
+    s = json.loads((out / "summary.json").read_text())
+    assert s["frame"]["axis"] == pytest.approx([0.0, 1.0, 0.0], abs=1e-9)
+    assert s["collisions"] == 0
+    assert s["within_tol_face"] > 0.5
+    assert "model_to_wheel row 3: 0 1 0 0" in (out / "program.mod").read_text()      # the file's y is the axis
