@@ -40,6 +40,12 @@ log = logging.getLogger(__name__)
 Method = Literal["auto", "exact", "heuristic", "ga_tsp", "plain"]
 METHODS = ("auto", "exact", "heuristic", "ga_tsp", "plain")
 EXACT_MAX = 16
+LOCAL_FULL_MAX = 40
+"""Up to this many cells the heuristic's local search prices every relocate, swap and reversal, from the greedy
+order and its random restarts; beyond it only moves within LOCAL_WINDOW places, from the greedy order."""
+LOCAL_WINDOW = 12
+LOCAL_MAX_STEPS = 100
+LOCAL_WORK = 5e6
 
 
 @dataclass(frozen=True)
@@ -255,16 +261,18 @@ def batch_costs(costs: Costs, orders: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _neighbour_positions(n: int) -> np.ndarray:
-    """Position permutations (B, n) of all relocate, swap and reversal moves of an order of length n."""
+def _neighbour_positions(n: int, window: int = 0) -> np.ndarray:
+    """Position permutations (B, n) of all relocate, swap and reversal moves of an order of length n; with
+    ``window`` > 0 only those that move a cell at most ``window`` places (B ~ 3 n window instead of 2 n^2)."""
     base = np.arange(n)
     out = []
+    reach = n if window <= 0 else window
     for i in range(n):
         rest = np.delete(base, i)
-        for j in range(n):
+        for j in range(max(0, i - reach), min(n, i + reach + 1)):
             if j != i:
                 out.append(np.insert(rest, j, i))
-        for j in range(i + 1, n):
+        for j in range(i + 1, min(n, i + reach + 1)):
             sw = base.copy()
             sw[i], sw[j] = sw[j], sw[i]
             out.append(sw)
@@ -275,23 +283,29 @@ def _neighbour_positions(n: int) -> np.ndarray:
     return np.unique(np.array(out, int), axis=0)
 
 
-def _neighbours(order: np.ndarray) -> np.ndarray:
-    """All relocate, swap and reversal neighbours (B, n) of an order."""
-    return order[_neighbour_positions(len(order))]
+def _neighbours(order: np.ndarray, window: int = 0) -> np.ndarray:
+    """The relocate, swap and reversal neighbours (B, n) of an order (within ``window`` places when > 0)."""
+    return order[_neighbour_positions(len(order), window)]
 
 
 def _local_search(costs: Costs, order: np.ndarray) -> tuple[np.ndarray, float]:
-    """Best-improvement descent over the neighbours, every candidate priced with its best types."""
+    """Best-improvement descent over the neighbours, every candidate priced with its best types: all of them up
+    to LOCAL_FULL_MAX cells, beyond it those within LOCAL_WINDOW places (the full neighbourhood of a real wheel's
+    hundreds of cells is 10^5 orders a step); at most LOCAL_MAX_STEPS steps, and beyond LOCAL_FULL_MAX cells as
+    many as LOCAL_WORK allows (each step prices ~3 n window orders of n cells)."""
     best = float(batch_costs(costs, order[None])[0])
     if len(order) < 2:
         return order, best
-    while True:
-        cand = _neighbours(order)
+    window = 0 if len(order) <= LOCAL_FULL_MAX else LOCAL_WINDOW
+    steps = LOCAL_MAX_STEPS if len(order) <= LOCAL_FULL_MAX else max(int(LOCAL_WORK / (len(order) ** 2 * window)), 1)
+    for _ in range(steps):
+        cand = _neighbours(order, window)
         c = batch_costs(costs, cand)
         k = int(np.argmin(c))
         if c[k] >= best - 1e-12:
-            return order, best
+            break
         order, best = cand[k], float(c[k])
+    return order, best
 
 
 def _greedy(costs: Costs) -> list[int]:
@@ -317,7 +331,9 @@ def solve_heuristic(costs: Costs, seed: int = 0, restarts: int = 4) -> tuple[np.
     if n == 0:
         return np.zeros(0, int), np.ones(0, int), 0.0
     rng = np.random.default_rng(seed)
-    starts = [np.array(_greedy(costs), int)] + [rng.permutation(n) for _ in range(restarts)]
+    # Random starts pay off on a few dozen cells; on hundreds the windowed descent from them is long and poor.
+    starts = [np.array(_greedy(costs), int)] + [rng.permutation(n) for _ in range(restarts if n <= LOCAL_FULL_MAX
+                                                                                   else 0)]
     best_order, best = None, np.inf
     for s in starts:
         o, c = _local_search(costs, s)
