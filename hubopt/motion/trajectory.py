@@ -175,9 +175,7 @@ def drop_bottomed(traj: Trajectory, surface: GapSurface, params: ProcessParams, 
     waypoint is dropped whole.  h is solved at the run ends only, ``batch`` waypoints at a time.
     """
     keep = np.ones(len(traj), bool)
-    c = np.asarray(traj.contact, bool)
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], c.astype(int), [0]])))
-    runs = list(zip(edges[::2], edges[1::2] - 1))               # [first, last] contact waypoint of each run
+    runs = _runs(traj.contact)                                  # [first, last] contact waypoint of each run
 
     def bottomed(ks: np.ndarray) -> np.ndarray:
         fr = [tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], params) for k in ks]
