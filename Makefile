@@ -9,7 +9,7 @@ setup-dev:
 	bash scripts/setup.sh dev
 
 run: setup
-	.venv/bin/hubopt plan --out out
+	.venv/bin/hubopt plan --out out --overwrite
 
 test: setup-dev
-	.venv/bin/python -m pytest -q -p no:cacheprovider
+	.venv/bin/python -m pytest -q -p no:cacheprovider -n 2

@@ -4,9 +4,13 @@ demo)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
+import math
 import os
+import shutil
+import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -21,11 +25,74 @@ def _params(path: str | None) -> ProcessParams:
     return ProcessParams() if path is None else ProcessParams.from_toml(path)
 
 
-def _publish(tmp: Path, out: Path) -> None:
-    """Move finished files from ``tmp`` into ``out``, so that a failed run leaves nothing half-written."""
-    out.mkdir(parents=True, exist_ok=True)
-    for f in tmp.iterdir():
-        f.replace(out / f.name)
+def _check_out(out: Path, overwrite: bool) -> None:
+    """Refuse an output folder that cannot be written, before any work: a file in its place or above it, a
+    folder that is not empty (unless ``overwrite``: it is then replaced whole), an ancestor without write
+    permission."""
+    if out.exists():
+        if not out.is_dir():
+            raise InputError(f"--out {out}: exists and is not a folder")
+        entries = sorted(q.name for q in out.iterdir())
+        if entries and not overwrite:
+            count = f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'}"
+            raise InputError(f"--out {out}: the folder is not empty ({count}, e.g. {entries[0]}); give a new or empty "
+                             "folder, or --overwrite to replace it whole")
+        base = out.parent
+    else:
+        base = out.parent
+        while not base.exists() and base != base.parent:
+            base = base.parent
+        if not base.is_dir():
+            raise InputError(f"--out {out}: {base} is a file, so no folder can be made below it")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise InputError(f"--out {out}: no permission to write in {base}")
+
+
+_PUBLISHED: list[Path] = []
+"""The folders this run has published (for the message of an interruption)."""
+
+
+@contextlib.contextmanager
+def _staged(out: Path):
+    """A temporary folder beside ``out`` to write into; published as ``out`` with one rename when the block ends
+    (an existing ``out`` is moved aside first and removed after), removed with the folders made for it when the
+    block fails or is interrupted, so that a run leaves a whole folder or nothing."""
+    made = []
+    parent = out.parent
+    while not parent.exists():
+        made.append(parent)
+        parent = parent.parent
+    for d in reversed(made):
+        d.mkdir()
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".hubopt-tmp", dir=out.parent))
+    try:
+        yield tmp
+        with _signals_held():
+            if out.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".hubopt-old", dir=out.parent))
+                os.rename(out, old / "x")
+                os.rename(tmp, out)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.rename(tmp, out)
+            _PUBLISHED.append(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for d in made:
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        raise
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """SIGINT and SIGTERM held back while a folder is swapped in (delivered after)."""
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def cmd_footprint(args: argparse.Namespace) -> None:
@@ -34,14 +101,23 @@ def cmd_footprint(args: argparse.Namespace) -> None:
 
     from .io.plot import plot_contact
     from .model.contact import DiscGrid, Plane, plane_frames, solve_contact
+    from .model.feasibility import force_window
     from .model.removal import footprint
 
     params = _params(args.config)
     out = Path(args.out)
+    _check_out(out, args.overwrite)
+    if not (math.isfinite(args.feed) and params.v_min_mm_s <= args.feed <= params.v_max_mm_s):
+        raise InputError(f"--feed {args.feed:g}: expected a feed in [{params.v_min_mm_s:g}, {params.v_max_mm_s:g}] "
+                         "mm/s ([process] v_min_mm_s, v_max_mm_s)")
+    bottom = force_window(params, 1.0, 1.0).bottom_n
+    for F in args.force:
+        if not (math.isfinite(F) and 0 < F <= bottom):
+            raise InputError(f"--force {F:g}: expected a force in (0, {bottom:.4g}] N (above it the pad bottoms out "
+                             "on a plane)")
     plane = Plane(np.zeros(3), np.array([0.0, 0.0, 1.0]))
     summary = {"params": params.to_dict(), "feed_mm_s": args.feed, "forces": {}}
-    with tempfile.TemporaryDirectory(dir=out.parent if out.parent.exists() else None) as tmpname:
-        tmp = Path(tmpname)
+    with _staged(out) as tmp:
         for F in args.force:
             c = solve_contact(plane_frames(params), plane, params, DiscGrid(), force_n=F)
             fp = footprint(c, params, spacing_mm=0.1)
@@ -55,7 +131,6 @@ def cmd_footprint(args: argparse.Namespace) -> None:
             log.info("F = %g N: h = %.4f mm, patch %.1f x %.1f mm, peak depth %.1f um per pass at %g mm/s",
                      F, c.h_mm, width, length, prof.max(), args.feed)
         (tmp / "footprint.json").write_text(json.dumps(summary, indent=2))
-        _publish(tmp, out)
     print(json.dumps(summary["forces"], indent=2))
     print(f"wrote {out}/footprint.json and footprint_*.png")
 
@@ -72,6 +147,8 @@ def cmd_layout(args: argparse.Namespace) -> None:
     from .pipeline.plan import layout_face, sequence_cells
 
     config = Config() if args.config is None else Config.from_toml(args.config)
+    out = Path(args.out)
+    _check_out(out, args.overwrite)
     config = dataclasses.replace(config, plan=dataclasses.replace(
         config.plan, sweep=args.sweep, sweep_angle_deg=args.angle, r_mm=args.r, pass_gap_mm=args.gap,
         sequencing="auto", seed=args.seed))
@@ -88,15 +165,12 @@ def cmd_layout(args: argparse.Namespace) -> None:
                "total_s": contact_mm / moves.contact_feed_mm_s + seq.interval_s,
                "order": seq.order.tolist(), "types": seq.types.tolist(), "sequencing": seq.method,
                "lifts_plain_order": count_lifts([zigzag(c, 1) for c in cells], layout.face.region, args.gap)}
-    out = Path(args.out)
-    with tempfile.TemporaryDirectory(dir=out.parent if out.parent.exists() else None) as tmpname:
-        tmp = Path(tmpname)
+    with _staged(out) as tmp:
         fig = plot_segmentation(seg, paths, [(m.a, m.b) for m in seq.moves[1:] if m.lifted],
                                 title=f"{Path(layout.model).name}: {len(seg.cells)} sub-regions, {seq.lifts} lifts, "
                                       f"{summary['total_s']:.0f} s")
         fig.savefig(tmp / "layout.png", dpi=100)
         (tmp / "layout.json").write_text(json.dumps(summary, indent=2))
-        _publish(tmp, out)
     print(json.dumps({k: v for k, v in summary.items() if k not in ("order", "types")}, indent=2))
     print(f"wrote {out}/layout.json and layout.png")
 
@@ -133,8 +207,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.spacing:
         config = dataclasses.replace(config, plan=dataclasses.replace(config.plan, spacing=args.spacing))
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is not a folder")
+    _check_out(out, args.overwrite)
     from tqdm.contrib.logging import logging_redirect_tqdm
     progress = not args.quiet
     with logging_redirect_tqdm():          # log lines above the progress bars, not through them
@@ -142,9 +215,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         depth_map = simulate_plan(planned, progress=progress)
         verified = verify_planned(planned, depth_map, progress=progress)
     figures = summary(planned, depth_map, verified)
-    parent = out.parent if out.parent.exists() else None
-    with tempfile.TemporaryDirectory(dir=parent) as tmpname:
-        tmp = Path(tmpname)
+    with _staged(out) as tmp:
         save_plan(planned.plan, tmp / "plan.json")
         write_waypoints_csv(planned.plan, planned.timing, tmp / "waypoints.csv")
         write_rapid(planned.plan, tmp / "program.mod", force_control=args.force_control)
@@ -152,7 +223,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
         write_report(planned, depth_map, figures, tmp, verified)
         (tmp / "summary.json").write_text(json.dumps(figures, indent=2))
         (tmp / "verify.json").write_text(json.dumps(verified.to_dict(), indent=2))
-        _publish(tmp, out)
     keys = ("sub_regions", "passes", "lifts", "grinding_s", "total_s", "planning_s")
     print(json.dumps({k: figures[k] for k in keys}, indent=2))
     _print_figures(figures["verify"], figures.get("planner"))
@@ -210,26 +280,46 @@ def cmd_verify(args: argparse.Namespace) -> int:
         except json.JSONDecodeError:
             planner = None
     figures = verified.to_dict()
-    with tempfile.TemporaryDirectory(dir=folder) as tmpname:
-        tmp = Path(tmpname)
+    with _staged(folder) as tmp:
+        for f in folder.iterdir():          # the folder is replaced whole: its other files come along
+            (shutil.copytree if f.is_dir() else shutil.copy2)(f, tmp / f.name)
         write_verify_figures(verified.verification, plan.config.process, tmp)
         (tmp / "verify.json").write_text(json.dumps(figures, indent=2))
-        _publish(tmp, folder)
     _print_figures(figures, planner)
     print(f"wrote {folder}/: verify.json, depth_map.png, depth_histogram.png")
     from .pipeline.summary import quality_gate
     return _gate_line(quality_gate(figures, plan.config.plan.min_within))
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its usage errors raised as one-line InputErrors."""
+
+    def error(self, message: str):
+        raise InputError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM: the run stops, with the signal's exit status (130 or 143)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.status = 128 + signum
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="hubopt", description=__doc__)
+    ap = _Parser(prog="hubopt", description=__doc__)
     ap.add_argument("--quiet", action="store_true", help="only errors")
     sub = ap.add_subparsers(dest="command", required=True)
     fp = sub.add_parser("footprint", help="contact patch and footprint on a plane (the contact demo)")
     fp.add_argument("--config", help="TOML file with a [process] table")
     fp.add_argument("--force", type=float, nargs="+", default=[8.0, 12.0], help="normal forces [N]")
     fp.add_argument("--feed", type=float, default=10.0, help="feed of the one-pass profile [mm/s]")
-    fp.add_argument("--out", default="out", help="output folder")
+    fp.add_argument("--out", default="out", help="output folder (new or empty)")
+    fp.add_argument("--overwrite", action="store_true", help="replace a non-empty output folder whole")
     fp.set_defaults(func=cmd_footprint)
     lay = sub.add_parser("layout", help="segment a hub face, lay passes and sequence the sub-regions")
     lay.add_argument("model", nargs="?", help="mesh or point cloud in mm (default: the shipped default hub)")
@@ -241,7 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     lay.add_argument("--scale", type=float, default=1.0, help="factor to mm (1000 for a file in metres)")
     lay.add_argument("--axis", default="auto", help="the wheel axis in the file, towards the face (as for plan)")
     lay.add_argument("--seed", type=int, default=0)
-    lay.add_argument("--out", default="out", help="output folder")
+    lay.add_argument("--out", default="out", help="output folder (new or empty)")
+    lay.add_argument("--overwrite", action="store_true", help="replace a non-empty output folder whole")
     lay.set_defaults(func=cmd_layout)
     pl = sub.add_parser("plan", help="the whole plan of a hub: robot program, simulated result and report")
     pl.add_argument("model", nargs="?", help="mesh or point cloud in mm (default: the shipped default hub)")
@@ -252,7 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "symmetry and the styled side, found from the mesh), x, y, z, -x, ... or 'ax,ay,az' (default auto)")
     pl.add_argument("--force-control", action="store_true",
                     help="write the contact moves as ABB Force Control pressure moves (marked in the program)")
-    pl.add_argument("--out", default="out", help="output folder")
+    pl.add_argument("--out", default="out", help="output folder (new or empty)")
+    pl.add_argument("--overwrite", action="store_true", help="replace a non-empty output folder whole")
     pl.set_defaults(func=cmd_plan)
     ve = sub.add_parser("verify", help="verify a written plan again (its program replayed on its model)")
     ve.add_argument("outdir", help="the folder that 'hubopt plan --out' wrote")
@@ -261,18 +353,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run a command; the exit status is 0, 2 (bad input or a failed solve: one line on stderr), 3 (a plan that
+    fails the quality gate), 130 or 143 (SIGINT or SIGTERM: one line, nothing written)."""
     # MUMPS's OpenMP threads spin on a shared 2-core machine (measured: system time of a spacing NLP 118 s
     # -> 12 s with one thread); set before CasADi loads.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.ERROR if args.quiet else logging.INFO, format="%(message)s")
-    for noisy in ("trimesh", "matplotlib"):
-        logging.getLogger(noisy).setLevel(logging.WARNING)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+    _PUBLISHED.clear()
     try:
+        args = build_parser().parse_args(argv)
+        logging.basicConfig(level=logging.ERROR if args.quiet else logging.INFO, format="%(message)s")
+        for noisy in ("trimesh", "matplotlib"):
+            logging.getLogger(noisy).setLevel(logging.WARNING)
         return int(args.func(args) or 0)
     except (InputError, SolveError, ValueError, OSError) as exc:
         print(f"hubopt: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    except (KeyboardInterrupt, Interrupted) as exc:
+        status = exc.status if isinstance(exc, Interrupted) else 130
+        name = "SIGINT" if status == 130 else str(exc)
+        done = f"after writing {', '.join(map(str, _PUBLISHED))}" if _PUBLISHED else "nothing was written"
+        print(f"hubopt: interrupted ({name}); {done}", file=sys.stderr)
+        return status
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

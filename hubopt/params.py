@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
+
 from .errors import InputError
 
 T = TypeVar("T")
@@ -59,8 +61,18 @@ def _range_text(md: dict) -> str:
     return f"{lb}{left}, {right}{rb}"
 
 
+def _kind(f: dataclasses.Field) -> str:
+    """What a :func:`spec` field holds, from its default: "int", "tuple" (of numbers) or "float"."""
+    if isinstance(f.default, bool):
+        return "bool"
+    if isinstance(f.default, int):
+        return "int"
+    return "tuple" if isinstance(f.default, tuple) else "float"
+
+
 def check_fields(obj: Any) -> None:
-    """Check every field of a dataclass made with :func:`spec` against its range; raise InputError."""
+    """Check every field of a dataclass made with :func:`spec` against its kind (a whole number where the default
+    is one, a tuple of as many numbers as the default's, else one number) and its range; raise InputError."""
     name = type(obj).__name__
     for f in dataclasses.fields(obj):
         md = f.metadata
@@ -68,12 +80,22 @@ def check_fields(obj: Any) -> None:
             continue
         value = getattr(obj, f.name)
         if "choices" in md:
-            if value not in md["choices"]:
+            if not isinstance(value, str) or value not in md["choices"]:
                 raise InputError(f"{name}.{f.name} = {value!r}: expected one of {list(md['choices'])}")
             continue
-        values = value if isinstance(value, tuple) else (value,)
+        kind = _kind(f)
+        if kind == "tuple":
+            if not isinstance(value, tuple) or len(value) != len(f.default):
+                raise InputError(f"{name}.{f.name} = {value!r}: expected {len(f.default)} numbers in {md['unit']}")
+            values = value
+        elif isinstance(value, (tuple, list)):
+            raise InputError(f"{name}.{f.name} = {value!r}: expected one number in {md['unit']}, not a list")
+        else:
+            values = (value,)
         for v in values:
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
+            if kind == "int" and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
+                raise InputError(f"{name}.{f.name} = {v!r}: expected a whole number in {_range_text(md)}")
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
                 raise InputError(f"{name}.{f.name} = {v!r}: expected a number in {md['unit']}")
             if math.isnan(v):
                 raise InputError(f"{name}.{f.name} = nan [{md['unit']}]: valid range {_range_text(md)}")
@@ -86,28 +108,44 @@ def check_fields(obj: Any) -> None:
 
 
 def _parse_value(cls_name: str, f: dataclasses.Field, raw: Any) -> Any:
+    """A TOML value for field ``f``: a word of its choices, a whole number for an int field, a list of numbers
+    for a tuple field, else a number or ``"<number> <unit>"`` converted to the field's unit."""
     unit = f.metadata["unit"]
+    where = f"{cls_name}.{f.name} = {raw!r}"
     if "choices" in f.metadata:
-        if raw not in f.metadata["choices"]:
-            raise InputError(f"{cls_name}.{f.name} = {raw!r}: expected one of {list(f.metadata['choices'])}")
+        if not isinstance(raw, str) or raw not in f.metadata["choices"]:
+            raise InputError(f"{where}: expected one of {list(f.metadata['choices'])}")
         return raw
-    if isinstance(raw, list):
-        return tuple(_parse_value(cls_name, f, r) for r in raw)
+    kind = _kind(f)
+    if kind == "tuple":
+        if not isinstance(raw, list) or len(raw) != len(f.default):
+            raise InputError(f"{where}: expected a list of {len(f.default)} numbers in {unit}")
+        return tuple(_parse_number(where, unit, r) for r in raw)
+    if isinstance(raw, (list, dict)):
+        raise InputError(f"{where}: expected one number in {unit}, not a {type(raw).__name__}")
+    if kind == "int":
+        if isinstance(raw, bool) or not isinstance(raw, int):
+            raise InputError(f"{where}: expected a whole number in {_range_text(f.metadata)}")
+        return raw
+    return _parse_number(where, unit, raw)
+
+
+def _parse_number(where: str, unit: str, raw: Any) -> float:
     if isinstance(raw, str):
         parts = raw.strip().split(maxsplit=1)
         try:
             number = float(parts[0])
         except (ValueError, IndexError):
-            raise InputError(f"{cls_name}.{f.name} = {raw!r}: expected a number or '<number> {unit}'") from None
+            raise InputError(f"{where}: expected a number or '<number> {unit}'") from None
         given = parts[1].strip() if len(parts) > 1 else unit
         factors = _CONVERSIONS.get(unit, {unit: 1.0})
         if given not in factors:
-            raise InputError(f"{cls_name}.{f.name} = {raw!r}: unit {given!r} does not convert to {unit}; "
+            raise InputError(f"{where}: unit {given!r} does not convert to {unit}; "
                              f"use one of {sorted(k for k in factors if k)}")
         return number * factors[given]
     if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-        raise InputError(f"{cls_name}.{f.name} = {raw!r}: expected a number in {unit}")
-    return float(raw) if isinstance(f.default, float) else raw
+        raise InputError(f"{where}: expected a number in {unit}")
+    return float(raw)
 
 
 def from_mapping(cls: type[T], data: dict[str, Any]) -> T:
@@ -178,12 +216,20 @@ class ProcessParams(_TomlMixin):
     spindle_rpm: float = spec(5000.0, "r/min", "spindle speed", lo=0.0)
     preston_k: float = spec(0.0408, "um/(MPa*mm)", "Preston coefficient K: depth = K p v t", lo=0.0)
     v_max_mm_s: float = spec(50.0, "mm/s", "largest feed V_max", lo=0.0)
+    v_min_mm_s: float = spec(0.2, "mm/s", "slowest feed while grinding: bounds the dwell everywhere, and a force too "
+                             "small to remove the wanted depth at this feed is refused", lo=0.0)
     a_max_mm_s2: float = spec(10.0, "mm/s^2", "largest feed acceleration A_max", lo=0.0)
-    ds_mm: float = spec(1.0, "mm", "spacing of path points ds", lo=0.0)
+    ds_mm: float = spec(1.0, "mm", "spacing of path points ds", lo=0.1, hi=10.0, lo_open=False, hi_open=False)
     force_n: float = spec(12.0, "N", "normal (axial) grinding force F", lo=0.0)
     target_depth_um: float = spec(80.0, "um", "wanted removal depth", lo=0.0)
     max_over_um: float = spec(20.0, "um", "largest allowed depth above the wanted depth", lo=0.0,
                               lo_open=False)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if self.v_min_mm_s >= self.v_max_mm_s:
+            raise InputError(f"ProcessParams.v_min_mm_s = {self.v_min_mm_s:g} mm/s: expected below v_max_mm_s = "
+                             f"{self.v_max_mm_s:g} mm/s")
 
     @property
     def spindle_rad_s(self) -> float:
@@ -203,16 +249,14 @@ class MoveParams(_TomlMixin):
     TABLE = "moves"
 
     contact_feed_mm_s: float = spec(10.0, "mm/s", "feed while grinding, when no dwell plan is given", lo=0.0)
-    travel_mm_s: float = spec(20.0, "mm/s", "speed of lifted travel moves", lo=0.0)
-    landing_mm_s: float = spec(10.0, "mm/s", "speed of the vertical lift and landing moves", lo=0.0)
-    lift_mm: float = spec(10.0, "mm", "lift height above the surface for a travel move", lo=0.0,
-                          lo_open=False)
+    travel_mm_s: float = spec(20.0, "mm/s", "speed of lifted travel moves", lo=0.1, hi=5000.0, lo_open=False,
+                              hi_open=False)
+    landing_mm_s: float = spec(10.0, "mm/s", "speed of the vertical lift and landing moves", lo=0.1, hi=5000.0,
+                               lo_open=False, hi_open=False)
+    lift_mm: float = spec(10.0, "mm", "lift height above the surface for a travel move", lo=0.0, hi=1000.0,
+                          lo_open=False, hi_open=False)
     start_mm: tuple = spec((0.0, 0.0, 100.0), "mm", "tool start position (x, y, z)")
     hop_mm: float = spec(2.0, "mm", "height of the hop between neighbouring passes (ramps off and on at the "
                          "passes' feeds, across at the travel speed); 0: stay in contact on the surface",
                          lo=0.0, lo_open=False)
 
-    def __post_init__(self) -> None:
-        if not isinstance(self.start_mm, tuple) or len(self.start_mm) != 3:
-            raise InputError(f"MoveParams.start_mm = {self.start_mm!r}: expected three numbers (x, y, z) in mm")
-        check_fields(self)

@@ -15,7 +15,7 @@ from shapely.geometry import Polygon
 from ..errors import InputError
 from ..model.contact import MeshSurface
 from ..model.tool import Clearance, ToolShape
-from ..params import ProcessParams, _TomlMixin, spec
+from ..params import ProcessParams, _TomlMixin, choice, spec
 from .surface import Surface
 
 log = logging.getLogger(__name__)
@@ -36,6 +36,8 @@ class FaceRule(_TomlMixin):
                              lo_open=False, hi_open=False)
     min_hole_mm2: float = spec(1.0, "mm^2", "holes and islands of the projection smaller than this are "
                                "dropped", lo=0.0, lo_open=False)
+    part: str = choice("wheel", ("wheel", "any"), "wheel: a model that is not round about its axis (outline radius "
+                       "spread over 5 %) is refused; any: plates and test coupons too (the axis given with --axis)")
 
 
 @dataclass(frozen=True)

@@ -7,12 +7,15 @@ scale, so in mm) to it.
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 import trimesh
 
 from ..errors import InputError
+
+log = logging.getLogger(__name__)
 
 ROUNDNESS_TOL = 0.05
 """Largest spread of the model's outline radius about the axis ((p95 - p5) / median over 5-degree sectors) for
@@ -166,30 +169,42 @@ def styled_side(points: np.ndarray, normals: np.ndarray, axis: np.ndarray, centr
     return 0, f"the disc lies mid-width ({frac:.0%} of it), so the styled side is not clear"
 
 
-def find_frame(mesh: trimesh.Trimesh, axis="auto", source: str = "<mesh>", samples: int = 20000) -> WheelFrame:
+def _auto_axis(pts: np.ndarray, normals: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, str]:
+    """The roundest candidate axis: (spread, centre (3,), axis (3,), its name)."""
+    cands = _candidates(pts)
+    rev = revolution_axis(pts, normals)
+    if rev is not None:
+        cands.append((rev, "the axis of revolution " + ",".join(f"{v:.3f}" for v in rev)))
+    scored = [(roundness(pts, a), a, name) for a, name in cands]
+    best = min(s[0][0] for s in scored)
+    # a coordinate axis wins ties: CAD exports are usually aligned with one
+    (spread, centre), a, name = next(s for s in scored if s[0][0] <= best + 0.005)
+    return spread, centre, a, name
+
+
+NOT_A_WHEEL = ("a wheel is round about its axis; for a plate or a test coupon set [face] part = \"any\" and give "
+               "the axis towards the face with --axis")
+
+
+def find_frame(mesh: trimesh.Trimesh, axis="auto", source: str = "<mesh>", samples: int = 20000,
+               round_only: bool = True) -> WheelFrame:
     """The wheel frame of ``mesh`` (in mm, the model file's orientation).
 
     axis : "auto" (the axis of rotational symmetry among the coordinate axes and the principal axes, and the
-    styled side by :func:`styled_side`), or the axis (3,) in the file pointing to the face (then only the
-    centre is found).  Raises InputError naming ``--axis`` when the model is not round about any candidate or
-    the styled side is not clear.
+    styled side by :func:`styled_side`), or the axis (3,) in the file pointing to the face (then the centre is
+    found, and a warning names the styled side when the axis points away from it).  Raises InputError naming
+    ``--axis`` when the model is not round about any candidate or the styled side is not clear; with
+    ``round_only`` also when the model is not round about a given axis (naming the axis it is round about, if
+    any).
     """
     pts, fi = trimesh.sample.sample_surface(mesh, samples, seed=0)
     pts = np.vstack([pts, mesh.vertices])
     normals = np.vstack([mesh.face_normals[fi], mesh.vertex_normals])
     if isinstance(axis, str) and axis == "auto":
-        cands = _candidates(pts)
-        rev = revolution_axis(pts, normals)
-        if rev is not None:
-            cands.append((rev, "the axis of revolution " + ",".join(f"{v:.3f}" for v in rev)))
-        scored = [(roundness(pts, a), a, name) for a, name in cands]
-        best = min(s[0][0] for s in scored)
-        # a coordinate axis wins ties: CAD exports are usually aligned with one
-        (spread, centre), a, name = next(s for s in scored if s[0][0] <= best + 0.005)
+        spread, centre, a, name = _auto_axis(pts, normals)
         if not spread <= ROUNDNESS_TOL:
             raise InputError(f"{source}: no axis about which the model is round (outline radius spreads "
-                             f"{best:.0%} at best, at most {ROUNDNESS_TOL:.0%} for a wheel); pass the wheel's axis "
-                             "towards the face with --axis (axis=... in Python), e.g. --axis z")
+                             f"{spread:.0%} at best, at most {ROUNDNESS_TOL:.0%} for a wheel); {NOT_A_WHEEL}")
         side, why = styled_side(pts, normals, a, centre, bool(mesh.is_watertight))
         if side == 0:
             raise InputError(f"{source}: the wheel's axis is {name} but {why}; pass the side of the face with "
@@ -202,9 +217,21 @@ def find_frame(mesh: trimesh.Trimesh, axis="auto", source: str = "<mesh>", sampl
             raise InputError(f"wheel axis = {axis!r}: expected 'auto' or three numbers, not all zero")
         a = a / np.linalg.norm(a)
         spread, centre = roundness(pts, a)
-        if not np.isfinite(spread):
-            raise InputError(f"{source}: the model has no outline about the axis {_name(a)} (flat or degenerate)")
+        if (round_only and not spread <= ROUNDNESS_TOL) or not np.isfinite(spread):
+            best, _, b, _ = _auto_axis(pts, normals)
+            hint = (f"it is round about {_name(b)} (outline radius spread {best:.1%}): --axis {_name(b)}, --axis "
+                    f"{_name(-b)} or --axis auto" if best <= ROUNDNESS_TOL else NOT_A_WHEEL)
+            what = (f"has no outline seen along the axis {_name(a)} (flat or degenerate that way)"
+                    if not np.isfinite(spread) else
+                    f"is not round about the axis {_name(a)} (outline radius spreads {spread:.0%}, at most "
+                    f"{ROUNDNESS_TOL:.0%} for a wheel)")
+            raise InputError(f"{source}: the model {what}; {hint}")
         why = f"axis {_name(a)} as given (outline radius spread {spread:.1%})"
+        side, side_why = styled_side(pts, normals, a, centre, bool(mesh.is_watertight))
+        if side < 0:
+            log.warning("%s: --axis %s points to the back: the styled face is towards %s (%s); planning the side "
+                        "towards %s as given", source, _name(a), _name(-a), side_why, _name(a))
+            why += f"; the styled face is towards {_name(-a)}"
     centre = np.where(np.abs(centre) < 1e-6 * max(float(np.max(mesh.extents)), 1.0), 0.0, centre)
     R = np.eye(4)
     if not np.allclose(a, [0.0, 0.0, 1.0]):

@@ -43,10 +43,30 @@ class Surface:
         return float(np.max(self.mesh.extents))
 
 
+def _finite_mesh(mesh: trimesh.Trimesh, source: Path) -> trimesh.Trimesh:
+    """The mesh, processed (duplicate vertices merged), without vertices whose coordinates are not finite and the
+    triangles that use them (a warning says how many); InputError when none is left."""
+    v = np.asarray(mesh.vertices, float)
+    f = np.asarray(mesh.faces, int)
+    bad = ~np.isfinite(v).all(axis=1)
+    if bad.any():
+        drop = bad[f].any(axis=1)
+        if drop.all():
+            raise InputError(f"{source}: no triangle has finite coordinates ({int(bad.sum())} of {len(v)} vertices "
+                             "are NaN or infinite)")
+        log.warning("%s: %d vertices with non-finite coordinates (NaN or inf) dropped, with the %d triangles "
+                    "(of %d) that use them", source.name, int(bad.sum()), int(drop.sum()), len(f))
+        f = f[~drop]
+    return trimesh.Trimesh(v, f, process=True)
+
+
 def _check_units(mesh: trimesh.Trimesh, source: str, check: bool) -> None:
     ext = float(np.max(mesh.extents)) if len(mesh.vertices) else 0.0
     if ext <= 0:
         raise InputError(f"{source}: the model has no extent (no vertices or all at one point)")
+    if not mesh.area > 1e-9 * ext ** 2:
+        raise InputError(f"{source}: the model's triangles have no area (its {len(mesh.vertices)} vertices lie on a "
+                         "line): not a surface")
     if check and not (WHEEL_SIZE_MM[0] <= ext <= WHEEL_SIZE_MM[1]):
         hint = (" It looks like metres: load it with scale=1000 (or --scale 1000)." if ext < 2.0 else
                 " It looks like inches (scale=25.4) or cm (scale=10)." if ext < WHEEL_SIZE_MM[0] else
@@ -63,18 +83,22 @@ def _check_axis(mesh: trimesh.Trimesh, source: str) -> None:
     if min(ex, ey) < 0.3 * across or ez > 1.2 * across:
         raise InputError(f"{source}: the model is {ex:.0f} x {ey:.0f} x {ez:.0f} mm along x, y, z of the wheel frame; "
                          "a wheel is round about its axis and flatter along it: pass the direction of the wheel's "
-                         "axis (towards the face) with --axis (axis=... in Python), e.g. --axis x")
+                         "axis (towards the face) with --axis (axis=... in Python), or --axis auto to find it")
 
 
 def load_surface(path: str | Path, scale: float = 1.0, axis="auto", check_units: bool = True,
-                 model_to_wheel: np.ndarray | None = None) -> Surface:
+                 model_to_wheel: np.ndarray | None = None, part: str = "wheel") -> Surface:
     """Load a mesh or point cloud as a :class:`Surface` in mm in the wheel frame (axis z, towards the face;
     origin on the axis).
 
     scale : factor to mm (1000 for a file in metres); axis : "auto" (found by
     :func:`~hubopt.geometry.frame.find_frame`) or the wheel axis (3,) in the file's frame, pointing to the face
     (the centre is then still found); model_to_wheel : (4, 4) a transform recorded by an earlier load, applied
-    as it is (``axis`` is then not used).
+    as it is (``axis`` is then not used); part : "wheel" (a model that is not round about its axis is refused)
+    or "any" (plates and test coupons: the axis must then be given unless the model is round).
+
+    Vertices with non-finite coordinates (NaN, inf) are dropped with the triangles that use them, with a warning
+    that says how many; a model whose triangles have no area (all on a line or a point) is refused.
     """
     p = Path(path)
     if not p.exists():
@@ -90,11 +114,12 @@ def load_surface(path: str | Path, scale: float = 1.0, axis="auto", check_units:
     mesh = None
     if ext in MESH_FORMATS:
         try:
-            loaded = trimesh.load(str(p), force="mesh", process=True)
+            with np.errstate(all="ignore"):
+                loaded = trimesh.load(str(p), force="mesh", process=False)
         except Exception as exc:  # trimesh raises many kinds on a broken file
             raise InputError(f"{p}: cannot read the file as a mesh ({type(exc).__name__}: {exc})") from None
         if isinstance(loaded, trimesh.Trimesh) and len(loaded.faces) > 0:
-            mesh = loaded
+            mesh = _finite_mesh(loaded, p)
         elif ext != ".ply":
             raise InputError(f"{p}: the file holds no triangles")
     if mesh is None:
@@ -104,7 +129,7 @@ def load_surface(path: str | Path, scale: float = 1.0, axis="auto", check_units:
         mesh.apply_scale(scale)
     _check_units(mesh, str(p), check_units)
     if model_to_wheel is None:
-        frame = find_frame(mesh, axis, str(p))
+        frame = find_frame(mesh, axis, str(p), round_only=(part == "wheel"))
         model_to_wheel, why = frame.model_to_wheel, frame.why
     else:
         model_to_wheel = np.asarray(model_to_wheel, float)
@@ -133,7 +158,12 @@ def _mesh_from_cloud(path: Path) -> trimesh.Trimesh:
     """A mesh from an oriented point cloud (open3d): normals estimated where missing and turned towards the
     front (+z), then ball-pivoting at multiples of the mean point spacing."""
     import open3d as o3d
-    pcd = o3d.io.read_point_cloud(str(path))
+    pcd = o3d.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
+    total = len(pcd.points)
+    pcd = pcd.remove_non_finite_points()
+    if len(pcd.points) < total:
+        log.warning("%s: %d points with non-finite coordinates (NaN or inf) dropped, of %d", path.name,
+                    total - len(pcd.points), total)
     if len(pcd.points) < 100:
         raise InputError(f"{path}: the file holds {len(pcd.points)} points, no mesh and too few points for a "
                          "surface (need at least 100)")

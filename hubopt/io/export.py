@@ -50,19 +50,6 @@ def _cell_to_dict(c: CellPlan) -> dict[str, Any]:
                         "t": None if c.profile.t is None else _arr(c.profile.t), "period": c.profile.period}}
 
 
-def _cell_from_dict(d: dict[str, Any]) -> CellPlan:
-    na = len(d["t_stations"])
-    ext = np.array([[np.nan if v is None else v for v in row] for row in d["t_extent"]], float).reshape(-1, 2)
-    pr = d["profile"]
-    profile = ProfileTable(np.array(pr["levels_mm"], float), np.array(pr["v_mm"], float), np.array(pr["P"], float),
-                           None if pr.get("t") is None else np.array(pr["t"], float), float(pr.get("period", 0.0)))
-    return CellPlan(cell=int(d["cell"]), levels_mm=np.array(d["levels_mm"], float),
-                    t_stations=np.array(d["t_stations"], float), t_ref=float(d["t_ref"]),
-                    dwell_per_mm=np.array(d["dwell_per_mm"], float).reshape(-1, na), t_extent=ext, method=d["method"],
-                    status=d["status"], wall_s=float(d["wall_s"]), model_stats=DepthStats(**d["model_stats"]),
-                    profile=profile)
-
-
 def plan_to_dict(plan: Plan) -> dict[str, Any]:
     """The plan as JSON-ready data (arrays as lists, units those of the dataclasses)."""
     t = plan.trajectory
@@ -74,30 +61,154 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
                            "speed_mm_s": _arr(t.speed_mm_s), "contact": _arr(t.contact), "cell": _arr(t.cell)}}
 
 
-def plan_from_dict(d: dict[str, Any]) -> Plan:
-    """The plan from :func:`plan_to_dict`'s data; InputError for another format or an unknown version."""
+def _get(d: Any, key: str, where: str) -> Any:
+    if not isinstance(d, dict):
+        raise InputError(f"{where or 'the plan'} must be a JSON object, not {type(d).__name__}")
+    if key not in d:
+        raise InputError(f"{where + '.' if where else ''}{key} is missing")
+    return d[key]
+
+
+def _array(value: Any, where: str, shape: tuple, kind: str = "float", lo: float | None = None,
+           nan: bool = False) -> np.ndarray:
+    """``value`` as an array of ``shape`` (None: any length); kind "float", "int" or "bool"; every value finite
+    (``nan``: or NaN/null) and at least ``lo``; InputError naming ``where`` otherwise."""
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{where} must be an array of numbers") from None
+    if a.ndim != len(shape) or any(n is not None and a.shape[i] != n for i, n in enumerate(shape)):
+        want = " x ".join("n" if n is None else str(n) for n in shape) or "a number"
+        raise InputError(f"{where} has shape {a.shape}, expected {want}")
+    bad = ~np.isfinite(a) & ~(np.isnan(a) if nan else False)
+    if bad.any():
+        raise InputError(f"{where} holds {int(bad.sum())} non-finite value(s), the first at index "
+                         f"{tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), a.shape))}")
+    if lo is not None and (a[np.isfinite(a)] < lo).any():
+        raise InputError(f"{where} holds a value {float(np.nanmin(a)):g} below {lo:g}")
+    if kind == "int" or kind == "bool":
+        if (a != np.round(a)).any():
+            raise InputError(f"{where} must hold whole numbers")
+        if kind == "bool":
+            if ((a != 0) & (a != 1)).any():
+                raise InputError(f"{where} must hold true/false (or 1/0)")
+            return a.astype(bool)
+        return a.astype(int)
+    return a
+
+
+def _number(value: Any, where: str, lo: float | None = None) -> float:
+    if isinstance(value, bool):
+        raise InputError(f"{where} must be a number, not {value!r}")
+    return float(_array(value, where, (), lo=lo))
+
+
+def _text(value: Any, where: str) -> str:
+    if not isinstance(value, str):
+        raise InputError(f"{where} must be a text, not {type(value).__name__}")
+    return value
+
+
+def _cell_from_dict(d: Any, where: str) -> CellPlan:
+    levels = _array(_get(d, "levels_mm", where), f"{where}.levels_mm", (None,))
+    k = len(levels)
+    stations = _array(_get(d, "t_stations", where), f"{where}.t_stations", (None,))
+    na = len(stations)
+    dwell = _array(_get(d, "dwell_per_mm", where), f"{where}.dwell_per_mm", (k, na))
+    if (dwell <= 0).any():
+        raise InputError(f"{where}.dwell_per_mm holds a dwell that is not positive")
+    ext = _array(_get(d, "t_extent", where), f"{where}.t_extent", (k, 2), nan=True)    # null: a closed pass
+    pr = _get(d, "profile", where)
+    pw = f"{where}.profile"
+    pl = _array(_get(pr, "levels_mm", pw), f"{pw}.levels_mm", (None,))
+    pv = _array(_get(pr, "v_mm", pw), f"{pw}.v_mm", (None,))
+    pt = None if pr.get("t") is None else _array(pr["t"], f"{pw}.t", (None,))
+    P = _array(_get(pr, "P", pw), f"{pw}.P", ((len(pl), len(pv)) if pt is None else (len(pt), len(pl), len(pv))))
+    profile = ProfileTable(pl, pv, P, pt, _number(pr.get("period", 0.0), f"{pw}.period", lo=0.0))
+    ms = _get(d, "model_stats", where)
+    stats = DepthStats(**{f.name: _number(_get(ms, f.name, f"{where}.model_stats"), f"{where}.model_stats.{f.name}")
+                          for f in dataclasses.fields(DepthStats)})
+    return CellPlan(cell=int(_array(_get(d, "cell", where), f"{where}.cell", (), "int", lo=0)), levels_mm=levels,
+                    t_stations=stations, t_ref=_number(_get(d, "t_ref", where), f"{where}.t_ref"), dwell_per_mm=dwell,
+                    t_extent=ext, method=_text(_get(d, "method", where), f"{where}.method"),
+                    status=_text(_get(d, "status", where), f"{where}.status"),
+                    wall_s=_number(_get(d, "wall_s", where), f"{where}.wall_s", lo=0.0), model_stats=stats,
+                    profile=profile)
+
+
+def _trajectory_from_dict(tr: Any) -> Trajectory:
+    pts = _array(_get(tr, "points_mm", "trajectory"), "trajectory.points_mm", (None, 3))
+    n = len(pts)
+    if n < 2:
+        raise InputError(f"trajectory.points_mm holds {n} waypoint(s), at least 2 are needed")
+    dirs = {}
+    for key in ("normals", "feed_dir"):
+        a = _array(_get(tr, key, "trajectory"), f"trajectory.{key}", (n, 3))
+        norm = np.linalg.norm(a, axis=1)
+        if (np.abs(norm - 1.0) > 1e-3).any():
+            i = int(np.argmax(np.abs(norm - 1.0)))
+            raise InputError(f"trajectory.{key}[{i}] has length {norm[i]:.4g}, expected unit vectors")
+        dirs[key] = a
+    speed = _array(_get(tr, "speed_mm_s", "trajectory"), "trajectory.speed_mm_s", (n,))
+    if (speed <= 0).any():
+        raise InputError(f"trajectory.speed_mm_s[{int(np.argmax(speed <= 0))}] = {speed[speed <= 0][0]:g}: expected "
+                         "a positive speed [mm/s]")
+    contact = _array(_get(tr, "contact", "trajectory"), "trajectory.contact", (n,), "bool")
+    cell = _array(_get(tr, "cell", "trajectory"), "trajectory.cell", (n,), "int", lo=-1)
+    return Trajectory(pts, dirs["normals"], dirs["feed_dir"], speed, contact, cell)
+
+
+def plan_from_dict(d: Any) -> Plan:
+    """The plan from :func:`plan_to_dict`'s data, every field checked (kind, shape, finite numbers, ranges, the
+    indices between its parts); InputError naming the first bad field, another format or an unknown version."""
+    if not isinstance(d, dict):
+        raise InputError(f"not a hubopt plan (a JSON {type(d).__name__}, expected an object)")
     if d.get("format") != PLAN_FORMAT:
         raise InputError(f"not a hubopt plan (format = {d.get('format')!r}, expected {PLAN_FORMAT!r})")
     v = d.get("version")
-    if not isinstance(v, int) or v > PLAN_VERSION or v < 1:
+    if isinstance(v, bool) or not isinstance(v, int) or v > PLAN_VERSION or v < 1:
         raise InputError(f"plan version {v!r} is not supported by this hubopt (it reads versions 1-{PLAN_VERSION})")
-    cfg = json.loads(json.dumps(d["config"]))          # tuples as lists, as the TOML parser gives them
-    tr = d["trajectory"]
-    traj = Trajectory(np.array(tr["points_mm"], float).reshape(-1, 3), np.array(tr["normals"], float).reshape(-1, 3),
-                      np.array(tr["feed_dir"], float).reshape(-1, 3), np.array(tr["speed_mm_s"], float),
-                      np.array(tr["contact"], bool), np.array(tr["cell"], int))
-    return Plan(d["model"], Config.from_dict(cfg), tuple(_cell_from_dict(c) for c in d["cells"]),
-                np.array(d["order"], int), np.array(d["types"], int), traj, float(d["planning_s"]), v,
-                float(d.get("scale", 1.0)), tuple(float(a) for a in d.get("axis", (0.0, 0.0, 1.0))),
+    cfg = _get(d, "config", "")
+    if not isinstance(cfg, dict):
+        raise InputError(f"config must be a JSON object, not {type(cfg).__name__}")
+    config = Config.from_dict(json.loads(json.dumps(cfg)))       # tuples as lists, as the TOML parser gives them
+    traj = _trajectory_from_dict(_get(d, "trajectory", ""))
+    raw_cells = _get(d, "cells", "")
+    if not isinstance(raw_cells, list):
+        raise InputError("cells must be a list")
+    cells = tuple(_cell_from_dict(c, f"cells[{i}]") for i, c in enumerate(raw_cells))
+    ids = [c.cell for c in cells]
+    if len(set(ids)) != len(ids):
+        raise InputError("cells: a sub-region appears twice")
+    stray = sorted(set(np.unique(traj.cell).tolist()) - set(ids) - {-1})
+    if stray:
+        raise InputError(f"trajectory.cell names sub-region(s) {stray[:5]} that the plan's cells do not hold")
+    order = _array(_get(d, "order", ""), "order", (None,), "int", lo=0)
+    if (order >= len(cells)).any() or len(set(order.tolist())) != len(order):
+        raise InputError(f"order must list distinct positions in cells (0-{len(cells) - 1})")
+    types = _array(_get(d, "types", ""), "types", (len(cells),), "int", lo=0)
+    if (types > 4).any():
+        raise InputError("types must hold path types 0-4")
+    model = _text(_get(d, "model", ""), "model")
+    scale = _number(d.get("scale", 1.0), "scale")
+    if not scale > 0:
+        raise InputError(f"scale = {scale:g}: expected a positive factor to mm")
+    axis = _array(d.get("axis", (0.0, 0.0, 1.0)), "axis", (3,))
+    if np.linalg.norm(axis) == 0:
+        raise InputError("axis must not be zero")
+    planning_s = _number(_get(d, "planning_s", ""), "planning_s", lo=0.0)
+    return Plan(model, config, cells, order, types, traj, planning_s, v, scale, tuple(float(a) for a in axis),
                 _frame(d))
 
 
 def _frame(d: dict[str, Any]) -> np.ndarray:
-    """The plan's model_to_wheel; for a plan without one, the rotation of its recorded axis to z."""
+    """The plan's model_to_wheel (a rigid transform); for a plan without one, the rotation of its recorded axis
+    to z."""
     if "model_to_wheel" in d:
-        m = np.array(d["model_to_wheel"], float)
-        if m.shape != (4, 4) or not np.isfinite(m).all():
-            raise InputError(f"plan: model_to_wheel must be a finite 4 x 4 matrix, got shape {m.shape}")
+        m = _array(d["model_to_wheel"], "model_to_wheel", (4, 4))
+        R = m[:3, :3]
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0 or np.abs(m[3] - [0, 0, 0, 1]).max() > 0:
+            raise InputError("model_to_wheel must be a rigid transform (a rotation and a translation)")
         return m
     import trimesh
     a = np.array(d.get("axis", (0.0, 0.0, 1.0)), float)
@@ -110,18 +221,36 @@ def save_plan(plan: Plan, path: str | Path) -> None:
 
 
 def load_plan(path: str | Path) -> Plan:
-    """Read a JSON plan; InputError for a missing file, text that is not JSON, or not a hubopt plan."""
+    """Read a JSON plan; InputError naming the file and the first bad field (see :func:`plan_from_dict`)."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
         raise InputError(f"plan file not found: {path}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not a JSON plan ({exc})") from None
-    return plan_from_dict(data)
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise InputError(f"{path}: not a JSON plan ({type(exc).__name__}: {exc})") from None
+    try:
+        return plan_from_dict(data)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
 
 
 # ----------------------------------------------------------------------------------------------- CSV
+
+def _checked(plan: Plan) -> tuple[Trajectory, np.ndarray]:
+    """The plan's trajectory, checked as :func:`load_plan` checks a file's, and its orientations (k, 4); InputError
+    when a writer would write something that is not a finite number."""
+    t = plan.trajectory
+    keys = ("points_mm", "normals", "feed_dir", "speed_mm_s", "contact", "cell")
+    try:
+        t = _trajectory_from_dict({k: np.asarray(getattr(t, k)) for k in keys})
+    except InputError as exc:
+        raise InputError(f"cannot write the plan: {exc}") from None
+    q = t.orientations(plan.config.process)
+    if not np.isfinite(q).all():
+        raise InputError("cannot write the plan: an orientation is not finite")
+    return t, q
+
 
 CSV_COLUMNS = ("index", "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz", "feed_mm_s", "force_n", "sub_region",
                "contact", "time_s")
@@ -129,9 +258,8 @@ CSV_COLUMNS = ("index", "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz", "feed_mm
 
 def write_waypoints_csv(plan: Plan, timing: Timing, path: str | Path) -> None:
     """One row per waypoint (columns ``CSV_COLUMNS``: mm, unit quaternion, mm/s, N, s; see the module)."""
-    t = plan.trajectory
+    t, q = _checked(plan)
     force = plan.config.process.force_n
-    q = t.orientations(plan.config.process)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(CSV_COLUMNS)
@@ -154,9 +282,8 @@ def _speed_name(v: float) -> str:
 def write_rapid(plan: Plan, path: str | Path, force_control: bool = False, tool: str = "tGrinder",
                 wobj: str = "wHub") -> None:
     """Write the plan as an ABB RAPID module (see the module docstring)."""
-    t = plan.trajectory
+    t, q = _checked(plan)
     force = plan.config.process.force_n
-    q = t.orientations(plan.config.process)
     feeds = np.round(np.asarray(t.speed_mm_s, float), 1)
     if (feeds <= 0).any():
         raise InputError("a waypoint has no positive speed: cannot write RAPID speeddata")

@@ -49,7 +49,7 @@ class Clearance:
         self._part = fcl.CollisionObject(bvh, fcl.Transform())
         c, H = tool.clearance_mm, params.pad_thickness_mm
         fr = plane_frames(params)
-        self.h_mm = float(approach_many([fr], Plane(fr.contact, fr.axis), params)[0])
+        self.h_mm = float(approach_many([fr], Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), params)[0])
         base = H - min(self.h_mm, H)                # the pad's top above the disc frame's origin
         plate_len = tool.plate_thickness_mm + c
         self._solids = [

@@ -49,7 +49,6 @@ from ..model.contact import DiscGrid, GapSurface, approach_along, tool_frames
 from ..model.figures import DepthStats, depth_stats
 from ..model.removal import removal_matrix, to_casadi_sparse
 from ..params import ProcessParams
-from ..planning.limits import SLOWEST_FEED_MM_S
 from .trajectory import Timing, Trajectory, contact_poses, share_slowness, time_parameterise
 
 log = logging.getLogger(__name__)
@@ -244,7 +243,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     sig0 = 1.0 / timing.speed_mm_s[model.waypoints]
     before = model.depth(sig0)
     aim = p.target_depth_um + aim_um
-    v_lo, v_hi = SLOWEST_FEED_MM_S, p.v_max_mm_s
+    v_lo, v_hi = p.v_min_mm_s, p.v_max_mm_s
     lim = p.target_depth_um + p.max_over_um - over_margin_um
     if limit_um is None:
         lim_o = np.full(len(hit_rows), lim)

@@ -297,28 +297,37 @@ def move_poses(traj: Trajectory, first: int, last: int, params: ProcessParams, s
 def safe_air_moves(traj: Trajectory, clearance, params: ProcessParams, moves: MoveParams, safe_z_mm: float
                    ) -> tuple[Trajectory, int]:
     """The trajectory with every stretch of moves in the air that would strike the part (``clearance``, tested
-    every 2 mm with the orientation slerped, landing and lift-off included) routed over it: straight up
-    ``lift_mm`` off the last contact waypoint, up to ``safe_z_mm``, across at that height (where the tool turns),
-    down to ``lift_mm`` above the next contact waypoint and straight down onto it.  Returns the trajectory and
-    the number of stretches rerouted."""
+    every 2 mm with the orientation slerped, landing and lift-off included) routed over it: back ``lift_mm``
+    along the tool's axis off the last contact waypoint (so the housing moves along itself, never sideways past
+    what stands beside it), up to ``safe_z_mm``, across at that height (where the tool turns), down to ``lift_mm``
+    along the tool's axis above the next contact waypoint and in along the axis onto it.  Returns the trajectory
+    and the number of stretches rerouted."""
     c = np.asarray(traj.contact, bool)
     n = len(traj)
-    rows: list = []                          # (source waypoint, z or None: its own, contact)
+    rows: list = []                          # (source waypoint, its point moved or None: its own, contact)
     done = 0
     pos = 0
+
+    def back(k: int) -> np.ndarray:
+        """Waypoint k moved lift_mm along its tool axis, away from the part (z_d)."""
+        _, d_axes, _ = tool_axes(traj.points_mm[k:k + 1], traj.normals[k:k + 1], traj.feed_dir[k:k + 1], params)
+        return traj.points_mm[k] + moves.lift_mm * d_axes[0][:, 2]
+
+    def over(p: np.ndarray) -> np.ndarray:
+        return np.array([p[0], p[1], max(safe_z_mm, float(p[2]))])
     for a, b in _runs(~c):
         rows += [(k, None, bool(c[k])) for k in range(pos, a)]
         lo, hi = max(a - 1, 0), min(b + 1, n - 1)
         if clearance.collides_frames(*move_poses(traj, lo, hi, params)).any():
             done += 1
             if a > 0:                                    # off the last contact waypoint
-                z0 = float(traj.points_mm[a - 1, 2])
-                rows += [(a - 1, z0 + moves.lift_mm, False), (a - 1, max(safe_z_mm, z0 + moves.lift_mm), False)]
+                off = back(a - 1)
+                rows += [(a - 1, off, False), (a - 1, over(off), False)]
             else:                                        # from the start position
-                rows += [(a, None, False), (a, max(safe_z_mm, float(traj.points_mm[a, 2])), False)]
+                rows += [(a, None, False), (a, over(traj.points_mm[a]), False)]
             if b < n - 1:                                # onto the next one
-                z1 = float(traj.points_mm[b + 1, 2])
-                rows += [(b + 1, max(safe_z_mm, z1 + moves.lift_mm), False), (b + 1, z1 + moves.lift_mm, False)]
+                on = back(b + 1)
+                rows += [(b + 1, over(on), False), (b + 1, on, False)]
         else:
             rows += [(k, None, False) for k in range(a, b + 1)]
         pos = b + 1
@@ -327,8 +336,8 @@ def safe_air_moves(traj: Trajectory, clearance, params: ProcessParams, moves: Mo
         return traj, 0
     ks = np.array([k for k, _, _ in rows], int)
     pts = traj.points_mm[ks].copy()
-    moved = np.array([z is not None for _, z, _ in rows])
-    pts[moved, 2] = [z for _, z, _ in rows if z is not None]
+    moved = np.array([q is not None for _, q, _ in rows])
+    pts[moved] = [q for _, q, _ in rows if q is not None]
     speed = traj.speed_mm_s[ks].copy()
     speed[moved] = moves.travel_mm_s
     contact = np.array([ct for _, _, ct in rows], bool)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
-from ..errors import SolveError
+from ..errors import InputError, SolveError
 from ..geometry.face import Face
 from ..geometry.passes import Pass, SurfaceLifter, cell_levels, cell_passes
 from ..geometry.segmentation import Cell, Segmentation
@@ -32,7 +32,6 @@ from ..model.figures import BELOW_TOL_UM, DepthStats
 from ..model.removal import footprint
 from ..params import ProcessParams
 from ..planning.levels import search_levels
-from ..planning.limits import SLOWEST_FEED_MM_S
 from ..planning.profiles import ProfileTable, cross_profile, profile_function, profile_table
 from ..planning.spacing import Run, SpacingModel, SpacingPlan, plan_from_levels, plan_global, plan_greedy
 from .config import Config, PlanConfig
@@ -223,7 +222,7 @@ def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_ra
     base = np.where(mat, run.base_um[:, own], 0.0).sum(axis=0) / np.maximum(mat.sum(axis=0), 1)
     band = (params.target_depth_um - BELOW_TOL_UM, params.target_depth_um + params.max_over_um)
     choice = search_levels(cols, grid, run.target_um[0, own], band,
-                           (1.0 / params.v_max_mm_s, 1.0 / SLOWEST_FEED_MM_S), run.paths + 1,
+                           (1.0 / params.v_max_mm_s, 1.0 / params.v_min_mm_s), run.paths + 1,
                            (cfg.gap_min_mm, cfg.gap_max_mm), base)
     Q = np.tile(choice.dwell_per_mm[:, None], (1, len(run.t)))
     levels = choice.levels_mm
@@ -246,7 +245,7 @@ def attach_feed(cp: CellPlan, passes: list[Pass], family, params: ProcessParams,
         else:
             qq = np.interp(t, cp.t_stations, q)
             ext.append((float(t.min()), float(t.max())))
-        feed = np.clip(1.0 / qq, SLOWEST_FEED_MM_S, params.v_max_mm_s)
+        feed = np.clip(1.0 / qq, params.v_min_mm_s, params.v_max_mm_s)
         out.append(pas.with_feed(feed))
     return out, dataclasses.replace(cp, t_extent=np.array(ext, float).reshape(-1, 2))
 
@@ -293,4 +292,8 @@ def plan_cells(seg: Segmentation, face: Face, lifter: SurfaceLifter, config: Con
             prediction.add(cp)
             passes_of[cell.index] = passes
         plans[cell.index] = cp
+    if not passes_of:
+        largest = max((c.polygon(seg.r_mm).area for c in seg.cells), default=0.0)
+        raise InputError(f"no sub-region of the face gets passes: the largest of the {len(seg.cells)} sub-regions is "
+                         f"{largest:.0f} mm^2 ([plan] min_cell_mm2 = {cfg.min_cell_mm2:g} mm^2)")
     return CellPlans(plans, passes_of, prediction)

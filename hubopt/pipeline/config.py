@@ -29,15 +29,17 @@ class PlanConfig(_TomlMixin):
 
     sweep: str = choice("arcs", ("arcs", "lines"), "sweep family of the segmentation")
     sweep_angle_deg: float = spec(90.0, "deg", "direction of straight sweeps (lines only)", lo=-360.0, hi=360.0)
-    r_mm: float = spec(1.0, "mm", "sweep spacing r of the segmentation", lo=0.0)
+    r_mm: float = spec(1.0, "mm", "sweep spacing r of the segmentation", lo=0.1, hi=20.0, lo_open=False, hi_open=False)
     spacing: str = choice("greedy", SPACING_METHODS, "spacing planner: exact-gradient greedy, the paper's "
                           "derivative-free greedy, or global (started from the greedy)")
     pass_gap_mm: float = spec(20.0, "mm", "nominal gap between passes: sets each sub-region's number of passes",
-                              lo=0.0)
-    gap_min_mm: float = spec(2.0, "mm", "smallest gap between passes", lo=0.0)
-    gap_max_mm: float = spec(30.0, "mm", "largest gap between passes", lo=0.0)
-    station_mm: float = spec(8.0, "mm", "spacing of the planning stations along the passes", lo=0.0)
-    row_mm: float = spec(2.0, "mm", "spacing of the planning rows across the passes", lo=0.0)
+                              lo=0.0, hi=500.0, hi_open=False)
+    gap_min_mm: float = spec(2.0, "mm", "smallest gap between passes", lo=0.0, hi=500.0, hi_open=False)
+    gap_max_mm: float = spec(30.0, "mm", "largest gap between passes", lo=0.0, hi=500.0, hi_open=False)
+    station_mm: float = spec(8.0, "mm", "spacing of the planning stations along the passes", lo=1.0, hi=100.0,
+                             lo_open=False, hi_open=False)
+    row_mm: float = spec(2.0, "mm", "spacing of the planning rows across the passes", lo=0.2, hi=20.0, lo_open=False,
+                         hi_open=False)
     sequencing: str = choice("auto", METHODS, "sequencing method")
     over_weight: float = spec(10.0, "1", "penalty on over-grind in the spacing NLPs: um of MR per um over (a "
                               "neighbour's footprint can leave a sub-region's border above the limit before it "
@@ -45,9 +47,10 @@ class PlanConfig(_TomlMixin):
     depth_weight: float = spec(0.0, "1", "pull of the spacing NLPs towards the aimed depth from above: um of MR "
                                "per um of mean depth", lo=0.0, lo_open=False)
     profile_station_mm: float = spec(8.0, "mm", "spacing along an open sub-region's passes of the stations at "
-                                     "which its cross profiles are measured on the face", lo=0.0)
+                                     "which its cross profiles are measured on the face", lo=1.0, hi=100.0,
+                                     lo_open=False, hi_open=False)
     profile_step_mm: float = spec(4.0, "mm", "spacing of the levels at which each sub-region's cross profiles are "
-                                  "measured on the face", lo=0.0)
+                                  "measured on the face", lo=0.5, hi=50.0, lo_open=False, hi_open=False)
     fit_weight: float = spec(0.05, "1/um", "pull of the spacing NLPs towards an even depth: um of MR per um^2 of "
                              "mean squared deviation from the aimed depth", lo=0.0, lo_open=False)
     aim_um: float = spec(5.0, "um", "the spacing NLPs aim this far above the wanted depth (inside the tolerance "
@@ -66,17 +69,20 @@ class PlanConfig(_TomlMixin):
                                "(hubopt.planning.levels) and kept in every mode (the global NLP then plans the open "
                                "sub-regions only); 'polish': searched, then moved by the global NLP when spacing = "
                                "global; or 'off': by the spacing planner")
-    level_grid_mm: float = spec(2.0, "mm", "spacing of the candidate levels of the level search", lo=0.0)
+    level_grid_mm: float = spec(2.0, "mm", "spacing of the candidate levels of the level search", lo=0.1, hi=20.0,
+                                lo_open=False, hi_open=False)
     refine: str = choice("face", ("face", "off"), "feed refinement: plan the feed of every contact waypoint of "
                          "the built trajectory again for an even depth over the whole face "
                          "(hubopt.motion.refine), or off")
-    refine_spacing_mm: float = spec(2.0, "mm", "spacing of the face points of the feed refinement", lo=0.0)
+    refine_spacing_mm: float = spec(2.0, "mm", "spacing of the face points of the feed refinement", lo=0.5, hi=20.0,
+                                    lo_open=False, hi_open=False)
     refine_step_mm: float = spec(1.5, "mm", "pose step along the trajectory of the feed refinement's model (1.5: "
-                                 "one pose per 1 mm move)", lo=0.0)
+                                 "one pose per 1 mm move)", lo=0.2, hi=20.0, lo_open=False, hi_open=False)
     refine_time_weight: float = spec(0.01, "um^2/s", "weight of the grinding time in the feed refinement, against "
                                      "the mean squared depth error", lo=0.0, lo_open=False)
     refine_knot_mm: float = spec(3.0, "mm", "the feed refinement plans the feed at contact waypoints this far "
-                                 "apart (the nearest whole number of path steps; v^2 linear between)", lo=0.0)
+                                 "apart (the nearest whole number of path steps; v^2 linear between)", lo=0.0,
+                                 hi=200.0, hi_open=False)
     refine_over_weight: float = spec(100.0, "1", "weight of the squared depth above wanted + over-grind - "
                                      "refine_over_margin_um in the feed refinement, against the mean squared "
                                      "error (0: the mean square alone)", lo=0.0, lo_open=False)
@@ -91,15 +97,18 @@ class PlanConfig(_TomlMixin):
     verify_guard_um: float = spec(1.0, "um", "the rounds hold the verified depth this far under wanted + "
                                   "over-grind: twice the RMS change of the verifier's depth when its resolution "
                                   "is halved", lo=0.0, lo_open=False, hi=20.0)
-    sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.0)
-    sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.0)
+    sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.25, hi=20.0,
+                                 lo_open=False, hi_open=False)
+    sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.05, hi=20.0, lo_open=False,
+                              hi_open=False)
     seed: int = spec(0, "1", "seed of every random choice", lo=0, lo_open=False)
     min_within: float = spec(0.85, "1", "quality gate: the least verified share of the reachable face within "
                              "tolerance; below it, or with any verified point over the limit or any collision, "
                              "hubopt plan warns and exits with status 3", lo=0.0, hi=1.0, lo_open=False,
                              hi_open=False)
     reach_spacing_mm: float = spec(4.0, "mm", "spacing of the face points at which the reachability map tests "
-                                   "whether a clear tool pose touches them", lo=0.0)
+                                   "whether a clear tool pose touches them", lo=1.0, hi=50.0, lo_open=False,
+                                   hi_open=False)
 
     def sweep_family(self) -> SweepFamily:
         """The sweep family: concentric arcs about the axis, or lines at ``sweep_angle_deg``."""

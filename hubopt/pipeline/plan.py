@@ -25,6 +25,7 @@ from ..geometry.face import Face, select_face, smooth_face
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_contact_move, zigzag
 from ..geometry.segmentation import Segmentation, segment
 from ..geometry.surface import Surface, load_surface
+from ..model.feasibility import check_force
 from ..motion.refine import FeedRefinement, feed_model, refine_feed
 from ..motion.trajectory import (
     Timing,
@@ -146,7 +147,7 @@ def load_face(model: str | Path | None, config: Config, *, surface: Surface | No
     from ..geometry.hubgen import DEFAULT_MODEL, shipped_model_path
     if surface is None:
         path = Path(model) if model is not None else Path(shipped_model_path(DEFAULT_MODEL))
-        surface = load_surface(path, scale=scale, axis=axis, model_to_wheel=model_to_wheel)
+        surface = load_surface(path, scale=scale, axis=axis, model_to_wheel=model_to_wheel, part=config.face.part)
         model = str(path.resolve())
     else:
         model = surface.source
@@ -196,14 +197,18 @@ def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motio
     """The waypoints of the sequenced paths with landings, lifts and travel, with the tool kept clear of the
     part (each run's tilt side chosen, what still strikes left out; moves in the air that would strike it
     routed over the part's top + ``lift_mm``), less the waypoints that would bottom out the pad, timed under the
-    feed and acceleration limits."""
-    p = config.process
-    traj = build_trajectory(list(sequenced.paths), sequenced.sequence, p, config.moves, layout.lifter)
+    feed and acceleration limits.  A start position below the part's top + ``lift_mm`` is raised to it."""
+    p, moves = config.process, config.moves
+    safe_z = float(layout.face.part_mesh.bounds[1, 2]) + moves.lift_mm
+    if moves.start_mm[2] < safe_z:
+        log.info("trajectory: the start position's z = %.1f mm is below the part's top + lift_mm (%.1f mm): the tool "
+                 "starts above it", moves.start_mm[2], safe_z)
+        moves = replace(moves, start_mm=(moves.start_mm[0], moves.start_mm[1], safe_z))
+    traj = build_trajectory(list(sequenced.paths), sequenced.sequence, p, moves, layout.lifter)
     clear = layout.face.clearance(config.tool, p)
-    traj, counts = clear_trajectory(traj, clear, p, config.moves)
+    traj, counts = clear_trajectory(traj, clear, p, moves)
     traj, _ = drop_bottomed(traj, layout.face.contact_surface(p.pad_thickness_mm), p)
-    safe_z = float(layout.face.part_mesh.bounds[1, 2]) + config.moves.lift_mm
-    traj, counts["air_stretches_raised"] = safe_air_moves(traj, clear, p, config.moves, safe_z)
+    traj, counts["air_stretches_raised"] = safe_air_moves(traj, clear, p, moves, safe_z)
     return Motion(traj, time_parameterise(traj, p), clearance=counts)
 
 
@@ -313,9 +318,11 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
              scale: float = 1.0, axis="auto", progress: bool = False) -> Planned:
     """Plan a hub: the face and its sub-regions, every sub-region's spacing and dwell, their sequence, the
     trajectory and (``[plan] refine = "face"``) its feed refinement.  ``model`` None: the shipped default hub;
-    scale, axis: see :func:`layout_face`; progress: tqdm bars."""
+    scale, axis: see :func:`layout_face`; progress: tqdm bars.  A force outside the window in which the process
+    can grind the wanted depth (:func:`~hubopt.model.feasibility.check_force`) is refused before anything else."""
     t_all = time.perf_counter()
     stage: dict[str, float] = {}
+    check_force(config.process, config.plan.gap_min_mm, config.plan.gap_max_mm)
 
     def timed(key, fn, *args, **kwargs):
         t0 = time.perf_counter()

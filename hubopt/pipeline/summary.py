@@ -66,8 +66,11 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
 def quality_gate(verify: dict, min_within: float) -> dict[str, Any]:
     """The quality gate over the verifier's figures (``verify.json``'s keys): it passes when the verified share
     of the reachable face within tolerance is at least ``min_within``, no verified point is over the limit and
-    the tool strikes the part nowhere.  {"passed": bool, "reasons": [one line each]}."""
+    the tool strikes the part nowhere; a program that grinds nothing fails whatever ``min_within`` is.
+    {"passed": bool, "reasons": [one line each]}."""
     reasons = []
+    if not verify.get("max_depth_um", 0.0) > 0.0:
+        reasons.append("the program grinds nothing (the verified depth is 0 um everywhere)")
     if verify["within_tol_reachable"] < min_within:
         reasons.append(f"{verify['within_tol_reachable']:.1%} of the reachable face within tolerance, below "
                        f"[plan] min_within = {min_within:.0%}")

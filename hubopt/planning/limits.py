@@ -1,12 +1,9 @@
-"""The feed limits every planner holds: the slowest feed, and the paper's acceleration limit along a path in
-its polynomial form on the dwells."""
+"""The feed limit every planner holds besides ``[process]`` v_min_mm_s and v_max_mm_s: the paper's acceleration
+limit along a path in its polynomial form on the dwells."""
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-
-SLOWEST_FEED_MM_S = 0.2
-"""The slowest feed a plan may use [mm/s]: bounds the dwell, so that a path over no material cannot drift."""
 
 
 def acceleration(dwell_s: np.ndarray, ds_mm: float) -> np.ndarray:

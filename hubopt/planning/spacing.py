@@ -37,7 +37,7 @@ from ..errors import IPOPT_SOLVED, InputError, SolveError
 from ..geometry.segmentation import SweepFamily
 from ..model.figures import DepthStats, depth_stats
 from ..params import ProcessParams
-from .limits import SLOWEST_FEED_MM_S, accel_limit_parts
+from .limits import accel_limit_parts
 from .profiles import ProfileTable, profile_function, profile_interpolant
 
 log = logging.getLogger(__name__)
@@ -345,8 +345,8 @@ class SpacingNLP:
             g += ga
             lbg += [np.array(la)]
             ubg += [np.array(ua)]
-            if self.scaled:          # 1 / V_max <= q = w ref / L <= 1 / SLOWEST_FEED
-                g += [Q[:, j] * ref - levels[i] / p.v_max_mm_s, Q[:, j] * ref - levels[i] / SLOWEST_FEED_MM_S]
+            if self.scaled:          # 1 / V_max <= q = w ref / L <= 1 / v_min
+                g += [Q[:, j] * ref - levels[i] / p.v_max_mm_s, Q[:, j] * ref - levels[i] / p.v_min_mm_s]
                 lbg += [np.zeros(na), -np.inf * np.ones(na)]
                 ubg += [np.inf * np.ones(na), np.zeros(na)]
         if self.scaled:
@@ -385,7 +385,7 @@ class SpacingNLP:
         w_lo, w_hi = (b0[0] / ref, top / ref) if self.scaled else (1.0, 1.0)
         self.lbz = np.concatenate([np.full(self.nQ, w_lo / p.v_max_mm_s), np.full(ng, lo), [b0[0]] * self.free_l0,
                                    np.zeros(self.ns + self.no)])
-        self.ubz = np.concatenate([np.full(self.nQ, w_hi / SLOWEST_FEED_MM_S), np.full(ng, hi),
+        self.ubz = np.concatenate([np.full(self.nQ, w_hi / p.v_min_mm_s), np.full(ng, hi),
                                    [b0[1]] * self.free_l0, np.full(self.ns + self.no, np.inf)])
 
     def functions(self) -> tuple[ca.Function, ca.Function]:

@@ -57,15 +57,16 @@ class Resolution(_TomlMixin):
 
     TABLE = "verify"
 
-    elements: int = spec(1600, "1", "disc elements of the force balance (equal areas)", lo=20, lo_open=False)
+    elements: int = spec(1600, "1", "disc elements of the force balance (equal areas)", lo=20, hi=100_000,
+                         lo_open=False, hi_open=False)
     step_mm: float = spec(2.0, "mm", "spacing of the stations along the contact runs where h is solved", lo=0.0,
                           hi=50.0)
     h_tol_mm: float = spec(0.002, "mm", "h is solved between two stations where it is not linear within this",
                            lo=0.0, hi=1.0)
-    sub_mm: float = spec(0.5, "mm", "integration step along the moves", lo=0.0, hi=10.0)
-    spacing_mm: float = spec(1.0, "mm", "mean spacing of the verifier's random face points", lo=0.05, hi=20.0,
+    sub_mm: float = spec(0.5, "mm", "integration step along the moves", lo=0.05, hi=10.0, lo_open=False)
+    spacing_mm: float = spec(1.0, "mm", "mean spacing of the verifier's random face points", lo=0.25, hi=20.0,
                              lo_open=False)
-    edge_spacing_mm: float = spec(0.5, "mm", "mean spacing of the extra points along the face's edges", lo=0.05,
+    edge_spacing_mm: float = spec(0.5, "mm", "mean spacing of the extra points along the face's edges", lo=0.1,
                                   hi=20.0, lo_open=False)
     edge_band_mm: float = spec(3.0, "mm", "width of the band along the face's edges with the extra points", lo=0.0,
                                hi=50.0)

@@ -13,10 +13,13 @@ from hubopt.geometry.surface import surface_from_mesh
 from hubopt.model.contact import (
     DiscGrid,
     MeshSurface,
+    Plane,
     approach_many,
     element_gaps,
     element_weights,
     force_exact,
+    plane_frames,
+    solve_contact,
     tool_frames,
 )
 from hubopt.model.tool import Clearance, ToolShape
@@ -43,6 +46,9 @@ def plate_with_wall(height: float = 50.0) -> trimesh.Trimesh:
 def test_a_wall_under_the_housing_is_a_collision_and_the_other_side_is_clear():
     p, tool = ProcessParams(), ToolShape()
     clear = Clearance(plate_with_wall(), tool, p)
+    # the plate is lowered by the approach of the tilted disc on the plane it presses (force balance there)
+    flat = solve_contact(plane_frames(p), Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), p)
+    assert clear.h_mm == pytest.approx(flat.h_mm, rel=1e-2) and flat.force_n == pytest.approx(p.force_n)
     up = np.array([[0.0, 0.0, 1.0]])
     at = np.array([[0.0, 0.0, 0.0]])
     # feeding +x the disc lies behind the contact (x < 0), away from the wall: clear
@@ -118,8 +124,12 @@ def test_deep_dish_hub_is_planned_clear_of_its_lip(deep_planned):
 
 
 def test_quality_gate_reasons():
-    ok = {"within_tol_reachable": 0.9, "over_points": 0, "max_over_um": 0.0, "collisions": 0, "collision_poses": 9}
+    ok = {"within_tol_reachable": 0.9, "over_points": 0, "max_over_um": 0.0, "collisions": 0, "collision_poses": 9,
+          "max_depth_um": 95.0}
     assert quality_gate(ok, 0.85)["passed"]
+    # a program that grinds nothing fails even with the gate's share set to 0
+    idle = quality_gate(dict(ok, within_tol_reachable=0.0, max_depth_um=0.0), 0.0)
+    assert not idle["passed"] and "grinds nothing" in idle["reasons"][0]
     low = quality_gate(dict(ok, within_tol_reachable=0.8), 0.85)
     assert not low["passed"] and "min_within" in low["reasons"][0]
     assert not quality_gate(dict(ok, over_points=2, max_over_um=3.0), 0.85)["passed"]
@@ -154,3 +164,44 @@ def test_open_multishell_export_in_metres_with_another_axis(tmp_path):
     assert s["collisions"] == 0
     assert s["within_tol_face"] > 0.5
     assert "model_to_wheel row 3: 0 1 0 0" in (out / "program.mod").read_text()      # the file's y is the axis
+
+
+def test_a_start_position_inside_the_part_is_raised_above_it():
+    from hubopt.geometry.passes import layout_cells
+    from hubopt.pipeline.plan import layout_face, sequence_cells, trajectory_of
+    config = dataclasses.replace(FAST, moves=dataclasses.replace(FAST.moves, start_mm=(0.0, 0.0, -5.0)))
+    layout = layout_face(None, config, surface=surface_from_mesh(build_hub(SMALL), "small"))
+    cells = layout_cells(layout.segmentation, layout.lifter, 20.0, 1.0)
+    sequenced = sequence_cells(dict(enumerate(cells)), layout, config)
+    motion = trajectory_of(sequenced, layout, config)
+    top = layout.face.part_mesh.bounds[1, 2]
+    first = motion.trajectory.points_mm[0]
+    assert first[2] == pytest.approx(top + config.moves.lift_mm)
+    clear = layout.face.clearance(config.tool, config.process)
+    t = motion.trajectory
+    assert not clear.collides(t.points_mm[:1], t.normals[:1], t.feed_dir[:1], config.process)[0]
+
+
+def test_air_moves_that_strike_are_routed_back_along_the_tool_axis_and_over_the_part():
+    from hubopt.model.contact import tool_axes
+    from hubopt.motion.trajectory import Trajectory, move_poses, safe_air_moves
+    p, moves = ProcessParams(), MoveParams()
+    part = plate_with_wall()
+    clear = Clearance(part, ToolShape(), p)
+    a, b = straight_pass(-50.0, 0.0, 0.0, 10.0), straight_pass(170.0, 220.0, 0.0, 10.0)
+    hop = np.array([[0.0, 0.0, 10.0], [170.0, 0.0, 10.0]])          # straight through the wall
+    traj = Trajectory(np.vstack([a.points_mm, hop, b.points_mm]), np.tile([0.0, 0.0, 1.0], (len(a) + len(b) + 2, 1)),
+                      np.tile([1.0, 0.0, 0.0], (len(a) + len(b) + 2, 1)), np.full(len(a) + len(b) + 2, 10.0),
+                      np.r_[np.ones(len(a), bool), [False, False], np.ones(len(b), bool)],
+                      np.zeros(len(a) + len(b) + 2, int))
+    safe_z = float(part.bounds[1, 2]) + moves.lift_mm
+    assert clear.collides_frames(*move_poses(traj, len(a) - 1, len(a) + 2, p)).any()
+    out, raised = safe_air_moves(traj, clear, p, moves, safe_z)
+    assert raised == 1
+    air = np.flatnonzero(~out.contact)
+    first, last = air[0] - 1, air[-1] + 1
+    assert not clear.collides_frames(*move_poses(out, first, last, p)).any()      # clear every 2 mm
+    _, d_axes, _ = tool_axes(a.points_mm[-1:], a.normals[-1:], a.feed_dir[-1:], p)
+    np.testing.assert_allclose(out.points_mm[air[0]], a.points_mm[-1] + moves.lift_mm * d_axes[0][:, 2])
+    assert out.points_mm[air, 2].max() == pytest.approx(safe_z)
+    assert len(air) == 4                                   # off, over, over, on: the wall crossed above its top
