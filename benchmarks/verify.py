@@ -84,7 +84,7 @@ def main() -> None:
             for mode in args.modes:
                 folder = Path(args.out) / f"verify_{model}_{mode}"
                 subprocess.run([sys.executable, "-m", "hubopt.cli", "--quiet", "plan", str(shipped_model_path(model)),
-                                "--spacing", mode, "--out", str(folder)], check=True)
+                                "--spacing", mode, "--out", str(folder), "--overwrite"], check=True)
                 folders.append(folder)
     rows = []
     for folder in folders:

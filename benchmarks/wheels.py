@@ -56,7 +56,7 @@ def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float) -
     """Plan one model with ``hubopt plan`` (its own process) and read what it wrote."""
     folder = out / f"wheels_{name}"
     t0 = time.perf_counter()
-    cmd = [sys.executable, "-m", "hubopt.cli", "--quiet", "plan", str(path), "--out", str(folder)]
+    cmd = [sys.executable, "-m", "hubopt.cli", "--quiet", "plan", str(path), "--out", str(folder), "--overwrite"]
     if scale != 1.0:
         cmd += ["--scale", f"{scale:g}"]
     try:
