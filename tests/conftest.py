@@ -15,6 +15,14 @@ from hubopt.pipeline.plan import plan_hub, simulate_plan
 from .helpers import FAST, SMALL
 
 
+def pytest_collection_modifyitems(config, items):
+    """The tests that read the shared small-hub plan form one group: with pytest-xdist's ``--dist loadgroup``
+    (``make test``) they run on one worker, so the plan is made once."""
+    for item in items:
+        if {"planned", "depth_map", "plan_data"} & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.xdist_group("planned"))
+
+
 @pytest.fixture(scope="session")
 def params() -> ProcessParams:
     return ProcessParams()

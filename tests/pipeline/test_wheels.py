@@ -155,7 +155,8 @@ def test_open_multishell_export_in_metres_with_another_axis(tmp_path):
     scene.export(path)
     out = tmp_path / "plan"
     cfg = tmp_path / "fast.toml"
-    FAST.to_toml(cfg)
+    from hubopt.verify.verifier import Resolution
+    dataclasses.replace(FAST, verify=Resolution(elements=400, spacing_mm=2.0, edge_spacing_mm=1.0)).to_toml(cfg)
     code = main(["--quiet", "plan", str(path), "--scale", "1000", "--config", str(cfg), "--out", str(out)])
     assert code in (0, 3)
     import json
