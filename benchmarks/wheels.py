@@ -103,8 +103,9 @@ def main() -> None:
     if unknown:
         sys.exit(f"wheels.py: unknown model(s) {unknown}; known: {sorted(models)}")
     rows = []
-    for other in args.merge:
-        rows += json.loads(Path(other).read_text())["rows"]
+    for other in args.merge:                  # a model's row from a later file replaces an earlier one
+        new = json.loads(Path(other).read_text())["rows"]
+        rows = [r for r in rows if r["model"] not in {n["model"] for n in new}] + new
     for name in names:
         path, scale = models[name]
         row = plan_one(name, path, scale, Path(args.out), args.timeout)
@@ -117,8 +118,11 @@ def main() -> None:
         else:
             print(f"{name}: not planned: {row['error']}")
     real = [r for r in rows if r["model"] in real_wheels()]
-    write_json(args.json, {"rows": rows, "targets": {
-        "every_wheel_planned": all(r["planned"] for r in real) if real else None,
+    not_run = sorted(set(models) - {r["model"] for r in rows})
+    write_json(args.json, {"rows": rows, "not_run": not_run, "targets": {
+        # unknown (None) while a real wheel has not been run
+        "every_wheel_planned": (all(r["planned"] for r in real) if real else None)
+        if not set(real_wheels()) & set(not_run) else None,
         "no_collision": all(r["collisions"] == 0 for r in rows if r["planned"]),
         "reachable_within_tol_90_pct": all((r["within_tol_reachable"] or 0) >= 0.90 for r in rows if r["planned"]),
         "no_point_over": all(r["over_points"] == 0 for r in rows if r["planned"])}})

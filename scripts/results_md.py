@@ -165,6 +165,8 @@ def wheels(d: dict) -> list[str]:
                    "within tol. (face)", "largest over-grind [um]", "points over", "collisions", "wall [s]",
                    "error or warning"], rows)
     out += ["", "Wheel frames found: " + "; ".join(f"{r['model']}: {r['axis']}" for r in d["rows"] if r["axis"])]
+    if d.get("not_run"):
+        out += ["", "Not run: " + ", ".join(d["not_run"])]
     if "targets" in d:
         out += ["", "Targets: " + ", ".join(f"{k.replace('_', ' ')}: {_f(v)}" for k, v in d["targets"].items())]
     return out
