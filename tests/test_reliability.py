@@ -275,6 +275,14 @@ def test_bad_plan_files_name_the_field(plan_data, tmp_path, capsys, change, patt
     assert sorted(p.name for p in folder.iterdir()) == ["plan.json"]
 
 
+def test_a_plan_with_a_sub_region_without_passes_loads(plan_data):
+    doc = copy.deepcopy(plan_data)
+    cell = doc["cells"][0]
+    cell.update(levels_mm=[], dwell_per_mm=[], t_extent=[])            # as a sub-region without passes is saved
+    plan = plan_from_dict(json.loads(json.dumps(doc)))
+    assert plan.cells[0].dwell_per_mm.shape == (0, len(cell["t_stations"])) and plan.cells[0].t_extent.shape == (0, 2)
+
+
 def test_writers_refuse_non_finite_values(planned, tmp_path):
     plan = planned.plan
     bad = dataclasses.replace(plan.trajectory, points_mm=plan.trajectory.points_mm.copy())

@@ -77,6 +77,8 @@ def _array(value: Any, where: str, shape: tuple, kind: str = "float", lo: float 
         a = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise InputError(f"{where} must be an array of numbers") from None
+    if a.size == 0 and 0 in shape:                  # an empty list for an array with no rows (a cell with no pass)
+        a = a.reshape(tuple(0 if n is None else n for n in shape))
     if a.ndim != len(shape) or any(n is not None and a.shape[i] != n for i, n in enumerate(shape)):
         want = " x ".join("n" if n is None else str(n) for n in shape) or "a number"
         raise InputError(f"{where} has shape {a.shape}, expected {want}")

@@ -297,37 +297,43 @@ def move_poses(traj: Trajectory, first: int, last: int, params: ProcessParams, s
 def safe_air_moves(traj: Trajectory, clearance, params: ProcessParams, moves: MoveParams, safe_z_mm: float
                    ) -> tuple[Trajectory, int]:
     """The trajectory with every stretch of moves in the air that would strike the part (``clearance``, tested
-    every 2 mm with the orientation slerped, landing and lift-off included) routed over it: back ``lift_mm``
-    along the tool's axis off the last contact waypoint (so the housing moves along itself, never sideways past
-    what stands beside it), up to ``safe_z_mm``, across at that height (where the tool turns), down to ``lift_mm``
-    along the tool's axis above the next contact waypoint and in along the axis onto it.  Returns the trajectory
-    and the number of stretches rerouted."""
+    every 2 mm with the orientation slerped, landing and lift-off included) routed over it: back along the tool's
+    axis off the last contact waypoint, past ``lift_mm`` up to ``safe_z_mm`` (so the housing moves along itself,
+    never sideways past what stands beside it; straight up where the axis lies almost flat), across at that
+    height (where the tool turns), and in along the next contact waypoint's axis onto it, with a stop
+    ``lift_mm`` before it.  Returns the trajectory and the number of stretches rerouted."""
     c = np.asarray(traj.contact, bool)
     n = len(traj)
     rows: list = []                          # (source waypoint, its point moved or None: its own, contact)
     done = 0
     pos = 0
 
-    def back(k: int) -> np.ndarray:
-        """Waypoint k moved lift_mm along its tool axis, away from the part (z_d)."""
+    def axis(k: int) -> np.ndarray:
+        """Waypoint k's tool axis, away from the part (z_d)."""
         _, d_axes, _ = tool_axes(traj.points_mm[k:k + 1], traj.normals[k:k + 1], traj.feed_dir[k:k + 1], params)
-        return traj.points_mm[k] + moves.lift_mm * d_axes[0][:, 2]
+        return d_axes[0][:, 2]
 
-    def over(p: np.ndarray) -> np.ndarray:
-        return np.array([p[0], p[1], max(safe_z_mm, float(p[2]))])
+    def over(q: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Point q moved along the axis a up to safe_z_mm (straight up where the axis lies almost flat)."""
+        if a[2] < 0.2:
+            a = np.array([0.0, 0.0, 1.0])
+        return q + max(safe_z_mm - float(q[2]), 0.0) / a[2] * a
+
     for a, b in _runs(~c):
         rows += [(k, None, bool(c[k])) for k in range(pos, a)]
         lo, hi = max(a - 1, 0), min(b + 1, n - 1)
         if clearance.collides_frames(*move_poses(traj, lo, hi, params)).any():
             done += 1
             if a > 0:                                    # off the last contact waypoint
-                off = back(a - 1)
-                rows += [(a - 1, off, False), (a - 1, over(off), False)]
+                ax = axis(a - 1)
+                off = traj.points_mm[a - 1] + moves.lift_mm * ax
+                rows += [(a - 1, off, False), (a - 1, over(off, ax), False)]
             else:                                        # from the start position
-                rows += [(a, None, False), (a, over(traj.points_mm[a]), False)]
+                rows += [(a, None, False), (a, over(traj.points_mm[a], np.array([0.0, 0.0, 1.0])), False)]
             if b < n - 1:                                # onto the next one
-                on = back(b + 1)
-                rows += [(b + 1, over(on), False), (b + 1, on, False)]
+                ax = axis(b + 1)
+                on = traj.points_mm[b + 1] + moves.lift_mm * ax
+                rows += [(b + 1, over(on, ax), False), (b + 1, on, False)]
         else:
             rows += [(k, None, False) for k in range(a, b + 1)]
         pos = b + 1
