@@ -310,6 +310,12 @@ def _raise_interrupted(signum, frame):
     raise Interrupted(signum)
 
 
+def _out_arguments(sub: argparse.ArgumentParser) -> None:
+    """``--out`` and ``--overwrite`` of a command that writes a folder (checked by :func:`_check_out`)."""
+    sub.add_argument("--out", default="out", help="output folder (new or empty)")
+    sub.add_argument("--overwrite", action="store_true", help="replace a non-empty output folder whole")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="hubopt", description=__doc__)
     ap.add_argument("--quiet", action="store_true", help="only errors")
@@ -318,8 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--config", help="TOML file with a [process] table")
     fp.add_argument("--force", type=float, nargs="+", default=[8.0, 12.0], help="normal forces [N]")
     fp.add_argument("--feed", type=float, default=10.0, help="feed of the one-pass profile [mm/s]")
-    fp.add_argument("--out", default="out", help="output folder (new or empty)")
-    fp.add_argument("--overwrite", action="store_true", help="replace a non-empty output folder whole")
+    _out_arguments(fp)
     fp.set_defaults(func=cmd_footprint)
     lay = sub.add_parser("layout", help="segment a hub face, lay passes and sequence the sub-regions")
     lay.add_argument("model", nargs="?", help="mesh or point cloud in mm (default: the shipped default hub)")
@@ -331,8 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     lay.add_argument("--scale", type=float, default=1.0, help="factor to mm (1000 for a file in metres)")
     lay.add_argument("--axis", default="auto", help="the wheel axis in the file, towards the face (as for plan)")
     lay.add_argument("--seed", type=int, default=0)
-    lay.add_argument("--out", default="out", help="output folder (new or empty)")
-    lay.add_argument("--overwrite", action="store_true", help="replace a non-empty output folder whole")
+    _out_arguments(lay)
     lay.set_defaults(func=cmd_layout)
     pl = sub.add_parser("plan", help="the whole plan of a hub: robot program, simulated result and report")
     pl.add_argument("model", nargs="?", help="mesh or point cloud in mm (default: the shipped default hub)")
@@ -343,8 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "symmetry and the styled side, found from the mesh), x, y, z, -x, ... or 'ax,ay,az' (default auto)")
     pl.add_argument("--force-control", action="store_true",
                     help="write the contact moves as ABB Force Control pressure moves (marked in the program)")
-    pl.add_argument("--out", default="out", help="output folder (new or empty)")
-    pl.add_argument("--overwrite", action="store_true", help="replace a non-empty output folder whole")
+    _out_arguments(pl)
     pl.set_defaults(func=cmd_plan)
     ve = sub.add_parser("verify", help="verify a written plan again (its program replayed on its model)")
     ve.add_argument("outdir", help="the folder that 'hubopt plan --out' wrote")
