@@ -196,7 +196,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     robot program and report, written to --out (all or nothing)."""
     import dataclasses
 
-    from .io.export import save_plan, write_rapid, write_waypoints_csv
+    from .io.export import save_plan, write_program, write_waypoints_csv
     from .io.report import write_report
     from .pipeline.config import Config
     from .pipeline.plan import plan_hub, simulate_plan
@@ -218,7 +218,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     with _staged(out) as tmp:
         save_plan(planned.plan, tmp / "plan.json")
         write_waypoints_csv(planned.plan, planned.timing, tmp / "waypoints.csv")
-        write_rapid(planned.plan, tmp / "program.mod", force_control=args.force_control)
+        program = write_program(planned.plan, tmp, force_control=args.force_control, robot=planned.robot)
         config.to_toml(tmp / "config.toml")
         write_report(planned, depth_map, figures, tmp, verified)
         (tmp / "summary.json").write_text(json.dumps(figures, indent=2))
@@ -226,10 +226,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     keys = ("sub_regions", "passes", "lifts", "grinding_s", "total_s", "planning_s")
     print(json.dumps({k: figures[k] for k in keys}, indent=2))
     _print_figures(figures["verify"], figures.get("planner"))
+    if "robot" in figures:
+        _print_robot(figures["robot"])
     if figures.get("tighten_rounds"):
         print("verify and tighten: points over the guard by round: "
               + ", ".join(str(r["points_over_guard"]) for r in figures["tighten_rounds"]))
-    print(f"wrote {out}/: plan.json, waypoints.csv, program.mod, report.html (+ PNGs), summary.json, verify.json, "
+    print(f"wrote {out}/: plan.json, waypoints.csv, {program}, report.html (+ PNGs), summary.json, verify.json, "
           "config.toml")
     return _gate_line(figures["gate"])
 
@@ -257,6 +259,18 @@ def _print_figures(verify: dict, planner: dict | None) -> None:
           f"RMS {verify['rms_um']:.2f} um{beside('rms_um', '{:.2f}')}")
 
 
+def _print_robot(robot: dict) -> None:
+    """The arm's figures in one line."""
+    if robot["min_joint_margin_deg"] is None:
+        print(f"robot: the {robot['title']} reaches none of the {robot['waypoints']} waypoints")
+        return
+    print(f"robot: {robot['title']}, wheel turned {robot['wheel_rotation_deg']:g} deg; "
+          f"{robot['waypoints'] - robot['unreachable_waypoints']} of {robot['waypoints']} waypoints reached; "
+          f"least joint margin {robot['min_joint_margin_deg']:.1f} deg, axis 5 at least "
+          f"{robot['min_wrist_deg']:.1f} deg from the wrist singularity, joint speeds up to "
+          f"{robot['max_joint_speed_ratio']:.0%} of their limits")
+
+
 def cmd_verify(args: argparse.Namespace) -> int:
     """Verify a written plan again: its program replayed on its model by the verifier; writes verify.json,
     depth_map.png and depth_histogram.png into the plan's folder (all or nothing)."""
@@ -273,12 +287,13 @@ def cmd_verify(args: argparse.Namespace) -> int:
     from tqdm.contrib.logging import logging_redirect_tqdm
     with logging_redirect_tqdm():
         _, verified = verify_saved(plan, progress=not args.quiet)
-    planner = None
+    planner = robot = None
     if (folder / "summary.json").is_file():
         try:
-            planner = json.loads((folder / "summary.json").read_text()).get("planner")
-        except json.JSONDecodeError:
-            planner = None
+            saved = json.loads((folder / "summary.json").read_text())
+            planner, robot = saved.get("planner"), saved.get("robot")
+        except (json.JSONDecodeError, AttributeError):
+            planner = robot = None
     figures = verified.to_dict()
     with _staged(folder) as tmp:
         for f in folder.iterdir():          # the folder is replaced whole: its other files come along
@@ -288,7 +303,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     _print_figures(figures, planner)
     print(f"wrote {folder}/: verify.json, depth_map.png, depth_histogram.png")
     from .pipeline.summary import quality_gate
-    return _gate_line(quality_gate(figures, plan.config.plan.min_within))
+    return _gate_line(quality_gate(figures, plan.config.plan.min_within, robot))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -346,7 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--axis", default="auto", help="the wheel axis in the file, towards the face: auto (the axis of "
                     "symmetry and the styled side, found from the mesh), x, y, z, -x, ... or 'ax,ay,az' (default auto)")
     pl.add_argument("--force-control", action="store_true",
-                    help="write the contact moves as ABB Force Control pressure moves (marked in the program)")
+                    help="write the contact moves under force control (ABB Force Control pressure moves, or URScript "
+                    "force_mode, as the cell's controller takes them)")
     _out_arguments(pl)
     pl.set_defaults(func=cmd_plan)
     ve = sub.add_parser("verify", help="verify a written plan again (its program replayed on its model)")

@@ -36,6 +36,7 @@ _CONVERSIONS: dict[str, dict[str, float]] = {
     "mm/s^2": {"mm/s^2": 1.0, "m/s^2": 1000.0},
     "s": {"s": 1.0, "ms": 1e-3, "min": 60.0},
     "1": {"1": 1.0, "": 1.0},
+    "kg": {"kg": 1.0, "g": 1e-3},
     "um/(MPa*mm)": {"um/(MPa*mm)": 1.0},
 }
 

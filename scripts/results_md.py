@@ -172,6 +172,19 @@ def wheels(d: dict) -> list[str]:
     return out
 
 
+def cell(d: dict) -> list[str]:
+    out = [f"The robot cell against the plan of {d['plan']} ({d['waypoints']} waypoints): each arm in the default "
+           "cell, then the default arm with the wheel at other distances from its base (the rotation searched "
+           "every 5 deg). Margins are the least over the reached waypoints.", ""]
+    rows = [[r["case"], "yes" if r["reachable"] else "no", f"{r['unreachable_waypoints']} / {r['waypoints']}",
+             _f(r["contact_runs_unreachable"]), _f(r["min_joint_margin_deg"], 1), _f(r["min_wrist_deg"], 1),
+             _pct(r["max_joint_speed_ratio"]), _f(r["air_joint_moves"]), _f(r["wheel_rotation_deg"], 0),
+             _f(r["wall_s"], 1)] for r in d["rows"]]
+    return out + _table(["case", "runs the program", "out of reach", "contact runs out of reach",
+                         "least joint margin [deg]", "least abs(axis 5) [deg]", "largest joint speed / limit",
+                         "joint moves in the air", "wheel rotation [deg]", "wall [s]"], rows)
+
+
 SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("full_plan", "The whole plan", "benchmarks/full_plan.py", full_plan),
     ("greedy_vs_global", "Spacing planners", "benchmarks/greedy_vs_global.py", greedy_vs_global),
@@ -182,6 +195,7 @@ SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("contact", "Contact model", "benchmarks/contact.py", contact),
     ("verify", "Verification", "benchmarks/verify.py", verify),
     ("wheels", "Real wheels", "benchmarks/wheels.py", wheels),
+    ("cell", "The robot cell", "benchmarks/cell.py", cell),
 ]
 
 

@@ -9,11 +9,17 @@ CSV: one row per waypoint: index, x, y, z [mm], qw, qx, qy, qz (the tool frame o
 waypoint), force [N] (0 in the air), sub-region (-1 between sub-regions), contact (1/0), time [s]
 (executed, from the time parameterisation).
 
-RAPID: robtargets in the work object ``wHub`` (the wheel frame: axis z, mm), one ``MoveL`` per waypoint at
-a ``speeddata`` of its planned feed (rounded to 0.1 mm/s), fine points at the landings and lifts.  With
-``force_control=True`` the contact moves are written as ABB Force Control pressure moves
-(``FCPress1LStart`` / ``FCPressL`` / ``FCPressEnd``), in blocks marked ``! FORCE CONTROL``: check the
-instructions and the calibration against the controller's Force Control option before running them.
+RAPID: robtargets in the work object ``wHub`` (the wheel frame: axis z, mm; its user frame at the cell's wheel
+position, its object frame turned by the wheel's rotation), with the arm configuration (``robconf``) of the cell's
+inverse kinematics; the tool data (TCP at the disc's contact point, mass, centre of gravity, inertia) from the
+tool's dimensions (:func:`~hubopt.cell.robots.tool_data`).  One ``MoveL`` per waypoint at a ``speeddata`` of its
+planned feed (rounded to 0.1 mm/s), fine points at the landings and lifts, a ``MoveJ`` where the arm
+reconfigures or unwinds a joint at the top of a lift.  With ``force_control=True``: ``FCCalib`` with the tool's
+load once, in the air; for each contact run the force and position supervision (``FCSupvForce``,
+``FCSupvPos``), ``FCPress1LStart`` at the contact force, ``FCPressL`` along the run, ``FCPressEnd`` to the lift
+and ``FCDeact``.  The instructions follow ABB's Force Control option as used in public programs; check them on
+the controller before running them.  A program the arm cannot run (:attr:`~hubopt.cell.reach.CellReach.runnable`
+false) says why in its header and stops at its first instruction.
 """
 from __future__ import annotations
 
@@ -25,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from ..cell.reach import CellReach
+from ..cell.robots import tool_data
 from ..errors import InputError
 from ..model.figures import DepthStats
 from ..motion.trajectory import Timing, Trajectory
@@ -281,53 +289,193 @@ def _speed_name(v: float) -> str:
     return "vF" + f"{v:.1f}".replace(".", "_")
 
 
-def write_rapid(plan: Plan, path: str | Path, force_control: bool = False, tool: str = "tGrinder",
-                wobj: str = "wHub") -> None:
-    """Write the plan as an ABB RAPID module (see the module docstring)."""
+def _aggregate(values, fmt: str = "{:.6g}") -> str:
+    return ",".join(fmt.format(float(v) + 0.0) for v in values)
+
+
+def write_rapid(plan: Plan, path: str | Path, force_control: bool = False, robot: CellReach | None = None,
+                tool: str = "tGrinder", wobj: str = "wHub") -> None:
+    """Write the plan as an ABB RAPID module (see the module docstring); with ``robot`` (the cell's arm against
+    the trajectory, :func:`~hubopt.cell.reach.cell_reach`) the tool, load and work object data and every
+    target's arm configuration come from the cell, and a program the arm cannot run stops at its first line."""
     t, q = _checked(plan)
     force = plan.config.process.force_n
     feeds = np.round(np.asarray(t.speed_mm_s, float), 1)
     if (feeds <= 0).any():
         raise InputError("a waypoint has no positive speed: cannot write RAPID speeddata")
+    if robot is not None and len(robot.reached) != len(t):
+        raise InputError(f"the robot's figures are for {len(robot.reached)} waypoints, the plan has {len(t)}")
     lines = [f"MODULE {RAPID_MODULE}",
              f"  ! hubopt plan of {Path(plan.model).name}: {len(t)} waypoints, force {force:g} N.",
              "  ! Positions in mm in the work object (the wheel frame, axis z); orientations include the tilt.",
              "  ! The wheel frame from the CAD model's frame (model coordinates x scale " f"{plan.scale:g} to mm):",
              *[f"  !   model_to_wheel row {i + 1}: " + " ".join(f"{v:.6g}" for v in row)
-               for i, row in enumerate(np.round(np.asarray(plan.model_to_wheel, float), 9) + 0.0)],
-             "  ! Set the tool data (TCP at the disc's contact point) and the work object to your cell.",
-             f"  PERS tooldata {tool} := [TRUE,[[0,0,200],[1,0,0,0]],[5,[0,0,80],[1,0,0,0],0,0,0]];",
-             f"  PERS wobjdata {wobj} := [FALSE,TRUE,\"\",[[0,0,0],[1,0,0,0]],[[0,0,0],[1,0,0,0]]];"]
+               for i, row in enumerate(np.round(np.asarray(plan.model_to_wheel, float), 9) + 0.0)]]
+    cell = plan.config.cell
+    td = robot.tool if robot is not None else tool_data(cell, plan.config.tool, plan.config.process)
+    rotation = robot.wheel_rotation_deg if robot is not None else cell.rotation_deg
+    position = robot.wheel_position_mm if robot is not None else cell.wheel_position_mm
+    load = f"[{td.mass_kg:.6g},[{_aggregate(td.cog_mm)}],[1,0,0,0],{_aggregate(td.inertia_kgm2)}]"
+    half = np.radians(((rotation + 180.0) % 360.0) - 180.0) / 2.0           # the quaternion with w >= 0
+    lines += [f"  ! Cell: {cell.arm.title}; the wheel at {_aggregate(position)} mm in the base frame, "
+              f"turned {rotation:g} deg about its axis ([cell] of config.toml).",
+              "  ! Tool: TCP at the disc's contact point; mass, centre of gravity and inertia from the tool's "
+              "dimensions.",
+              f"  PERS tooldata {tool} := [TRUE,[[{_aggregate(td.tcp_mm)}],[1,0,0,0]],{load}];",
+              f"  PERS loaddata lGrinder := {load};",
+              f"  PERS wobjdata {wobj} := [FALSE,TRUE,\"\",[[{_aggregate(position)}],[1,0,0,0]],"
+              f"[[0,0,0],[{np.cos(half):.9f},0,0,{np.sin(half):.9f}]]];"]
+    joint_moves: set[int] = set()
+    conf = np.zeros((len(t), 4), int)
+    if robot is None:
+        lines.append("  ! The arm's configurations are not computed (no robot check): ConfL and ConfJ are off.")
+    else:
+        joint_moves = set(int(k) for k in robot.joint_moves)
+        conf = robot.confdata
+        if not robot.runnable:
+            lines += [f"  ! NOT RUNNABLE: {reason}." for reason in robot.reasons()]
+    if force_control:
+        lo = t.points_mm.min(axis=0) - cell.supervision_box_mm
+        hi = t.points_mm.max(axis=0) + cell.supervision_box_mm
+        lines.append("  ! Force control supervision: the TCP inside this box of the work object "
+                     f"([cell] supervision_box_mm = {cell.supervision_box_mm:g}).")
+        lines.append("  VAR fcboxvol bxSupv := [" + ",".join(f"{v:.1f}" for v in np.column_stack([lo, hi]).ravel())
+                     + "];")
+        f_max = cell.supervision_force_factor * force
+        supervise = [f"    FCSupvForce \\Xmin:={-f_max:g} \\Xmax:={f_max:g} \\Ymin:={-f_max:g} \\Ymax:={f_max:g} "
+                     f"\\Zmax:={f_max:g};", "    FCSupvPos \\Box:=bxSupv;"]
     for v in sorted(set(feeds.tolist())):
         lines.append(f"  CONST speeddata {_speed_name(v)} := [{v:.1f},500,5000,1000];")
     for k in range(len(t)):
         p = t.points_mm[k]
+        cf = ",".join(str(int(c)) for c in conf[k])
         lines.append(f"  CONST robtarget p{k} := [[{p[0]:.3f},{p[1]:.3f},{p[2]:.3f}],"
-                     f"[{q[k, 0]:.6f},{q[k, 1]:.6f},{q[k, 2]:.6f},{q[k, 3]:.6f}],[0,0,0,0],"
-                     "[9E9,9E9,9E9,9E9,9E9,9E9]];")
-    lines += ["", "  PROC main()", f"    MoveJ p0, v200, fine, {tool}\\WObj:={wobj};"]
+                     f"[{q[k, 0]:.6f},{q[k, 1]:.6f},{q[k, 2]:.6f},{q[k, 3]:.6f}],[{cf}],[9E9,9E9,9E9,9E9,9E9,9E9]];")
+    lines += ["", "  PROC main()"]
+    if robot is not None and not robot.runnable:
+        lines += ['    TPWrite "hubopt: the arm cannot run this program (summary.json, robot)";', "    EXIT;"]
+    on = "On" if robot is not None else "Off"
+    lines += [f"    ConfJ\\{on};", f"    ConfL\\{on};"]
+    lines.append(f"    MoveJ p0, v200, fine, {tool}\\WObj:={wobj};")
+    if force_control:
+        lines += ["    ! FORCE CONTROL: calibrate the force sensor with the tool's load, in the air, standing still",
+                  "    WaitTime \\InPos, 1;", "    FCCalib lGrinder;"]
     in_fc = False
     for k in range(1, len(t)):
         sp = _speed_name(feeds[k])
         contact_move = bool(t.contact[k - 1] and t.contact[k])
         zone = "fine" if (t.contact[k] != t.contact[k - 1] or k == len(t) - 1) else "z1"
         if force_control and contact_move and not in_fc:
-            lines += ["    ! FORCE CONTROL: pressure along the tool's z (check against the Force Control manual)",
+            lines += ["    ! FORCE CONTROL: pressure along the tool's z, supervised", *supervise,
                       f"    FCPress1LStart p{k}, {sp}, \\Fz:={force:g}, 100, z1, {tool}\\WObj:={wobj};"]
             in_fc = True
             continue
         if force_control and in_fc and not contact_move:
-            lines += [f"    FCPressEnd p{k}, {sp}, {tool}\\WObj:={wobj};", "    ! END FORCE CONTROL"]
+            lines += [f"    FCPressEnd p{k}, {sp}, {tool}\\WObj:={wobj};", "    FCDeact;", "    ! END FORCE CONTROL"]
             in_fc = False
             continue
         if in_fc:
             lines.append(f"    FCPressL p{k}, {sp}, {force:g}, z1, {tool}\\WObj:={wobj};")
+        elif k in joint_moves:
+            lines += ["    ! joint move: the arm changes configuration or unwinds a joint, above the part",
+                      f"    MoveJ p{k}, {sp}, fine, {tool}\\WObj:={wobj};"]
         else:
             if not t.contact[k] and t.contact[k - 1]:
                 lines.append("    ! lift")
             lines.append(f"    MoveL p{k}, {sp}, {zone}, {tool}\\WObj:={wobj};")
     if in_fc:
-        lines += [f"    FCPressEnd p{len(t) - 1}, {_speed_name(feeds[-1])}, {tool}\\WObj:={wobj};",
+        lines += [f"    FCPressEnd p{len(t) - 1}, {_speed_name(feeds[-1])}, {tool}\\WObj:={wobj};", "    FCDeact;",
                   "    ! END FORCE CONTROL"]
     lines += ["  ENDPROC", "ENDMODULE", ""]
     Path(path).write_text("\n".join(lines))
+
+
+# ------------------------------------------------------------------------------------------- URScript
+
+def _rotvec(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions (k, 4) (w, x, y, z) -> rotation vectors (k, 3) [rad] (URScript's pose orientation)."""
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_quat(q, scalar_first=True).as_rotvec()
+
+
+def write_urscript(plan: Plan, path: str | Path, force_control: bool = False, robot: CellReach | None = None,
+                   ) -> None:
+    """Write the plan as a URScript program for a Universal Robots arm: the TCP and payload from the tool's
+    dimensions, the wheel frame as a pose in the base frame, a ``movej`` to the first waypoint in the joint
+    configuration of the inverse kinematics (and at every reconfiguration above the part), then one ``movel``
+    per waypoint (m, m/s, rotation vectors) in the wheel frame.  With ``force_control``: the force-torque sensor
+    zeroed once in the air, and each contact run inside ``force_mode`` (compliant along the tool's z, the
+    contact force, the other axes held within ``[cell] supervision_box_mm``) ended by ``end_force_mode``.  A
+    program the arm cannot run says why and halts at its first instruction."""
+    t, q = _checked(plan)
+    cfg = plan.config
+    force = cfg.process.force_n
+    if robot is not None and len(robot.reached) != len(t):
+        raise InputError(f"the robot's figures are for {len(robot.reached)} waypoints, the plan has {len(t)}")
+    td = robot.tool if robot is not None else tool_data(cfg.cell, cfg.tool, cfg.process)
+    rotation = robot.wheel_rotation_deg if robot is not None else cfg.cell.rotation_deg
+    position = np.asarray(robot.wheel_position_mm if robot is not None else cfg.cell.wheel_position_mm, float)
+    rv = _rotvec(q)
+    acc = cfg.process.a_max_mm_s2 / 1000.0
+
+    def pose(k: int) -> str:
+        p = t.points_mm[k] / 1000.0
+        return "p[" + ",".join(f"{v:.6f}" for v in (*p, *rv[k])) + "]"
+
+    def joints(k: int) -> str:
+        return "[" + ",".join(f"{np.radians(v):.6f}" for v in robot.joints_deg[k]) + "]"
+
+    lines = ["def hubopt_plan():",
+             f"  # hubopt plan of {Path(plan.model).name}: {len(t)} waypoints, force {force:g} N.",
+             f"  # Cell: {cfg.cell.arm.title}; the wheel at {_aggregate(position)} mm in the base frame, turned "
+             f"{rotation:g} deg about its axis ([cell] of config.toml). Poses in the wheel frame, in m.",
+             *[f"  # NOT RUNNABLE: {reason}." for reason in (robot.reasons() if robot is not None else [])]]
+    if robot is not None and not robot.runnable:
+        lines += ['  textmsg("hubopt: the arm cannot run this program (summary.json, robot)")', "  halt"]
+    lines += [f"  set_tcp(p[{_aggregate(np.asarray(td.tcp_mm) / 1000.0)},0,0,0])",
+              f"  set_payload({td.mass_kg:.6g}, [{_aggregate(np.asarray(td.cog_mm) / 1000.0)}])",
+              f"  wheel = p[{_aggregate(position / 1000.0)},0,0,{np.radians((rotation + 180.0) % 360.0 - 180.0):.9f}]"]
+    joint_moves = set(int(k) for k in robot.joint_moves) if robot is not None else set()
+    first = f"movej({joints(0)}, a=1.0, v=0.5)" if robot is not None else (
+        f"movej(get_inverse_kin(pose_trans(wheel, {pose(0)})), a=1.0, v=0.5)")
+    lines.append("  " + first)
+    box = cfg.cell.supervision_box_mm / 1000.0
+    limits = f"[{box:g},{box:g},{cfg.moves.landing_mm_s / 1000.0:g},0.17,0.17,0.17]"
+    if force_control:
+        lines += ["  # FORCE CONTROL: zero the force-torque sensor in the air, standing still", "  sleep(1.0)",
+                  "  zero_ftsensor()"]
+    in_fc = False
+    for k in range(1, len(t)):
+        v = float(t.speed_mm_s[k]) / 1000.0
+        contact_move = bool(t.contact[k - 1] and t.contact[k])
+        if force_control and contact_move and not in_fc:
+            lines += ["  # FORCE CONTROL: compliant along the tool's z at the contact force",
+                      f"  force_mode(pose_trans(wheel, {pose(k - 1)}), [0,0,1,0,0,0], [0,0,{force:g},0,0,0], 2, "
+                      f"{limits})"]
+            in_fc = True
+        if force_control and in_fc and not contact_move:
+            lines += ["  end_force_mode()", "  # END FORCE CONTROL"]
+            in_fc = False
+        if k in joint_moves:
+            lines += ["  # joint move: the arm changes configuration or unwinds a joint, above the part",
+                      f"  movej({joints(k)}, a=1.0, v=0.5)"]
+            continue
+        blend = 0.0 if (t.contact[k] != t.contact[k - 1] or k == len(t) - 1) else 0.0005
+        lines.append(f"  movel(pose_trans(wheel, {pose(k)}), a={acc:g}, v={v:.5f}, r={blend:g})")
+    if in_fc:
+        lines += ["  end_force_mode()", "  # END FORCE CONTROL"]
+    lines += ["end", ""]
+    Path(path).write_text("\n".join(lines))
+
+
+PROGRAMS = {"abb": ("program.mod", write_rapid), "ur": ("program.script", write_urscript)}
+"""The robot program's file and writer for each controller of :data:`hubopt.cell.robots.ARMS`."""
+
+
+def write_program(plan: Plan, folder: str | Path, force_control: bool = False, robot: CellReach | None = None
+                  ) -> str:
+    """Write the robot program for the controller of the plan's cell (RAPID for ABB, URScript for Universal
+    Robots) into ``folder``; return the file's name."""
+    name, writer = PROGRAMS[plan.config.cell.arm.controller]
+    writer(plan, Path(folder) / name, force_control=force_control, robot=robot)
+    return name

@@ -165,3 +165,37 @@ def plot_reach(points_mm: np.ndarray, reachable: np.ndarray, title: str = "", ax
     ax.legend(loc="upper right", markerscale=6)
     ax.set_title(title or "reachable face")
     return fig if fig is not None else ax.figure
+
+
+def plot_robot(points_mm: np.ndarray, margin_deg: np.ndarray, reached: np.ndarray, rotations_deg: np.ndarray,
+               rotation_unreached: np.ndarray, chosen_deg: float, title: str = "", base_xy=None):
+    """The arm against the program: the waypoints (wheel-plane view) coloured by their worst margin [deg] (the
+    joint margin or axis 5's distance from 0), those out of reach red, an arrow towards the robot's base
+    (``base_xy``: the base's origin in the wheel frame [mm]); beside it the rotation search (waypoints out of
+    reach against the wheel's rotation, the chosen one marked)."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.3, 1]})
+    r = np.asarray(reached, bool)
+    sc = ax.scatter(points_mm[r, 0], points_mm[r, 1], c=margin_deg[r], s=1.0, cmap="viridis", rasterized=True)
+    ax.scatter(points_mm[~r, 0], points_mm[~r, 1], s=4.0, color="r", marker="x", label="out of reach",
+               rasterized=True)
+    fig.colorbar(sc, ax=ax, label="worst margin [deg]")
+    if base_xy is not None:
+        d = np.asarray(base_xy, float)[:2]
+        d = d / max(np.linalg.norm(d), 1e-9)
+        r0 = float(np.abs(points_mm[:, :2]).max())
+        ax.annotate("robot base", xy=tuple(1.15 * r0 * d), xytext=tuple(0.75 * r0 * d), ha="center",
+                    arrowprops=dict(arrowstyle="->", color="k"))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    if (~r).any():
+        ax.legend(loc="upper right", markerscale=3)
+    ax.set_title(title or "the arm's margins along the program")
+    bx.plot(rotations_deg, rotation_unreached, ".-")
+    bx.axvline(chosen_deg, color="k", ls="--", label=f"chosen: {chosen_deg:g} deg")
+    bx.set_xlabel("wheel rotation about its axis [deg]")
+    bx.set_ylabel("waypoints out of reach (search sample, scaled)")
+    bx.legend(loc="upper right")
+    bx.set_title("rotation search")
+    fig.tight_layout()
+    return fig

@@ -8,9 +8,11 @@ import html
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..pipeline.plan import Planned
 from ..verify.simulate import DepthMap
-from .plot import plot_depth_histogram, plot_face_depth, plot_reach, plot_segmentation
+from .plot import plot_depth_histogram, plot_face_depth, plot_reach, plot_robot, plot_segmentation
 
 SUMMARY_ROWS = (("sub_regions", "sub-regions", "{:d}"), ("passes", "passes", "{:d}"), ("lifts", "lifts", "{:d}"),
                 ("interval_mm", "interval moves [mm]", "{:.0f}"), ("grinding_s", "grinding time [s]", "{:.0f}"),
@@ -77,6 +79,10 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
         plt.close(fig)
         names.append("reach_map.png")
         reach = '<h2>What the tool reaches</h2><img src="reach_map.png">'
+    robot = ""
+    if planned.robot is not None:
+        names.append(_write_robot(planned, summary["robot"], out))
+        robot = _robot_section(summary["robot"])
     gate = summary.get("gate")
     banner = ("" if gate is None or gate["passed"] else
               '<p style="background:#fdd;padding:8px"><b>Quality gate failed:</b> '
@@ -110,11 +116,42 @@ img{{max-width:100%}}</style></head><body>
 <h2>Sub-regions, passes and lifted moves</h2><img src="layout.png">
 {maps}
 {reach}
+{robot}
 <h2>The planner's prediction on the face</h2><img src="planner_depth_map.png">
 </body></html>
 """
     (out / "report.html").write_text(page)
     return names + ["report.html"]
+
+
+def _write_robot(planned: Planned, robot: dict[str, Any], out: Path) -> str:
+    import matplotlib.pyplot as plt
+    r = planned.robot
+    margin = np.minimum(r.joint_margin_deg - planned.plan.config.cell.joint_margin_deg,
+                        r.wrist_deg - planned.plan.config.cell.wrist_margin_deg)
+    reached = robot["waypoints"] - robot["unreachable_waypoints"]
+    fig = plot_robot(planned.plan.trajectory.points_mm, margin, r.reached, r.rotations_deg, r.rotation_unreached,
+                     r.wheel_rotation_deg, title=f"{robot['title']}: {reached} of {robot['waypoints']} waypoints "
+                     "reached", base_xy=r.base_in_wheel_mm())
+    fig.savefig(out / "robot.png", dpi=100)
+    plt.close(fig)
+    return "robot.png"
+
+
+def _robot_section(robot: dict[str, Any]) -> str:
+    def fmt(v, f):
+        return "-" if v is None else f.format(v)
+    rows = [("robot", html.escape(robot["title"])), ("wheel rotation on the fixture [deg]",
+                                                       fmt(robot["wheel_rotation_deg"], "{:g}")),
+            ("waypoints out of reach", f"{robot['unreachable_waypoints']} of {robot['waypoints']}"),
+            ("contact runs with a waypoint out of reach", str(robot["contact_runs_unreachable"])),
+            ("least joint margin [deg]", fmt(robot["min_joint_margin_deg"], "{:.1f}")),
+            ("least |axis 5| (wrist singularity at 0) [deg]", fmt(robot["min_wrist_deg"], "{:.1f}")),
+            ("largest joint speed / its limit", fmt(robot["max_joint_speed_ratio"], "{:.0%}")),
+            ("joint moves in the air (reconfigure or unwind)", str(robot["air_joint_moves"]))]
+    table = "".join(f"<tr><td>{html.escape(a)}</td><td>{b}</td></tr>" for a, b in rows)
+    return ("<h2>The robot</h2><p>Inverse kinematics of every waypoint in the cell of [cell]; the arm's links "
+            "are not checked for collisions, nor its torques.</p><table>" + table + '</table><img src="robot.png">')
 
 
 def write_verify_figures(v, params, out: Path) -> list[str]:

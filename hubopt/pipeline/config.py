@@ -1,5 +1,5 @@
-"""The configuration of a plan: the tables [process], [moves], [tool], [face], [plan] and [verify] of a TOML file,
-every field with its unit, meaning and valid range."""
+"""The configuration of a plan: the tables [process], [moves], [tool], [face], [plan], [verify] and [cell] of a TOML
+file, every field with its unit, meaning and valid range."""
 from __future__ import annotations
 
 import dataclasses
@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ..cell.robots import CellParams
 from ..errors import InputError
 from ..geometry.face import FaceRule
 from ..geometry.segmentation import Arcs, Lines, SweepFamily
@@ -126,13 +127,13 @@ class PlanConfig(_TomlMixin):
 
 
 _TABLES = {"process": ProcessParams, "moves": MoveParams, "tool": ToolShape, "face": FaceRule, "plan": PlanConfig,
-           "verify": Resolution}
+           "verify": Resolution, "cell": CellParams}
 
 
 @dataclass(frozen=True)
 class Config:
     """Everything a plan depends on: one table each in a TOML file ([process], [moves], [tool], [face], [plan],
-    [verify])."""
+    [verify], [cell])."""
 
     process: ProcessParams = ProcessParams()
     moves: MoveParams = MoveParams()
@@ -140,6 +141,7 @@ class Config:
     face: FaceRule = FaceRule()
     plan: PlanConfig = PlanConfig()
     verify: Resolution = Resolution()
+    cell: CellParams = CellParams()
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Config":

@@ -8,7 +8,9 @@ stages, each with one typed result:
 4. :func:`trajectory_of` -> :class:`Motion`: the waypoints and their timing;
 5. :func:`refine_motion` -> :class:`Motion`: the feed planned again over the whole face;
    :func:`tighten_motion`: verified and refined again where the verifier finds excess (bounded rounds);
-6. :func:`assemble_plan` -> :class:`Plan`: what is saved; :func:`simulate_plan` replays it (the planner's
+6. :func:`~hubopt.cell.reach.cell_reach` -> :class:`~hubopt.cell.reach.CellReach`: the cell's arm against the
+   trajectory (inverse kinematics, joint limits, wrist, joint speeds, the wheel's rotation on the fixture);
+7. :func:`assemble_plan` -> :class:`Plan`: what is saved; :func:`simulate_plan` replays it (the planner's
    prediction) and :func:`verify_trajectory` judges it (the verifier).
 """
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cell.reach import CellReach, cell_reach
 from ..geometry.cloud import edge_cloud, face_cloud
 from ..geometry.face import Face, select_face, smooth_face
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_contact_move, zigzag
@@ -82,7 +85,8 @@ class Planned:
     """A plan with the working objects it came from (for the simulator, the report and notebooks);
     tightening : the verify-and-tighten rounds (:func:`tighten_motion`), one dict each; reach : the reachability
     map (:func:`~hubopt.pipeline.reach.reach_map`); clearance : what the tool clearance changed in the
-    trajectory (:func:`~hubopt.motion.trajectory.clear_trajectory`)."""
+    trajectory (:func:`~hubopt.motion.trajectory.clear_trajectory`); robot : the cell's arm against the
+    trajectory (:func:`~hubopt.cell.reach.cell_reach`)."""
 
     plan: Plan
     surface: Surface = field(repr=False)
@@ -97,6 +101,7 @@ class Planned:
     tightening: tuple = ()
     reach: Reach | None = field(default=None, repr=False)
     clearance: dict = field(default_factory=dict)
+    robot: CellReach | None = field(default=None, repr=False)
 
 
 def progress_bar(enabled: bool, total: int, desc: str):
@@ -342,12 +347,13 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
         bar.update(1)
         bar.close()
         motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress)
+    robot = timed("cell_s", cell_reach, motion.trajectory, motion.timing, config.process, config.tool, config.cell)
     plan = assemble_plan(layout, config, cells, sequenced, motion, time.perf_counter() - t_all)
     log.info("plan: %d sub-regions, %d passes, %d lifts, %.0f s grinding + %.0f s moves", len(sequenced.cells),
              sum(len(c.levels_mm) for c in plan.cells), sequenced.sequence.lifts, motion.timing.contact_s,
              motion.timing.air_s)
     return Planned(plan, layout.surface, layout.face, layout.segmentation, sequenced.paths, sequenced.sequence,
-                   motion.timing, cells.prediction, stage, motion.refinement, rounds, reach, motion.clearance)
+                   motion.timing, cells.prediction, stage, motion.refinement, rounds, reach, motion.clearance, robot)
 
 
 def simulate_plan(planned: Planned, progress: bool = False, spacing_mm: float | None = None,

@@ -49,6 +49,9 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
     out["frame"] = {"axis": list(plan.axis), "model_to_wheel": np.asarray(plan.model_to_wheel, float).tolist(),
                     "why": planned.surface.frame_why}
     out["clearance"] = dict(planned.clearance)
+    robot = planned.robot.to_dict() if planned.robot is not None else None
+    if robot is not None:
+        out["robot"] = robot
     if planned.reach is not None:
         out["reachable_share"] = planned.reach.share
     if verified is not None:
@@ -59,15 +62,16 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
         out["bottomed_poses"] = v["bottomed_steps"]
         out["figures"] = "verifier"
         out["planner_vs_verifier_rms_um"] = v["planner_vs_verifier_rms_um"]
-        out["gate"] = quality_gate(v, plan.config.plan.min_within)
+        out["gate"] = quality_gate(v, plan.config.plan.min_within, robot)
     return out
 
 
-def quality_gate(verify: dict, min_within: float) -> dict[str, Any]:
-    """The quality gate over the verifier's figures (``verify.json``'s keys): it passes when the verified share
-    of the reachable face within tolerance is at least ``min_within``, no verified point is over the limit and
-    the tool strikes the part nowhere; a program that grinds nothing fails whatever ``min_within`` is.
-    {"passed": bool, "reasons": [one line each]}."""
+def quality_gate(verify: dict, min_within: float, robot: dict | None = None) -> dict[str, Any]:
+    """The quality gate over the verifier's figures (``verify.json``'s keys) and the arm's (``robot``,
+    :meth:`~hubopt.cell.reach.CellReach.to_dict`): it passes when the verified share of the reachable face within
+    tolerance is at least ``min_within``, no verified point is over the limit, the tool strikes the part nowhere
+    and the arm reaches every waypoint within its margins and speeds; a program that grinds nothing fails
+    whatever ``min_within`` is.  {"passed": bool, "reasons": [one line each]}."""
     reasons = []
     if not verify.get("max_depth_um", 0.0) > 0.0:
         reasons.append("the program grinds nothing (the verified depth is 0 um everywhere)")
@@ -79,4 +83,6 @@ def quality_gate(verify: dict, min_within: float) -> dict[str, Any]:
                        "over)")
     if verify.get("collisions", 0) > 0:
         reasons.append(f"the tool strikes the part at {verify['collisions']} of {verify['collision_poses']} poses")
+    if robot is not None:
+        reasons.extend(robot["reasons"])
     return {"passed": not reasons, "min_within": min_within, "reasons": reasons}

@@ -60,16 +60,39 @@ plot_face_depth(depth_map.cloud.points_mm, depth_map.depth_um, p.target_depth_um
 for k in ("sub_regions", "passes", "lifts", "interval_mm", "grinding_s", "total_s", "mr_um", "rms_um",
           "within_tol", "max_over_um"):
     print(f"{k:14s} {s[k]:.3f}" if isinstance(s[k], float) else f"{k:14s} {s[k]}")"""),
+("md", """## The robot cell
+`plan_hub` ends by solving every waypoint for the cell's arm (`[cell]`: the paper's ABB IRB 4400/60 by default,
+the wheel face up in front of it): one arm configuration per contact run, every joint 5 deg inside its limits,
+axis 5 at least 5 deg from the wrist singularity, joint speeds at the planned feeds, and the wheel's rotation
+on the fixture chosen for the largest worst margin. The map shows each waypoint's worst margin over the
+required one; beside it, the search over the rotation."""),
+("code", """from hubopt.cell.reach import cell_reach
+from hubopt.io.plot import plot_robot
+r = planned.robot
+d = r.to_dict()
+print(f"{d['title']}: {d['waypoints'] - d['unreachable_waypoints']} of {d['waypoints']} waypoints reached, "
+      f"wheel turned {d['wheel_rotation_deg']:g} deg; least joint margin {d['min_joint_margin_deg']:.1f} deg, "
+      f"|axis 5| >= {d['min_wrist_deg']:.1f} deg, joint speeds up to {d['max_joint_speed_ratio']:.0%} of their limits")
+margin = np.minimum(r.joint_margin_deg - config.cell.joint_margin_deg, r.wrist_deg - config.cell.wrist_margin_deg)
+plot_robot(planned.plan.trajectory.points_mm, margin, r.reached, r.rotations_deg, r.rotation_unreached,
+           r.wheel_rotation_deg, base_xy=r.base_in_wheel_mm())"""),
+("md", """The same program with the wheel 1.9 m from the robot's base: the waypoints out of reach are reported, the
+quality gate fails and the RAPID program would stop at its first instruction."""),
+("code", """far = cell_reach(planned.plan.trajectory, planned.timing, p, config.tool,
+                 dataclasses.replace(config.cell, wheel_position_mm=(1900.0, 0.0, 300.0)))
+print("\\n".join(far.reasons()))"""),
 ("md", """## Files for the robot and for later
 A versioned JSON plan (loads back into the same objects), a waypoint CSV (position, tool quaternion with the
-tilt, feed, force, sub-region, contact) and an ABB RAPID module."""),
+tilt, feed, force, sub-region, contact) and an ABB RAPID module for the cell, with Force Control: the sensor
+calibrated with the tool's load, each contact run supervised, pressed, ended and deactivated."""),
 ("code", """out = Path(tempfile.mkdtemp())
 save_plan(planned.plan, out / "plan.json")
 again = load_plan(out / "plan.json")
 print("round trip:", np.array_equal(again.trajectory.points_mm, planned.plan.trajectory.points_mm))
 write_waypoints_csv(planned.plan, planned.timing, out / "waypoints.csv")
-write_rapid(planned.plan, out / "program.mod", force_control=True)
+write_rapid(planned.plan, out / "program.mod", force_control=True, robot=planned.robot)
 print((out / "waypoints.csv").read_text().splitlines()[:3])
 text = (out / "program.mod").read_text().splitlines()
-print("\\n".join(text[:8] + ["..."] + [l for l in text if "FORCE CONTROL" in l][:2]))"""),
+print("\\n".join([l for l in text if "tooldata" in l or "wobjdata" in l]
+                + [l for l in text[text.index("  PROC main()"):] if not l.strip().startswith(("FCPressL", "MoveL"))][:16]))"""),
 ])

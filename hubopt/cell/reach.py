@@ -1,0 +1,353 @@
+"""Whether the cell's arm runs a trajectory: the inverse kinematics of every waypoint, one arm configuration
+along each contact run, joint limits with a margin, the distance from the wrist singularity, joint speeds at
+the planned feeds, and the wheel's rotation on its fixture chosen for the largest worst margin
+(:func:`cell_reach`).
+
+A waypoint is reached when a branch of the closed-form inverse kinematics exists for its TCP pose, every
+joint lies at least ``joint_margin_deg`` inside its limits and axis 5 at least ``wrist_margin_deg`` from 0.
+The eight branches (front or back shoulder, elbow up or down, wrist flipped or not) are the arm's
+configurations; along a contact run the arm may not change configuration, so each run (and each stretch of
+air moves between runs) takes the one branch that reaches most of its waypoints, with the largest worst margin
+among those; where consecutive stretches take different branches the arm changes configuration in the air.
+Axes 4 and 6 turn more than once around: each stretch takes the turn of them that keeps it farthest inside
+their limits, and the angles run on continuously along it.
+
+What it does not check: collisions of the arm's links (only the tool's, :mod:`hubopt.model.tool`), the
+dynamics (torques, the force loop), and the arm's real accuracy.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import RigidTransform, Rotation
+
+from ..model.tool import ToolShape
+from ..motion.trajectory import Timing, Trajectory
+from ..params import ProcessParams
+from .robots import Arm, CellParams, ToolData, tool_data
+
+SEARCH_POSES = 2000
+"""The placement search solves at most this many waypoints (every k-th) per candidate rotation, over all its
+candidate positions together (at least 200 per position)."""
+
+
+@dataclass(frozen=True)
+class CellReach:
+    """The arm against a trajectory of n waypoints.
+
+    joints_deg (n, 6): the joint angles along the program [deg] (NaN where no branch exists); branch (n,): the
+    configuration (0-7, the solver's slot: 4 wrist_flip + 2 shoulder + elbow; -1 where none exists);
+    reached (n,) bool; joint_margin_deg (n,): the least distance of a joint from its limits [deg];
+    wrist_deg (n,): |axis 5| [deg]; sigma_min (n,): the smallest singular value of the Jacobian [mm/rad]
+    (0 at a singularity; NaN for the UR arms, whose solver does not give it); speed_ratio (n,): the largest
+    joint speed of the move arriving at each waypoint over its limit; confdata (n, 4) int: ABB's cf1, cf4, cf6,
+    cfx (0 for other controllers); contact (n,) bool; rotations_deg (m,),
+    rotation_unreached (m,), rotation_margin_deg (m,): the candidate rotations at the chosen position with the
+    waypoints they leave unreached (estimated from the search's sample) and their worst margin;
+    wheel_position_mm: the chosen position of the wheel frame's origin in the base frame; joint_moves
+    (j,) int: the waypoints k whose arriving move (in the air, at the top of a lift) changes the configuration
+    or unwinds a joint by more than 90 deg, so that the program makes it as a joint move.
+    """
+
+    robot: str
+    title: str
+    wheel_rotation_deg: float
+    wheel_position_mm: tuple
+    tool: ToolData
+    joints_deg: np.ndarray = field(repr=False)
+    branch: np.ndarray = field(repr=False)
+    reached: np.ndarray = field(repr=False)
+    joint_margin_deg: np.ndarray = field(repr=False)
+    wrist_deg: np.ndarray = field(repr=False)
+    sigma_min: np.ndarray = field(repr=False)
+    speed_ratio: np.ndarray = field(repr=False)
+    confdata: np.ndarray = field(repr=False)
+    contact: np.ndarray = field(repr=False)
+    rotations_deg: np.ndarray = field(repr=False)
+    rotation_unreached: np.ndarray = field(repr=False)
+    rotation_margin_deg: np.ndarray = field(repr=False)
+    joint_moves: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
+    wall_s: float = 0.0
+
+    @property
+    def unreachable_waypoints(self) -> int:
+        return int((~self.reached).sum())
+
+    @property
+    def contact_runs_unreachable(self) -> int:
+        """Contact runs with at least one waypoint the arm does not reach."""
+        return sum(1 for a, b in _stretches(self.contact) if self.contact[a] and not self.reached[a:b].all())
+
+    @property
+    def configuration_changes(self) -> int:
+        """Moves between reached waypoints across which the arm changes configuration (all in the air)."""
+        ok = self.reached[1:] & self.reached[:-1]
+        return int((ok & (self.branch[1:] != self.branch[:-1])).sum())
+
+    @property
+    def runnable(self) -> bool:
+        """Every waypoint reached and no joint faster than its limit."""
+        return self.unreachable_waypoints == 0 and self.max_joint_speed_ratio <= 1.0
+
+    @property
+    def max_joint_speed_ratio(self) -> float:
+        return float(np.max(self.speed_ratio, initial=0.0))
+
+    def base_in_wheel_mm(self) -> np.ndarray:
+        """(3,) the robot base's origin in the wheel frame [mm]."""
+        a = np.radians(self.wheel_rotation_deg)
+        rel = -np.asarray(self.wheel_position_mm, float)
+        c, s = np.cos(a), np.sin(a)
+        return np.array([c * rel[0] + s * rel[1], -s * rel[0] + c * rel[1], rel[2]])
+
+    def _least(self, values: np.ndarray) -> float | None:
+        v = values[self.reached]
+        v = v[np.isfinite(v)]
+        return float(v.min()) if v.size else None
+
+    def reasons(self) -> list[str]:
+        """One line for each thing that keeps the arm from running the program (empty: runnable)."""
+        out = []
+        if self.unreachable_waypoints:
+            out.append(f"the {self.title} does not reach {self.unreachable_waypoints} of {len(self.reached)} "
+                       f"waypoints ({self.contact_runs_unreachable} contact runs) within its joint and wrist "
+                       "margins ([cell])")
+        if self.max_joint_speed_ratio > 1.0:
+            out.append(f"a joint of the {self.title} would turn {self.max_joint_speed_ratio:.2f} times its speed "
+                       "limit")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """The figures of ``summary.json``'s ``"robot"``."""
+        sing = self._least(np.sin(np.radians(self.wrist_deg)))
+        return {"model": self.robot, "title": self.title, "reachable": self.runnable, "reasons": self.reasons(),
+                "unreachable_waypoints": self.unreachable_waypoints,
+                "unreachable_contact_waypoints": int((~self.reached & self.contact).sum()),
+                "unreachable_contact_share": float((~self.reached & self.contact).sum() / max(1, self.contact.sum())),
+                "contact_runs_unreachable": self.contact_runs_unreachable,
+                "waypoints": int(len(self.reached)),
+                "min_joint_margin_deg": self._least(self.joint_margin_deg),
+                "min_singularity_margin": sing, "min_wrist_deg": self._least(self.wrist_deg),
+                "min_sigma_mm_per_rad": self._least(self.sigma_min),
+                "max_joint_speed_ratio": self.max_joint_speed_ratio,
+                "configuration_changes": self.configuration_changes, "air_joint_moves": int(len(self.joint_moves)),
+                "wheel_rotation_deg": self.wheel_rotation_deg, "wheel_position_mm": list(self.wheel_position_mm),
+                "tool": {"tcp_mm": list(self.tool.tcp_mm), "mass_kg": self.tool.mass_kg,
+                         "cog_mm": list(self.tool.cog_mm), "inertia_kgm2": list(self.tool.inertia_kgm2)},
+                "wall_s": self.wall_s}
+
+
+def _stretches(contact: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal [a, b) stretches of equal ``contact``: the contact runs and the air between them."""
+    c = np.asarray(contact, bool)
+    if c.size == 0:
+        return []
+    cuts = np.flatnonzero(c[1:] != c[:-1]) + 1
+    edges = np.concatenate([[0], cuts, [c.size]])
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def wheel_poses(traj: Trajectory, process: ProcessParams) -> RigidTransform:
+    """The TCP poses of the waypoints in the wheel frame [mm] (the tool frames of
+    :meth:`~hubopt.motion.trajectory.Trajectory.orientations` at the waypoints)."""
+    q = traj.orientations(process)
+    return RigidTransform.from_components(translation=np.asarray(traj.points_mm, float),
+                                          rotation=Rotation.from_quat(q, scalar_first=True))
+
+
+def base_poses(in_wheel: RigidTransform, cell: CellParams, rotation_deg: float) -> RigidTransform:
+    """Poses in the wheel frame -> in the robot's base frame [mm]: the wheel frame turned by ``rotation_deg``
+    about its axis and moved to ``wheel_position_mm``."""
+    wheel = RigidTransform.from_components(translation=np.asarray(cell.wheel_position_mm, float),
+                                           rotation=Rotation.from_euler("z", rotation_deg, degrees=True))
+    return wheel * in_wheel
+
+
+def _flange_to_tcp(tool: ToolData) -> RigidTransform:
+    return RigidTransform.from_components(translation=np.asarray(tool.tcp_mm, float), rotation=Rotation.identity())
+
+
+def _unwrapped(joints: np.ndarray) -> np.ndarray:
+    """Joint angles (n, ..., 6) made continuous along axis 0 (no jumps of 360 deg), across NaN rows too (they
+    stay NaN)."""
+    q = np.array(joints, float)
+    bad = ~np.isfinite(q)
+    idx = np.where(~bad, np.arange(len(q)).reshape((-1,) + (1,) * (q.ndim - 1)), 0)
+    np.maximum.accumulate(idx, axis=0, out=idx)
+    filled = np.take_along_axis(q, idx, axis=0)
+    filled = np.where(np.isfinite(filled), filled, 0.0)
+    out = np.unwrap(filled, period=360.0, axis=0)
+    out[bad] = np.nan
+    return out
+
+
+def _turned(joints: np.ndarray, starts: np.ndarray, arm: Arm) -> np.ndarray:
+    """Joint angles (n, ..., 6), each joint of each stretch (beginning at ``starts``) turned by the whole number
+    of turns (-2 to 2) that keeps it farthest inside its limits."""
+    lim = arm.limits
+    safe_lo = np.where(np.isfinite(joints), joints, np.inf)
+    safe_hi = np.where(np.isfinite(joints), joints, -np.inf)
+    q_min = np.minimum.reduceat(safe_lo, starts, axis=0)
+    q_max = np.maximum.reduceat(safe_hi, starts, axis=0)
+    turns = np.arange(-2, 3) * 360.0
+    best = np.full(q_min.shape, -np.inf)
+    shift = np.zeros(q_min.shape)
+    for t in turns:
+        m = np.minimum(q_min + t - lim[:, 0], lim[:, 1] - q_max - t)
+        better = m > best
+        best = np.where(better, m, best)
+        shift = np.where(better, t, shift)
+    counts = np.diff(np.append(starts, len(joints)))
+    return joints + np.repeat(shift, counts, axis=0)
+
+
+def _margins(joints: np.ndarray, arm: Arm) -> np.ndarray:
+    """(n, ...) the least distance of a joint from its limits [deg] (negative: outside; NaN: no branch)."""
+    lim = arm.limits
+    return np.min(np.minimum(joints - lim[:, 0], lim[:, 1] - joints), axis=-1)
+
+
+def _slack(joints: np.ndarray, arm: Arm, cell: CellParams) -> np.ndarray:
+    """(n, ...) the worst margin of each waypoint over the required one [deg]: the joint margin over
+    ``joint_margin_deg`` or axis 5's distance from 0 over ``wrist_margin_deg``; -inf without a branch.  A
+    waypoint is reached where it is at least 0."""
+    slack = np.minimum(_margins(joints, arm) - cell.joint_margin_deg, np.abs(joints[..., 4]) - cell.wrist_margin_deg)
+    return np.where(np.isfinite(slack), slack, -np.inf)
+
+
+def segments(contact: np.ndarray, z_mm: np.ndarray) -> np.ndarray:
+    """The starts of the stretches on which the arm keeps one configuration and one turn of each joint: each
+    contact run with the air moves around it, the air between two runs cut after its highest waypoint (where
+    the arm may reconfigure or unwind, clear of the part); (m,) int, the first 0."""
+    c = np.asarray(contact, bool)
+    z = np.asarray(z_mm, float)
+    runs = [(a, b) for a, b in _stretches(c) if c[a]]
+    starts = [0]
+    for (_, end), (begin, _) in zip(runs[:-1], runs[1:]):
+        if begin - end >= 2:
+            starts.append(end + int(np.argmax(z[end:begin - 1])) + 1)
+        else:
+            starts.append(begin)
+    return np.array(starts, int)
+
+
+def choose_branches(all_joints: np.ndarray, starts: np.ndarray, arm: Arm, cell: CellParams
+            ) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """One branch per segment (:func:`segments`): the one that reaches most of its waypoints, then the one with
+    the largest worst margin, then the previous segment's; all_joints (n, 8, 6) [deg].  -> branch (n,) (-1: not
+    reached), joints (n, 6) on it (continuous within each segment, turned into the limits), waypoints not
+    reached, worst margin [deg] over the reached ones (-inf: none reached)."""
+    n = len(all_joints)
+    q = _turned(_unwrapped(all_joints), starts, arm)
+    slack = _slack(q, arm, cell)                                   # (n, 8)
+    ok = slack >= 0.0
+    good = np.add.reduceat(ok, starts, axis=0)                     # (segments, 8)
+    least = np.minimum.reduceat(np.where(ok, slack, np.inf), starts, axis=0)
+    chosen, prev = [], -1
+    for i in range(len(starts)):
+        s = max(range(q.shape[1]), key=lambda j: (int(good[i, j]), float(least[i, j]), j == prev))
+        chosen.append(s if good[i, s] > 0 else -1)
+        if good[i, s] > 0:
+            prev = s
+    per_point = np.repeat(np.array(chosen), np.diff(np.append(starts, n)))
+    rows = np.arange(n)
+    joints = np.where((per_point >= 0)[:, None], q[rows, np.maximum(per_point, 0)], np.nan)
+    reached = (per_point >= 0) & ok[rows, np.maximum(per_point, 0)]
+    branch = np.where(reached, per_point, -1)
+    worst = float(slack[rows, np.maximum(per_point, 0)][reached].min()) if reached.any() else -np.inf
+    return branch, joints, int(n - reached.sum()), worst
+
+
+def _confdata(joints: np.ndarray, branch: np.ndarray, arm: Arm, flange: RigidTransform) -> np.ndarray:
+    """ABB's confdata (n, 4) int: cf1, cf4, cf6 the quarter turns of axes 1, 4 and 6 (floor(q / 90 deg)) and
+    cfx: 4 x (wrist centre behind axis 1) + 2 x (wrist centre behind the lower arm) + (axis 5 negative)."""
+    n = len(joints)
+    out = np.zeros((n, 4), int)
+    ok = branch >= 0
+    if not ok.any() or arm.controller != "abb":
+        return out
+    q = np.radians(joints[ok])
+    m = flange.as_matrix()[ok]
+    a1, _, _, c1, _, _, c4 = arm.geometry
+    wc = m[:, :3, 3] - c4 * m[:, :3, 2]
+    forward = wc[:, 0] * np.cos(q[:, 0]) + wc[:, 1] * np.sin(q[:, 0])
+    d_f, d_z = forward - a1, wc[:, 2] - c1
+    behind_arm = np.cos(q[:, 1]) * d_f - np.sin(q[:, 1]) * d_z < 0.0
+    cfx = 4 * (forward < 0.0) + 2 * behind_arm + (joints[ok, 4] < 0.0)
+    out[ok] = np.column_stack([np.floor(joints[ok][:, [0, 3, 5]] / 90.0).astype(int), cfx])
+    return out
+
+
+def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: ToolShape, cell: CellParams
+               ) -> CellReach:
+    """The cell's arm against a trajectory (see the module).  The wheel's placement is searched first: every
+    rotation ``rotation_step_deg`` apart (``[cell] rotation = "auto"``) at every position of
+    :meth:`~hubopt.cell.robots.CellParams.offsets`, each judged on an even sample of the waypoints (at most
+    :data:`SEARCH_POSES` in all the candidates' solves, at least 200 each) by the waypoints it leaves out of
+    reach, then by its worst margin, then by how little it moves the wheel; every waypoint is then solved at the
+    chosen placement."""
+    t0 = time.perf_counter()
+    arm = cell.arm
+    kin = arm.kinematics()
+    td = tool_data(cell, tool, process)
+    ee = _flange_to_tcp(td)
+    n = len(traj)
+    contact = np.asarray(traj.contact, bool)
+    if cell.rotation == "auto":
+        rotations = (cell.rotation_deg + np.arange(0.0, 360.0, cell.rotation_step_deg)) % 360.0
+    else:
+        rotations = np.array([cell.rotation_deg % 360.0])
+    offsets = cell.offsets()
+    in_wheel = wheel_poses(traj, process)
+    home = np.asarray(cell.wheel_position_mm, float)
+    unreached_r, margin_r = np.zeros(len(rotations)), np.full(len(rotations), -np.inf)
+    best = (0, 0)
+    if len(rotations) * len(offsets) > 1:
+        per = max(200, SEARCH_POSES // len(offsets))
+        stride = max(1, -(-n // per))
+        sample = np.arange(0, n, stride)
+        cuts = segments(contact[sample], traj.points_mm[sample, 2])
+        score = np.zeros((len(offsets), len(rotations), 2))
+        for i, off in enumerate(offsets):
+            placed = dataclasses.replace(cell, wheel_position_mm=tuple(home + off))
+            for j, rot in enumerate(rotations):
+                res = kin.reach(base_poses(in_wheel[sample], placed, float(rot)), arm.limits, ee_transform=ee)
+                _, _, unreached, worst = choose_branches(res.joints, cuts, arm, cell)
+                score[i, j] = unreached * stride, worst
+        turn = np.abs(((rotations - cell.rotation_deg) + 180.0) % 360.0 - 180.0)
+        flat = np.lexsort((np.tile(turn, len(offsets)), np.repeat(np.linalg.norm(offsets, axis=1), len(rotations)),
+                           -score[..., 1].ravel(), score[..., 0].ravel()))
+        best = divmod(int(flat[0]), len(rotations))
+        unreached_r, margin_r = score[best[0], :, 0], score[best[0], :, 1]
+    rot = float(rotations[best[1]])
+    placed = dataclasses.replace(cell, wheel_position_mm=tuple(float(v) for v in home + offsets[best[0]]))
+    poses = base_poses(in_wheel, placed, rot)
+    res = kin.reach(poses, arm.limits, ee_transform=ee)
+    starts = segments(contact, traj.points_mm[:, 2])
+    branch, joints, unreached, worst = choose_branches(res.joints, starts, arm, cell)
+    reached = branch >= 0
+    if len(rotations) * len(offsets) == 1:
+        unreached_r[0], margin_r[0] = unreached, worst
+    rows = np.arange(n)
+    sigma = np.where(reached, res.sigma_min[rows, np.maximum(branch, 0)], np.nan)
+    flange = poses * ee.inv()
+    speed = np.zeros(n)
+    cuts = starts[1:]
+    if n > 1:
+        dt = np.diff(np.asarray(timing.time_s, float))
+        cut = np.zeros(n - 1, bool)
+        cut[cuts - 1] = True
+        same = reached[1:] & reached[:-1] & ~cut & (dt > 0)
+        dq = np.where(same[:, None], np.abs(np.diff(joints, axis=0)) / arm.speeds, 0.0)
+        speed[1:] = dq.max(axis=1) / np.where(dt > 0, dt, 1.0)
+    jump = (branch[cuts] != branch[cuts - 1]) | (np.nan_to_num(np.abs(joints[cuts] - joints[cuts - 1]), nan=0.0)
+                                                  .max(axis=1, initial=0.0) > 90.0)
+    joint_moves = cuts[jump & reached[cuts] & reached[cuts - 1]]
+    return CellReach(arm.name, arm.title, rot, placed.wheel_position_mm, td, joints, branch, reached,
+                     np.where(reached, _margins(joints, arm), np.nan), np.where(reached, np.abs(joints[:, 4]), np.nan),
+                     sigma, speed, _confdata(joints, branch, arm, flange), contact, rotations, unreached_r, margin_r,
+                     joint_moves, time.perf_counter() - t0)
