@@ -176,19 +176,8 @@ def cmd_layout(args: argparse.Namespace) -> None:
 
 
 def _axis(text: str):
-    if text == "auto":
-        return "auto"
-    named = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
-             "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
-    if text in named:
-        return named[text]
-    try:
-        v = tuple(float(x) for x in text.split(","))
-    except ValueError:
-        v = ()
-    if len(v) != 3:
-        raise InputError(f"--axis {text!r}: expected auto, x, y, z, -x, -y, -z or three numbers 'ax,ay,az'")
-    return v
+    from .geometry.frame import parse_axis
+    return parse_axis(text, "--axis")
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -196,12 +185,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     robot program and report, written to --out (all or nothing)."""
     import dataclasses
 
-    from .io.export import save_plan, write_program, write_waypoints_csv
-    from .io.report import write_report
+    from .io.folder import write_plan_folder
     from .pipeline.config import Config
-    from .pipeline.plan import plan_hub, simulate_plan
-    from .pipeline.summary import summary
-    from .pipeline.verification import verify_planned
+    from .pipeline.outcome import plan_and_verify
 
     config = Config() if args.config is None else Config.from_toml(args.config)
     if args.spacing:
@@ -209,20 +195,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     out = Path(args.out)
     _check_out(out, args.overwrite)
     from tqdm.contrib.logging import logging_redirect_tqdm
-    progress = not args.quiet
     with logging_redirect_tqdm():          # log lines above the progress bars, not through them
-        planned = plan_hub(args.model, config, scale=args.scale, axis=_axis(args.axis), progress=progress)
-        depth_map = simulate_plan(planned, progress=progress)
-        verified = verify_planned(planned, depth_map, progress=progress)
-    figures = summary(planned, depth_map, verified)
+        outcome = plan_and_verify(args.model, config, scale=args.scale, axis=_axis(args.axis),
+                                  progress=not args.quiet)
+    figures = outcome.figures
     with _staged(out) as tmp:
-        save_plan(planned.plan, tmp / "plan.json")
-        write_waypoints_csv(planned.plan, planned.timing, tmp / "waypoints.csv")
-        program = write_program(planned.plan, tmp, force_control=args.force_control, robot=planned.robot)
-        config.to_toml(tmp / "config.toml")
-        write_report(planned, depth_map, figures, tmp, verified)
-        (tmp / "summary.json").write_text(json.dumps(figures, indent=2))
-        (tmp / "verify.json").write_text(json.dumps(verified.to_dict(), indent=2))
+        program = write_plan_folder(outcome, tmp, force_control=args.force_control)
     keys = ("sub_regions", "passes", "lifts", "grinding_s", "total_s", "planning_s")
     print(json.dumps({k: figures[k] for k in keys}, indent=2))
     _print_figures(figures["verify"], figures.get("planner"))
@@ -234,6 +212,45 @@ def cmd_plan(args: argparse.Namespace) -> int:
     print(f"wrote {out}/: plan.json, waypoints.csv, {program}, report.html (+ PNGs), summary.json, verify.json, "
           "config.toml")
     return _gate_line(figures["gate"])
+
+
+def cmd_batch(args: argparse.Namespace) -> int:
+    """Many plans on Dask: the manifest's models and study, one task per plan, each written to --out/<name>/ as
+    hubopt plan writes it, and the table of all of them (batch.csv, batch.html)."""
+    from .batch.manifest import read_manifest
+    from .batch.run import run
+    jobs = read_manifest(args.manifest)
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers {args.workers}: expected a whole number >= 1")
+    client = None
+    if args.scheduler:
+        from dask.distributed import Client
+        try:
+            client = Client(args.scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"--scheduler {args.scheduler}: no Dask scheduler answers there ({exc})") from None
+    out = Path(args.out)
+    print(f"hubopt batch: {len(jobs)} plans into {out}/")
+    try:
+        result = run(jobs, out, client=client, workers=args.workers, progress=not args.quiet,
+                     on_start=lambda link: print(f"Dask dashboard: {link}"))
+    except (KeyboardInterrupt, Interrupted) as exc:
+        status = exc.status if isinstance(exc, Interrupted) else 130
+        print(f"hubopt: interrupted; the plans finished before it are in {out}/, and a run of the same manifest "
+              "goes on from them", file=sys.stderr)
+        return status
+    finally:
+        if client is not None:
+            client.close()
+    counts = {s: sum(r["status"] == s for r in result.rows) for s in ("done", "skipped", "failed")}
+    print(f"{counts['done']} planned, {counts['skipped']} skipped (done before), {counts['failed']} failed in "
+          f"{result.wall_s:.0f} s; wrote {result.csv_path} and {result.html_path}")
+    for r in result.failed:
+        print(f"hubopt: warning: {r['name']} failed: {r['error']}", file=sys.stderr)
+    gated = [r["name"] for r in result.rows if r["status"] != "failed" and r["gate_passed"] is False]
+    if gated:
+        print(f"hubopt: warning: {len(gated)} plans fail the quality gate: {', '.join(gated)}", file=sys.stderr)
+    return 3 if result.failed or gated else 0
 
 
 def _gate_line(gate: dict) -> int:
@@ -365,6 +382,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "force_mode, as the cell's controller takes them)")
     _out_arguments(pl)
     pl.set_defaults(func=cmd_plan)
+    ba = sub.add_parser("batch", help="many plans on Dask: the models and study of a manifest (TOML)")
+    ba.add_argument("manifest", help="the manifest: [[models]], [config] overrides, [study] lists, [batch]")
+    ba.add_argument("--out", required=True, help="folder of the plans (DIR/<name>/) and of batch.csv, batch.html; "
+                    "a plan done before with the same inputs is kept and not run again")
+    ba.add_argument("--scheduler", help="address of a running Dask scheduler (default: a local cluster)")
+    ba.add_argument("--workers", type=int, help="worker processes of the local cluster (default: the cores)")
+    ba.set_defaults(func=cmd_batch)
     ve = sub.add_parser("verify", help="verify a written plan again (its program replayed on its model)")
     ve.add_argument("outdir", help="the folder that 'hubopt plan --out' wrote")
     ve.set_defaults(func=cmd_verify)

@@ -185,6 +185,19 @@ def cell(d: dict) -> list[str]:
                          "joint moves in the air", "wheel rotation [deg]", "wall [s]"], rows)
 
 
+def batch(d: dict) -> list[str]:
+    out = [f"The small study of `hubopt.batch.example` ({d['plans']} plans of an annular plate at forces "
+           f"{', '.join(f'{f:g}' for f in d['forces_n'])} N, coarse settings) on a LocalCluster of 1 and of 2 worker "
+           "processes, warmed up before the clock starts, in rounds of (1 worker, 2 workers):", ""]
+    out += _table(["round", "1 worker [s]", "2 workers [s]", "speed-up", "statuses"],
+                  [[str(i + 1), _f(r["workers_1_s"], 1), _f(r["workers_2_s"], 1), _f(r["speedup"], 2),
+                    ", ".join(sorted(set(r["workers_1_status"]) | set(r["workers_2_status"])))]
+                   for i, r in enumerate(d["rounds"])])
+    out += ["", f"Speed-up on 2 workers, the median of the rounds: {d['speedup']:.2f} (target: at least "
+                f"{d['targets']['speedup_at_least']:g})."]
+    return out
+
+
 SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("full_plan", "The whole plan", "benchmarks/full_plan.py", full_plan),
     ("greedy_vs_global", "Spacing planners", "benchmarks/greedy_vs_global.py", greedy_vs_global),
@@ -196,6 +209,7 @@ SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("verify", "Verification", "benchmarks/verify.py", verify),
     ("wheels", "Real wheels", "benchmarks/wheels.py", wheels),
     ("cell", "The robot cell", "benchmarks/cell.py", cell),
+    ("batch", "Batches on Dask", "benchmarks/batch.py", batch),
 ]
 
 

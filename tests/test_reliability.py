@@ -430,12 +430,12 @@ class _Reached(Exception):
 @given(_configs())
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 def test_any_config_file_plans_or_is_refused_in_one_line(tmp_path_factory, monkeypatch, data):
-    import hubopt.pipeline.plan as plan_module
+    import hubopt.pipeline.outcome as outcome_module
 
     def reached(model, config, **kw):
         check_force(config.process, config.plan.gap_min_mm, config.plan.gap_max_mm)   # plan_hub's first check
         raise _Reached
-    monkeypatch.setattr(plan_module, "plan_hub", reached)
+    monkeypatch.setattr(outcome_module, "plan_hub", reached)
     d = tmp_path_factory.mktemp("cfg")
     text = "".join(f"[{t}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in kv.items()) for t, kv in data.items())
     (d / "c.toml").write_text(text)

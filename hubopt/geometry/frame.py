@@ -241,3 +241,21 @@ def find_frame(mesh: trimesh.Trimesh, axis="auto", source: str = "<mesh>", sampl
     T[2, 3] = 0.0                     # keep the file's axial coordinate
     M = T @ R
     return WheelFrame(M, a, centre, float(spread), why)
+
+
+def parse_axis(text: str, where: str = "axis"):
+    """An axis as the command line and batch manifests give it: "auto", "x", "y", "z", "-x", "-y", "-z" or
+    three numbers "ax,ay,az" -> "auto" or a 3-tuple; InputError naming ``where`` otherwise."""
+    if text == "auto":
+        return "auto"
+    named = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
+             "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
+    if text in named:
+        return named[text]
+    try:
+        v = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3:
+        raise InputError(f"{where} {text!r}: expected auto, x, y, z, -x, -y, -z or three numbers 'ax,ay,az'")
+    return v
