@@ -31,8 +31,9 @@ def main() -> None:
     import numpy as np
     from dask.distributed import Client
 
+    from hubopt.batch import run
+    from hubopt.batch.engine import local_cluster
     from hubopt.batch.example import write_example
-    from hubopt.batch.run import local_cluster, run
     forces = [10.0 + k for k in range(2 if args.quick else args.plans)]
     out: dict = {"plans": len(forces), "forces_n": forces, "rounds": []}
     with tempfile.TemporaryDirectory() as tmp:

@@ -217,8 +217,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def cmd_batch(args: argparse.Namespace) -> int:
     """Many plans on Dask: the manifest's models and study, one task per plan, each written to --out/<name>/ as
     hubopt plan writes it, and the table of all of them (batch.csv, batch.html)."""
+    import distributed  # noqa: F401  (its import sets its loggers' levels)
+
+    from .batch import run
     from .batch.manifest import read_manifest
-    from .batch.run import run
+    logging.getLogger("distributed").setLevel(logging.WARNING)      # the cluster's start and stop, not line by line
     jobs = read_manifest(args.manifest)
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: expected a whole number >= 1")

@@ -16,7 +16,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 from dask.distributed import Client
 from hubopt.batch.example import write_example
-from hubopt.batch.run import local_cluster, run
+from hubopt.batch import run
+from hubopt.batch.engine import local_cluster
 
 folder = Path(tempfile.mkdtemp())
 manifest = write_example(folder / "study", forces_n=(8.0, 12.0, 16.0))

@@ -10,9 +10,10 @@ from pathlib import Path
 import cloudpickle
 import pytest
 
+from hubopt.batch import run
+from hubopt.batch.engine import plan_task
 from hubopt.batch.example import SMALL_CONFIG, write_example, write_plate
 from hubopt.batch.manifest import read_manifest
-from hubopt.batch.run import plan_task, run
 from hubopt.cli import main
 from hubopt.errors import InputError
 
@@ -154,17 +155,24 @@ def die_once(job, out):
         marker.write_text(str(os.getpid()))
         os._exit(1)
     Path(out, job["name"]).mkdir(exist_ok=True)
-    return {"name": job["name"], "status": "done", "model": "", "study": "", "within_tol_reachable": 1.0,
+    study = "; ".join(f"{k}={v}" for k, v in job["study"].items())
+    return {"name": job["name"], "status": "done", "model": "", "study": study, "within_tol_reachable": 1.0,
             "within_tol_face": 1.0, "max_over_um": 0.0, "over_points": 0, "collisions": 0, "robot_reachable": True,
             "grinding_s": 1.0, "total_s": 1.0, "planning_s": 1.0, "wall_s": 0.0, "gate_passed": True, "error": "",
             "report": "", "pid": os.getpid()}
 
 
 def test_a_killed_worker_s_plan_still_completes(tmp_path, client):
-    manifest = _manifest(tmp_path, "[[models]]\nname = \"a\"\n[[models]]\nname = \"b\"\n")
+    """A study of 2 forces x 2 spacings on the cluster, every plan's first attempt killing its worker: all four
+    plans complete, named and configured as the grid says, each in another process than its first attempt."""
+    manifest = _manifest(tmp_path, '[[models]]\nname = "a"\n[study]\n"process.force_n" = [10, 14]\n'
+                                   '"plan.spacing" = ["greedy", "global"]\n')
     out = tmp_path / "out"
     result = run(manifest, out, client=client, task=die_once)
-    assert [r["status"] for r in result.rows] == ["done", "done"]
+    assert [r["name"] for r in result.rows] == ["a__force_n=10__spacing=greedy", "a__force_n=10__spacing=global",
+                                                "a__force_n=14__spacing=greedy", "a__force_n=14__spacing=global"]
+    assert [r["status"] for r in result.rows] == ["done"] * 4
+    assert [r["study"] for r in result.rows][1] == "process.force_n=10; plan.spacing=global"
     for r in result.rows:
         first = int((out / f"{r['name']}.attempted").read_text())
         assert r["pid"] != first                # the second attempt ran in another (or a restarted) worker

@@ -120,11 +120,12 @@ def local_cluster(workers: int):
                         dashboard_address=":0")
 
 
-def run(manifest: str | Path | list[PlanJob], out: str | Path, client=None, workers: int | None = None,
+def run(manifest: str | Path | list[PlanJob], out: str | Path | None = None, client=None, workers: int | None = None,
         progress: bool = False, task: Callable[[dict, str], dict] = plan_task,
         on_start: Callable[[str], Any] | None = None) -> BatchResult:
     """Run a batch: every plan of ``manifest`` (a manifest file or its jobs, :func:`read_manifest`) not done
-    before with the same inputs, on ``client`` (a ``dask.distributed.Client``) or on a LocalCluster of
+    before with the same inputs, into ``out`` (default: the folder ``<manifest's name>_plans`` beside a manifest
+    file), on ``client`` (a ``dask.distributed.Client``) or on a LocalCluster of
     ``workers`` processes (default: the machine's cores); write ``out/batch.csv`` and ``out/batch.html``.
     ``on_start`` gets the Dask dashboard's address once the cluster is up; ``task`` runs one plan (default
     :func:`plan_task`; the tests give lighter ones).  Temporary folders that a dead worker left are removed."""
@@ -132,6 +133,10 @@ def run(manifest: str | Path | list[PlanJob], out: str | Path, client=None, work
     from tqdm.auto import tqdm
     t0 = time.perf_counter()
     jobs = read_manifest(manifest) if not isinstance(manifest, list) else manifest
+    if out is None:
+        if isinstance(manifest, list):
+            raise InputError("run: give out, the folder of the plans, with a list of jobs")
+        out = Path(manifest).with_name(Path(manifest).stem + "_plans")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file, not a folder")
