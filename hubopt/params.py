@@ -172,6 +172,20 @@ def to_toml_text(obj: Any, table: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """The tables of a TOML file; InputError naming ``what`` (e.g. "config file") and the path when it is missing,
+    unreadable or not TOML."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{what} not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{what} {path} cannot be read ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+
+
 class _TomlMixin:
     """TOML round trip for the parameter dataclasses (one table per class)."""
 
@@ -187,13 +201,7 @@ class _TomlMixin:
     @classmethod
     def from_toml(cls: type[T], path: str | Path) -> T:
         """Load from a TOML file: the table named ``cls.TABLE`` if present, else the top level."""
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise InputError(f"parameter file not found: {path}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"{path}: not valid TOML ({exc})") from None
+        data = read_toml(path, "parameter file")
         return from_mapping(cls, data.get(cls.TABLE, data))
 
     def to_toml(self, path: str | Path) -> None:

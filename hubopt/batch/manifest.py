@@ -32,12 +32,12 @@ import hashlib
 import itertools
 import json
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from ..params import read_toml
 from ..pipeline.config import _TABLES, Config
 
 BATCH_KEYS = ("study", "config", "force_control")
@@ -118,14 +118,7 @@ def read_manifest(path: str | Path) -> list[PlanJob]:
     naming the manifest, the table and the value otherwise."""
     from .. import __version__
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"manifest not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"manifest {path} cannot be read ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "manifest")
     where = str(path)
     unknown = sorted(set(data) - {"batch", "models", "config", "study"})
     if unknown:

@@ -3,7 +3,6 @@ file, every field with its unit, meaning and valid range."""
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,7 +14,7 @@ from ..errors import InputError
 from ..geometry.face import FaceRule
 from ..geometry.segmentation import Arcs, Lines, SweepFamily
 from ..model.tool import ToolShape
-from ..params import MoveParams, ProcessParams, _TomlMixin, choice, spec
+from ..params import MoveParams, ProcessParams, _TomlMixin, choice, read_toml, spec
 from ..planning.sequencing import METHODS
 from ..verify.verifier import Resolution
 
@@ -158,16 +157,7 @@ class Config:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Config":
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise InputError(f"config file not found: {path}") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"config file {path} cannot be read ({exc})") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"{path}: not valid TOML ({exc})") from None
-        return cls.from_dict(data)
+        return cls.from_dict(read_toml(path, "config file"))
 
     def to_dict(self) -> dict[str, Any]:
         return {name: dataclasses.asdict(getattr(self, name)) for name in _TABLES}
