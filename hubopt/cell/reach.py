@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import RigidTransform, Rotation
 
 from ..model.tool import ToolShape
-from ..motion.trajectory import Timing, Trajectory
+from ..motion.trajectory import Timing, Trajectory, contact_runs
 from ..params import ProcessParams
 from .robots import Arm, CellParams, ToolData, tool_data
 
@@ -80,7 +80,7 @@ class CellReach:
     @property
     def contact_runs_unreachable(self) -> int:
         """Contact runs with at least one waypoint the arm does not reach."""
-        return sum(1 for a, b in _stretches(self.contact) if self.contact[a] and not self.reached[a:b].all())
+        return sum(1 for a, b in contact_runs(self.contact) if not self.reached[a:b + 1].all())
 
     @property
     def configuration_changes(self) -> int:
@@ -139,16 +139,6 @@ class CellReach:
                 "tool": {"tcp_mm": list(self.tool.tcp_mm), "mass_kg": self.tool.mass_kg,
                          "cog_mm": list(self.tool.cog_mm), "inertia_kgm2": list(self.tool.inertia_kgm2)},
                 "wall_s": self.wall_s}
-
-
-def _stretches(contact: np.ndarray) -> list[tuple[int, int]]:
-    """Maximal [a, b) stretches of equal ``contact``: the contact runs and the air between them."""
-    c = np.asarray(contact, bool)
-    if c.size == 0:
-        return []
-    cuts = np.flatnonzero(c[1:] != c[:-1]) + 1
-    edges = np.concatenate([[0], cuts, [c.size]])
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
 
 
 def wheel_poses(traj: Trajectory, process: ProcessParams) -> RigidTransform:
@@ -225,7 +215,7 @@ def segments(contact: np.ndarray, z_mm: np.ndarray) -> np.ndarray:
     the arm may reconfigure or unwind, clear of the part); (m,) int, the first 0."""
     c = np.asarray(contact, bool)
     z = np.asarray(z_mm, float)
-    runs = [(a, b) for a, b in _stretches(c) if c[a]]
+    runs = [(a, b + 1) for a, b in contact_runs(c)]
     starts = [0]
     for (_, end), (begin, _) in zip(runs[:-1], runs[1:]):
         if begin - end >= 2:

@@ -175,7 +175,7 @@ def drop_bottomed(traj: Trajectory, surface: GapSurface, params: ProcessParams, 
     waypoint is dropped whole.  h is solved at the run ends only, ``batch`` waypoints at a time.
     """
     keep = np.ones(len(traj), bool)
-    runs = _runs(traj.contact)                                  # [first, last] contact waypoint of each run
+    runs = contact_runs(traj.contact)                                  # [first, last] contact waypoint of each run
 
     def bottomed(ks: np.ndarray) -> np.ndarray:
         fr = [tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], params) for k in ks]
@@ -205,8 +205,8 @@ def drop_bottomed(traj: Trajectory, surface: GapSurface, params: ProcessParams, 
     return out, dropped
 
 
-def _runs(contact: np.ndarray) -> list[tuple[int, int]]:
-    """[first, last] waypoint of every contact run."""
+def contact_runs(contact: np.ndarray) -> list[tuple[int, int]]:
+    """[first, last] waypoint of every run of True in ``contact`` (n,) bool."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(contact, int), [0]])))
     return list(zip(edges[::2], edges[1::2] - 1))
 
@@ -225,7 +225,7 @@ def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: 
     keep = np.ones(len(traj), bool)
     feed = np.array(traj.feed_dir, float, copy=True)
     turned = 0
-    for a, b in _runs(c):
+    for a, b in contact_runs(c):
         ks = np.arange(a, b + 1)
         hit = clearance.collides(traj.points_mm[ks], traj.normals[ks], feed[ks], params)
         if hit.any():
@@ -251,7 +251,7 @@ def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: 
         V.append(traj.speed_mm_s[k] if speed is None else speed)
         C.append(bool(c[k]) and not lift)
         K.append(traj.cell[k])
-    runs = {a: b for a, b in _runs(c)}
+    runs = {a: b for a, b in contact_runs(c)}
     k = 0
     while k < len(traj):
         if k not in runs:
@@ -259,7 +259,7 @@ def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: 
             k += 1
             continue
         a, b = k, runs[k]
-        pieces = _runs(keep[a:b + 1])
+        pieces = contact_runs(keep[a:b + 1])
         if not pieces:
             counts["runs_left_out"] += 1
         for j, (p0, p1) in enumerate(pieces):
@@ -319,7 +319,7 @@ def safe_air_moves(traj: Trajectory, clearance, params: ProcessParams, moves: Mo
             a = np.array([0.0, 0.0, 1.0])
         return q + max(safe_z_mm - float(q[2]), 0.0) / a[2] * a
 
-    for a, b in _runs(~c):
+    for a, b in contact_runs(~c):
         rows += [(k, None, bool(c[k])) for k in range(pos, a)]
         lo, hi = max(a - 1, 0), min(b + 1, n - 1)
         if clearance.collides_frames(*move_poses(traj, lo, hi, params)).any():
