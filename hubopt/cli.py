@@ -1,6 +1,7 @@
 """The command line: ``hubopt plan`` (the whole plan of a hub, verified), ``hubopt verify`` (a written plan
-verified again), ``hubopt layout`` (segmentation and sequencing only) and ``hubopt footprint`` (the contact
-demo)."""
+verified again), ``hubopt measure`` and ``hubopt calibrate`` (after grinding: the scans read as depth, the process
+model fitted to them), ``hubopt batch`` (many plans on Dask), ``hubopt layout`` (segmentation and sequencing only)
+and ``hubopt footprint`` (the contact demo)."""
 from __future__ import annotations
 
 import argparse
@@ -326,6 +327,109 @@ def cmd_verify(args: argparse.Namespace) -> int:
     return _gate_line(quality_gate(figures, plan.config.plan.min_within, robot))
 
 
+def _saved_plan(outdir: str):
+    """The plan of a folder that ``hubopt plan`` wrote, with its model there."""
+    from .io.export import load_plan
+    folder = Path(outdir)
+    if not (folder / "plan.json").is_file():
+        raise InputError(f"{folder}: no plan.json there (give the folder that 'hubopt plan --out' wrote)")
+    plan = load_plan(folder / "plan.json")
+    if not Path(plan.model).is_file():
+        raise InputError(f"{folder / 'plan.json'}: its model file {plan.model} is not there")
+    return plan
+
+
+def _positive(value: float | None, flag: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise InputError(f"{flag} {value!r}: expected a positive number (the scan's units times it give mm)")
+
+
+def cmd_measure(args: argparse.Namespace) -> int:
+    """Measure a ground part: its scan after grinding (and before, optionally) registered to the plan's part and
+    read as removal depth at the verifier's points; measure.json, measured.npz and the figures into --out."""
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    from .io.report import write_measure_figures
+    from .pipeline.measurement import measure_saved, replay_saved
+
+    plan = _saved_plan(args.outdir)
+    _positive(args.scale, "--scale")
+    _positive(args.before_scale, "--before-scale")
+    for path, flag in ((args.after, "AFTER"), (args.before, "--before")):
+        if path is not None and not Path(path).is_file():
+            raise InputError(f"{flag} {path}: no such scan file")
+    out = Path(args.out)
+    _check_out(out, args.overwrite)
+    with logging_redirect_tqdm():
+        replay = replay_saved(plan, progress=not args.quiet)
+        m = measure_saved(replay, args.after, args.before, args.scale, args.before_scale)
+    figures = m.to_dict()
+    figures.update({"plan": str(Path(args.outdir).resolve()), "after": str(args.after), "before": args.before,
+                    "scale": args.scale})
+    with _staged(out) as tmp:
+        (tmp / "measure.json").write_text(json.dumps(figures, indent=2))
+        m.save(tmp)
+        names = write_measure_figures(m, plan.config.process, tmp)
+    s = m.stats
+    print(f"measured {100 * m.measured_share:.1f} % of the face: {100 * s.within_tol:.1f} % within tolerance "
+          f"(predicted {100 * m.predicted.within_tol:.1f} %), MR {s.mr_um:.2f} um, largest over-grind "
+          f"{s.max_over_um:.1f} um; measured - predicted {m.minus_predicted_mean_um:+.2f} um mean, "
+          f"{m.minus_predicted_rms_um:.2f} um RMS; scan fit RMS {1000 * m.after.fit_rms_mm:.1f} um")
+    print(f"wrote {out}/: measure.json, measured.npz, {', '.join(names)}")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Fit the process model (Preston K, paper wear, landing rise time) to a measurement over the executed
+    program; the figures as JSON and a config file with the calibrated values."""
+    import dataclasses
+
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    from .pipeline.measurement import calibrate_saved, measured_depth, replay_saved
+
+    plan = _saved_plan(args.outdir)
+    _positive(args.scale, "--scale")
+    measured = Path(args.measured)
+    if not measured.exists():
+        raise InputError(f"MEASURED {measured}: neither the folder that hubopt measure wrote nor a scan file")
+    out_json = Path(args.json)
+    out_config = Path(args.config_out) if args.config_out else out_json.with_suffix(".toml")
+    for path in (out_json, out_config):
+        if path.is_dir():
+            raise InputError(f"{path}: is a folder; give a file name")
+        if not path.parent.exists():
+            raise InputError(f"{path}: its folder {path.parent} does not exist")
+    with logging_redirect_tqdm():
+        replay = replay_saved(plan, progress=not args.quiet)
+        depth = measured_depth(replay, measured, args.scale)
+        cal = calibrate_saved(replay, depth)
+    calibrated = dataclasses.replace(plan.config, process=cal.process(plan.config.process))
+    data = cal.to_dict()
+    data.update({"plan": str(Path(args.outdir).resolve()), "measured": str(measured), "config": str(out_config),
+                 "plan_preston_k": plan.config.process.preston_k})
+    tmp_json, tmp_config = out_json.with_name(f".{out_json.name}.tmp"), out_config.with_name(f".{out_config.name}.tmp")
+    try:
+        tmp_json.write_text(json.dumps(data, indent=2))
+        calibrated.to_toml(tmp_config)
+        with _signals_held():
+            os.replace(tmp_config, out_config)
+            os.replace(tmp_json, out_json)
+    finally:
+        for t in (tmp_json, tmp_config):
+            t.unlink(missing_ok=True)
+    lo, hi = cal.preston_k_ci
+    line = f"K = {cal.preston_k:.5g} um/(MPa mm) (95 % {lo:.5g}-{hi:.5g}; the plan's {plan.config.process.preston_k:g})"
+    if "wear_per_s" in cal.fitted:
+        line += f", wear {cal.wear_per_s:.3g} /s"
+    if "landing_rise_s" in cal.fitted:
+        line += f", force rise {cal.landing_rise_s:.3g} s at touch-down"
+    print(f"{line}; residual {cal.fit_rms_um:.2f} um RMS (with the plan's model {cal.plan_rms_um:.2f} um) over "
+          f"{cal.points} points")
+    print(f"wrote {out_json} and {out_config}")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, with its usage errors raised as one-line InputErrors."""
 
@@ -395,6 +499,22 @@ def build_parser() -> argparse.ArgumentParser:
     ve = sub.add_parser("verify", help="verify a written plan again (its program replayed on its model)")
     ve.add_argument("outdir", help="the folder that 'hubopt plan --out' wrote")
     ve.set_defaults(func=cmd_verify)
+    me = sub.add_parser("measure", help="measure a ground part: scans registered to the plan's part, read as depth")
+    me.add_argument("outdir", help="the folder that 'hubopt plan --out' wrote")
+    me.add_argument("after", help="the scan after grinding (PLY, PCD, XYZ, STL, OBJ), in the scanner's frame")
+    me.add_argument("--before", help="the scan before grinding (default: the CAD model is the reference)")
+    me.add_argument("--scale", type=float, default=1.0, help="factor from the scans' units to mm (1000 for metres)")
+    me.add_argument("--before-scale", type=float, help="the before scan's factor to mm (default: --scale)")
+    _out_arguments(me)
+    me.set_defaults(func=cmd_measure)
+    ca_ = sub.add_parser("calibrate", help="fit the process model (Preston K, paper wear, landing) to a measurement")
+    ca_.add_argument("outdir", help="the folder that 'hubopt plan --out' wrote")
+    ca_.add_argument("measured", help="the folder that 'hubopt measure' wrote, or an after-grinding scan file")
+    ca_.add_argument("--json", required=True, help="where to write the fitted figures (JSON)")
+    ca_.add_argument("--config-out", help="where to write the plan's config with the calibrated values "
+                     "(default: the JSON's path with .toml)")
+    ca_.add_argument("--scale", type=float, default=1.0, help="a scan file's factor to mm")
+    ca_.set_defaults(func=cmd_calibrate)
     return ap
 
 

@@ -37,6 +37,7 @@ _CONVERSIONS: dict[str, dict[str, float]] = {
     "s": {"s": 1.0, "ms": 1e-3, "min": 60.0},
     "1": {"1": 1.0, "": 1.0},
     "kg": {"kg": 1.0, "g": 1e-3},
+    "1/s": {"1/s": 1.0, "1/min": 1.0 / 60.0, "1/h": 1.0 / 3600.0},
     "um/(MPa*mm)": {"um/(MPa*mm)": 1.0},
 }
 
@@ -233,6 +234,16 @@ class ProcessParams(_TomlMixin):
     target_depth_um: float = spec(80.0, "um", "wanted removal depth", lo=0.0)
     max_over_um: float = spec(20.0, "um", "largest allowed depth above the wanted depth", lo=0.0,
                               lo_open=False)
+    wear_per_s: float = spec(0.0, "1/s", "paper wear: the Preston coefficient falls as K exp(-rate t), t the grinding "
+                             "time since the last paper change (0: no wear)", lo=0.0, hi=1.0, lo_open=False)
+    paper_change: str = choice("sub-region", ("sub-region", "interval", "never"),
+                               "when the paper is changed: at the start of every sub-region (as in the paper), "
+                               "at the first touch-down after every paper_change_s of grinding, or never")
+    paper_change_s: float = spec(300.0, "s", "grinding time between paper changes (paper_change = 'interval')",
+                                 lo=1.0, hi=1e6, lo_open=False)
+    landing_rise_s: float = spec(0.0, "s", "rise time tau of the force at touch-down, F(t) = F (1 - exp(-t/tau)); the "
+                                 "tool holds where it touches down until the force reaches 95 % (3 tau), then moves "
+                                 "on (0: the set force at once)", lo=0.0, hi=10.0, lo_open=False)
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -198,6 +198,35 @@ def batch(d: dict) -> list[str]:
     return out
 
 
+def calibrate(d: dict) -> list[str]:
+    out = ["Simulated ground parts: each planned coarsely, then its program replayed by the verifier with a known "
+           "process (K, paper wear, force rise at touch-down) at a finer resolution and on other points than the "
+           "plan's; the scan is that surface every 0.3 mm with noise, outliers and a rigid misalignment. Errors "
+           "of the fitted coefficients against the true ones; the measured depth against the simulated at the "
+           "plan's points (p50, p90 of the absolute error).", ""]
+    rows = [[r["case"], _f(r["noise_um"], 0), f"{_f(max(map(abs, r['rotation_deg'])), 0)} deg, "
+             f"{_f(max(map(abs, r['translation_mm'])), 0)} mm", r["registration_start"], _f(r["fit_rms_um"], 1),
+             f"{_f(r['depth_error_p50_um'], 2)} / {_f(r['depth_error_p90_um'], 2)}",
+             f"{100 * r['preston_k_error']:+.2f} %", f"{100 * r['wear_per_s_error']:+.1f} %",
+             f"{100 * r['landing_rise_s_error']:+.1f} %", _f(r["fitted"]["fit_rms_um"], 2),
+             _f(r["measure_s"], 0)] for r in d["cases"]]
+    out += _table(["case", "noise [um]", "misalignment (largest)", "registration start", "scan fit RMS [um]",
+                   "depth error p50 / p90 [um]", "K error", "wear rate error", "rise time error",
+                   "calibration residual [um]", "measure [s]"], rows)
+    t = d["targets"]
+    out += ["", f"Targets: K within {100 * t['preston_k_within']:g} %, the wear rate within "
+                f"{100 * t['wear_per_s_within']:g} %."]
+    if "ignored" in d:
+        ig = d["ignored"]
+        name = Path(ig["plan"]).name
+        out += ["", f"What paper wear and a force rise at touch-down do to the verified result of {name}'s plan "
+                f"when the plan ignores them (paper changed: {ig['paper_change']}):", ""]
+        out += _table(["process", "within tolerance", "MR [um]", "points over", "largest over-grind [um]"],
+                      [[r["case"], _pct(r["within_tol"]), _f(r["mr_um"], 2), _f(r["over_points"]),
+                        _f(r["max_over_um"], 1)] for r in ig["rows"]])
+    return out
+
+
 SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("full_plan", "The whole plan", "benchmarks/full_plan.py", full_plan),
     ("greedy_vs_global", "Spacing planners", "benchmarks/greedy_vs_global.py", greedy_vs_global),
@@ -210,6 +239,7 @@ SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("wheels", "Real wheels", "benchmarks/wheels.py", wheels),
     ("cell", "The robot cell", "benchmarks/cell.py", cell),
     ("batch", "Batches on Dask", "benchmarks/batch.py", batch),
+    ("calibrate", "Measurement and calibration", "benchmarks/calibrate.py", calibrate),
 ]
 
 

@@ -19,8 +19,8 @@ def test_ruff_passes():
 
 
 # The layers of hubopt, bottom up: a module may import from its own layer and the layers below it only.
-LAYERS = [("errors", "params"), ("model",), ("geometry",), ("planning", "paper"), ("motion",), ("verify", "cell"),
-          ("pipeline",), ("io",), ("batch",), ("cli",)]
+LAYERS = [("errors", "params"), ("model",), ("geometry",), ("planning", "paper"), ("motion",),
+          ("verify", "cell", "measure"), ("pipeline",), ("io",), ("batch",), ("cli",)]
 
 
 def _layer(module: str) -> int:

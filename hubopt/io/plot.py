@@ -150,6 +150,24 @@ def plot_depth_histogram(depth_um: np.ndarray, wanted_um: float, over_um: float,
     return fig if fig is not None else ax.figure
 
 
+def plot_face_difference(points_mm: np.ndarray, diff_um: np.ndarray, title: str = "", ax=None):
+    """A signed depth difference [um] on the face (wheel-plane view), coloured symmetrically about 0 out to its
+    99th percentile of |difference|."""
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(8, 7))
+    ok = np.isfinite(diff_um)
+    top = float(np.percentile(np.abs(diff_um[ok]), 99)) if ok.any() else 1.0
+    sc = ax.scatter(points_mm[ok, 0], points_mm[ok, 1], c=diff_um[ok], s=0.3, cmap="coolwarm", vmin=-max(top, 1.0),
+                    vmax=max(top, 1.0), rasterized=True)
+    (fig or ax.figure).colorbar(sc, ax=ax, label="difference [um]")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_title(title)
+    return fig if fig is not None else ax.figure
+
+
 def plot_reach(points_mm: np.ndarray, reachable: np.ndarray, title: str = "", ax=None):
     """The reachability map (wheel-plane view): face points a clear tool pose touches in grey, the others red."""
     fig = None

@@ -170,3 +170,28 @@ def write_verify_figures(v, params, out: Path) -> list[str]:
     fig.savefig(out / "depth_histogram.png", dpi=100)
     plt.close(fig)
     return ["depth_map.png", "depth_histogram.png"]
+
+
+def write_measure_figures(m, params, out: Path) -> list[str]:
+    """measured_depth.png, measured_histogram.png and measured_minus_predicted.png of a measurement
+    (:class:`~hubopt.measure.measurement.Measurement`) into ``out``; return the names."""
+    import matplotlib.pyplot as plt
+
+    from .plot import plot_face_difference
+    p = params
+    ok = m.measured
+    fig = plot_face_depth(m.points_mm[ok], m.depth_um[ok], p.target_depth_um, p.max_over_um,
+                          title=f"measured depth: {m.stats.within_tol:.1%} within tolerance "
+                                f"({m.predicted.within_tol:.1%} predicted)")
+    fig.savefig(out / "measured_depth.png", dpi=100)
+    plt.close(fig)
+    fig = plot_depth_histogram(m.depth_um[ok], p.target_depth_um, p.max_over_um, area_mm2=m.area_mm2[ok],
+                               title="measured depth over the face")
+    fig.savefig(out / "measured_histogram.png", dpi=100)
+    plt.close(fig)
+    fig = plot_face_difference(m.points_mm, m.depth_um - m.predicted_um,
+                               title=f"measured - predicted: mean {m.minus_predicted_mean_um:+.1f} um, "
+                                     f"RMS {m.minus_predicted_rms_um:.1f} um")
+    fig.savefig(out / "measured_minus_predicted.png", dpi=100)
+    plt.close(fig)
+    return ["measured_depth.png", "measured_histogram.png", "measured_minus_predicted.png"]

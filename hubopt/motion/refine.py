@@ -45,11 +45,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import IPOPT_SOLVED, InputError
+from ..model import dynamics as dyn
 from ..model.contact import DiscGrid, GapSurface, approach_along, tool_frames
 from ..model.figures import DepthStats, depth_stats
 from ..model.removal import removal_matrix, to_casadi_sparse
 from ..params import ProcessParams
-from .trajectory import Timing, Trajectory, contact_poses, share_slowness, time_parameterise
+from .trajectory import Timing, Trajectory, contact_poses, contact_runs, share_slowness, time_parameterise
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +72,8 @@ class FeedModel:
     contact waypoints' indices in the trajectory; ramp_mm (n,): the length of the landing or lift ramp at a
     contact run's first or last waypoint, flown at its speed (0 elsewhere); points_mm (m, 3): the face
     points; in_area (m,) bool: the points of the area grid (the mean square and the statistics count these;
-    the others, on the face's edges and between the grid's points, are held under the over-grind limit only).
+    the others, on the face's edges and between the grid's points, are held under the over-grind limit only);
+    pose_move (q,) int: the move of each pose.
     """
 
     A: sp.csr_matrix = field(repr=False)
@@ -82,6 +84,7 @@ class FeedModel:
     ramp_mm: np.ndarray = field(repr=False)
     points_mm: np.ndarray = field(repr=False)
     in_area: np.ndarray = field(repr=False)
+    pose_move: np.ndarray = field(default=None, repr=False)
 
     @property
     def poses(self) -> int:
@@ -135,7 +138,40 @@ def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, par
     ramp[1:] += np.where(c[1:] & ~c[:-1], step, 0.0)          # the landing arrives at the run's first speed
     ramp[:-1] += np.where(c[:-1] & ~c[1:], step, 0.0)         # the lift leaves at its last
     in_area = np.concatenate([np.ones(len(area), bool), np.zeros(len(held), bool)])
-    return FeedModel(A, Wa, Wb, np.asarray(ps.length_mm, float), waypoints, ramp[waypoints], points_mm, in_area)
+    return FeedModel(A, Wa, Wb, np.asarray(ps.length_mm, float), waypoints, ramp[waypoints], points_mm, in_area,
+                     np.asarray(ps.move, int))
+
+
+def process_terms(traj: Trajectory, timing: Timing, model: FeedModel, surface: GapSurface, params: ProcessParams,
+                  grid: DiscGrid = DiscGrid(20, 90)) -> tuple[np.ndarray, np.ndarray]:
+    """What the paper's wear and the force's rise at touch-down (:mod:`hubopt.model.dynamics`) do to the feed
+    model of ``traj`` at the speeds of ``timing``: the factor K(t) / K (q,) of every pose at its wear clock, and the
+    depth (m,) [um] that the touch-downs' holds remove at the model's points whatever the feed (the hold at each
+    contact run's first waypoint, its force rising through the quadrature's shares of F, h solved on
+    ``surface`` at each)."""
+    p = params
+    runs = contact_runs(traj.contact)
+    first = np.array([a for a, _ in runs], int)
+    hold = np.full(len(first), dyn.hold_s(p))
+    pose_s = model.pose_mm * model.pose_slowness(1.0 / timing.speed_mm_s[model.waypoints])
+    pose_run = np.searchsorted(first, model.pose_move, side="right") - 1
+    order = np.argsort(model.pose_move, kind="stable")
+    clock = np.empty(len(pose_s))
+    clock[order], hold_clock = dyn.wear_clock(pose_s[order], pose_run[order], traj.cell[first], p, hold)
+    hold_clock = hold_clock + 0.5 * hold
+    fixed = np.zeros(len(model.points_mm))
+    if p.landing_rise_s > 0 and len(first):
+        frames = [tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], p) for k in first]
+        shares, weights = dyn.hold_quadrature()
+        for share, w in zip(shares, weights):
+            pj = replace(p, force_n=float(share * p.force_n))
+            h = approach_along(frames, surface, pj, grid, what="touch-downs")
+            ok = np.isfinite(h)
+            if not ok.any():
+                continue
+            rate = removal_matrix([f for f, k in zip(frames, ok) if k], h[ok], model.points_mm, pj, substeps=1)
+            fixed += p.landing_rise_s * w * np.asarray(rate.T @ dyn.wear_factor(hold_clock[ok], p)).ravel()
+    return dyn.wear_factor(clock, p), fixed
 
 
 @dataclass(frozen=True)
@@ -143,7 +179,8 @@ class FeedRefinement:
     """What the refinement did: the refined speeds (n,) [mm/s] at the contact waypoints ``model.waypoints``,
     the model's depth (m,) [um] at its points before and after, their statistics over the area's points and
     (None without held points) after over the held points (the model's own figures, not the simulator's),
-    and Ipopt's status, iterations and wall time [s]."""
+    and Ipopt's status, iterations and wall time [s]; fixed_um, target_um (m,) [um]: the fixed depth and the
+    wanted depth it planned with (None: none, the process's)."""
 
     model: FeedModel = field(repr=False)
     speed_mm_s: np.ndarray = field(repr=False)
@@ -155,6 +192,8 @@ class FeedRefinement:
     iterations: int
     wall_s: float
     held_after: DepthStats | None = None
+    fixed_um: np.ndarray | None = field(default=None, repr=False)
+    target_um: np.ndarray | None = field(default=None, repr=False)
 
     def depth_at(self, xy_mm: np.ndarray) -> np.ndarray:
         """The refined model's depth [um] at points (k, 2) of the wheel plane: linear between its points,
@@ -205,7 +244,8 @@ def _times(stats: dict) -> str:
 def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
                 time_weight: float = 0.01, max_iter: int = 300, over_weight: float = 0.0,
                 over_margin_um: float = 0.0, over_rounds: int = 1, knot_every: int = 3,
-                limit_um: np.ndarray | None = None) -> tuple[Trajectory, FeedRefinement]:
+                limit_um: np.ndarray | None = None, target_um: np.ndarray | None = None,
+                fixed_um: np.ndarray | None = None) -> tuple[Trajectory, FeedRefinement]:
     """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
     the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
 
@@ -215,8 +255,10 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     near the limit; knot_every: the feed is planned at every knot_every-th contact waypoint of each run (and
     its ends), v^2 linear in the arc length between (see the module); limit_um (m,) [um]: a limit of the
     over-grind stage at each of the model's points below wanted + over-grind - over_margin_um (the
-    verify-and-tighten rounds of :func:`hubopt.pipeline.plan.tighten_motion`; held as hard constraints).
-    Returns the
+    verify-and-tighten rounds of :func:`hubopt.pipeline.plan.tighten_motion`; held as hard constraints); target_um
+    (m,) [um]: the wanted depth at each of the model's points (None: the process's everywhere); fixed_um (m,) [um]:
+    depth removed at the points whatever the feed (the touch-downs' holds, :func:`process_terms`), counted in the
+    depth, the mean square and the limits.  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
@@ -241,18 +283,25 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     if n == 0 or k == 0:
         raise InputError("feed refinement: the trajectory reaches no face point")
     sig0 = 1.0 / timing.speed_mm_s[model.waypoints]
-    before = model.depth(sig0)
-    aim = p.target_depth_um + aim_um
+    m_pts = A.shape[0]
+    for name, arr in (("target_um", target_um), ("fixed_um", fixed_um)):
+        if arr is not None and (np.shape(arr) != (m_pts,) or not np.all(np.isfinite(arr))):
+            raise InputError(f"refine {name}: expected {m_pts} finite depths [um], got shape {np.shape(arr)}")
+    target = np.full(m_pts, p.target_depth_um) if target_um is None else np.asarray(target_um, float)
+    fixed = np.zeros(m_pts) if fixed_um is None else np.asarray(fixed_um, float)
+    before = model.depth(sig0) + fixed
+    aim_v = target + aim_um - fixed                     # what the feed must remove, on top of the fixed depth
     v_lo, v_hi = p.v_min_mm_s, p.v_max_mm_s
-    lim = p.target_depth_um + p.max_over_um - over_margin_um
+    lim_v = target + p.max_over_um - over_margin_um - fixed
+    lim_base = lim_v[hit_rows]
     if limit_um is None:
-        lim_o = np.full(len(hit_rows), lim)
+        lim_o = lim_base.copy()
     else:
         limit_um = np.asarray(limit_um, float)
         if limit_um.shape != (A.shape[0],) or not np.all(np.isfinite(limit_um)):
             raise InputError(f"refine limit_um: expected {A.shape[0]} finite limits [um], got shape {limit_um.shape}")
-        lim_o = np.minimum(limit_um[hit_rows], lim)
-    rows = np.flatnonzero(lim_o < lim)                  # tightened points: held from the first solve
+        lim_o = np.minimum(limit_um[hit_rows] - fixed[hit_rows], lim_base)
+    rows = np.flatnonzero(lim_o < lim_base)             # tightened points: held from the first solve
     if int(knot_every) != knot_every or knot_every < 1:
         raise InputError(f"refine knot_every = {knot_every!r}: expected a whole number >= 1")
     knots, K, L = _knots(traj, model, int(knot_every))
@@ -267,7 +316,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     # The mean square (A s - aim)^2 / k is a quadratic form in the poses' slowness s, A^T A / k sparse over the
     # poses (cheaper than the depths as variables, same optimum).
     H = to_casadi_sparse(sp.csc_matrix(Ar.T @ Ar) / k)
-    b = ca.DM(np.asarray(Ar.T @ np.full(k, aim)).ravel() / k)
+    b = ca.DM(np.asarray(Ar.T @ aim_v[reached]).ravel() / k)
+    aim2 = float(np.sum(aim_v[reached] ** 2) / k)
     ramp = np.asarray(model.ramp_mm, float)
     ramped = np.flatnonzero(ramp > 0)           # the ramps are at the runs' ends, which are knots
     knot_of = np.full(n, -1)
@@ -284,7 +334,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         scale Ma x and scale Mb x and at the ramps' ends scale x[ramp_at], with the over-grind term at
         ``rows`` of Ao."""
         sig_p = pose_slowness(x, Ma, Mb, scale)
-        f = (ca.bilin(H, sig_p, sig_p) - 2 * ca.dot(b, sig_p) + aim ** 2
+        f = (ca.bilin(H, sig_p, sig_p) - 2 * ca.dot(b, sig_p) + aim2
              + time_weight * (ca.dot(ca.DM(model.pose_mm), sig_p)
                               + ca.dot(ca.DM(ramp[ramped]), (x[ramp_at.tolist()] * scale) ** -0.5)))
         if rows.size:
@@ -312,7 +362,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
 
     # The tightened points' limits are hard constraints (convex: the depth is convex in w): the penalty alone
     # trades them against the mean square.
-    hard = np.flatnonzero(lim_o < lim)
+    hard = np.flatnonzero(lim_o < lim_base)
 
     def solve(name, rows_, x0):
         f = objective(w, WaK, WbK, w_ref, knot_of[ramped], rows_)
@@ -371,12 +421,12 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     if v1_ > v0_ + 1e-6 or (v1_ >= v0_ - 1e-6 and float(executed(sig1 ** -2.0)) >= float(executed(sig0 ** -2.0))):
         log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
         sig1, refined = sig0, traj
-    after = model.depth(sig1)
-    stats = [depth_stats(d[area], p.target_depth_um, p.max_over_um, model.grinding_s(s))
+    after = model.depth(sig1) + fixed
+    stats = [depth_stats(d[area], target[area], p.max_over_um, model.grinding_s(s))
              for d, s in ((before, sig0), (after, sig1))]
     log.info("feed refinement: %d waypoints, %d face points, %s in %d iterations, %.1f s; model within "
              "tolerance %.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall,
              100 * stats[0].within_tol, 100 * stats[1].within_tol, stats[0].time_s, stats[1].time_s)
-    held = (depth_stats(after[~area], p.target_depth_um, p.max_over_um) if (~area).any() else None)
+    held = (depth_stats(after[~area], target[~area], p.max_over_um) if (~area).any() else None)
     return refined, FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall,
-                                   held)
+                                   held, fixed_um, target_um)

@@ -13,6 +13,7 @@ from ..cell.robots import CellParams
 from ..errors import InputError
 from ..geometry.face import FaceRule
 from ..geometry.segmentation import Arcs, Lines, SweepFamily
+from ..measure.scan import MeasureParams
 from ..model.tool import ToolShape
 from ..params import MoveParams, ProcessParams, _TomlMixin, choice, read_toml, spec
 from ..planning.sequencing import METHODS
@@ -126,13 +127,13 @@ class PlanConfig(_TomlMixin):
 
 
 _TABLES = {"process": ProcessParams, "moves": MoveParams, "tool": ToolShape, "face": FaceRule, "plan": PlanConfig,
-           "verify": Resolution, "cell": CellParams}
+           "verify": Resolution, "cell": CellParams, "measure": MeasureParams}
 
 
 @dataclass(frozen=True)
 class Config:
     """Everything a plan depends on: one table each in a TOML file ([process], [moves], [tool], [face], [plan],
-    [verify], [cell])."""
+    [verify], [cell]), and how its scans are read ([measure])."""
 
     process: ProcessParams = ProcessParams()
     moves: MoveParams = MoveParams()
@@ -141,6 +142,7 @@ class Config:
     plan: PlanConfig = PlanConfig()
     verify: Resolution = Resolution()
     cell: CellParams = CellParams()
+    measure: MeasureParams = MeasureParams()
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Config":

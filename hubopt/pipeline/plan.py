@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..cell.reach import CellReach, cell_reach
 from ..geometry.cloud import edge_cloud, face_cloud
@@ -29,7 +30,7 @@ from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_conta
 from ..geometry.segmentation import Segmentation, segment
 from ..geometry.surface import Surface, load_surface
 from ..model.feasibility import check_force
-from ..motion.refine import FeedRefinement, feed_model, refine_feed
+from ..motion.refine import FeedRefinement, feed_model, process_terms, refine_feed
 from ..motion.trajectory import (
     Timing,
     Trajectory,
@@ -219,26 +220,35 @@ def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motio
 
 def refine_motion(motion: Motion, layout: Layout, config: Config) -> Motion:
     """The trajectory with its feed planned again for an even depth over the whole face
-    (:func:`hubopt.motion.refine.refine_feed`), timed again."""
+    (:func:`hubopt.motion.refine.refine_feed`), timed again.  With paper wear or a force rise at touch-down in the
+    process, the refinement plans with the K that each pose has at the wear clock of the spacing stage's feed and
+    with the depth of the touch-downs' holds (:func:`hubopt.motion.refine.process_terms`)."""
     p, cfg = config.process, config.plan
     face, lifter = layout.face, layout.lifter
     cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
     edge = edge_cloud(face.region, lifter, cfg.refine_spacing_mm / 2)
     dense = face_cloud(face.region, lifter, cfg.sim_spacing_mm)
-    removal = feed_model(motion.trajectory, face.contact_surface(p.pad_thickness_mm), cloud.points_mm, p,
-                         cfg.refine_step_mm, held_mm=np.vstack([edge.points_mm, dense.points_mm]))
+    surface = face.contact_surface(p.pad_thickness_mm)
+    removal = feed_model(motion.trajectory, surface, cloud.points_mm, p, cfg.refine_step_mm,
+                         held_mm=np.vstack([edge.points_mm, dense.points_mm]))
+    fixed = None
+    if p.wear_per_s > 0 or p.landing_rise_s > 0:
+        # The K each pose will have (at the wear clock of the spacing stage's feed) and the touch-downs' holds.
+        pose_k, fixed = process_terms(motion.trajectory, motion.timing, removal, surface, p)
+        removal = replace(removal, A=sp.csr_matrix(removal.A @ sp.diags(pose_k)))
     traj, refinement = refine_feed(motion.trajectory, motion.timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
                                    over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
-                                   knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)))
+                                   knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), fixed_um=fixed)
     return Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
 
 
 def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, progress: bool = False,
-                      desc: str = "verification", reach=None) -> Verification:
+                      desc: str = "verification", reach=None, basis_bin_s: float | None = None) -> Verification:
     """The verifier's replay of ``traj`` on the part of ``face`` (:func:`hubopt.verify.verifier.verify`), at its
     points drawn with ``seed`` and the resolution of the config's ``[verify]`` table.  reach : a
     :class:`~hubopt.pipeline.reach.Reach` map; with it the verifier also counts the poses where the tool strikes
-    the part and gives the figures over the reachable face."""
+    the part and gives the figures over the reachable face; basis_bin_s : the result also holds the depth split
+    by the wear clock in bins this wide [s] (for calibration)."""
     res = config.verify
     points = verify_points(face.region, face.mesh, res, seed=seed)
     bar = progress_bar(progress, 100, desc)
@@ -250,7 +260,8 @@ def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, p
     if reach is not None:
         extra = {"clearance": face.clearance(config.tool, config.process), "reachable": reach.at(points.points_mm)}
     try:
-        return verify(traj, config.process, part_mesh(face), points, res, progress=tick, **extra)
+        return verify(traj, config.process, part_mesh(face), points, res, progress=tick, basis_bin_s=basis_bin_s,
+                      **extra)
     finally:
         bar.close()
 
@@ -290,7 +301,8 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         row["model_points_tightened"] = int(np.sum(limit < limit.max()))
         traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
                                        over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
-                                       knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit)
+                                       knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit,
+                                       fixed_um=motion.refinement.fixed_um)
         # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
         first = motion.refinement
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,

@@ -16,8 +16,9 @@ from .plan import Plan, load_face, verify_trajectory
 from .reach import Reach, reach_map
 
 WHAT_IS_NOT_MODELLED = (
-    "the force loop's dynamics (the set force is taken at every pose, touch-downs included)",
-    "paper wear (the Preston coefficient is constant)",
+    "the force loop's dynamics beyond the rise at touch-down of [process] landing_rise_s (the set force is taken at "
+    "every other pose)",
+    "paper wear beyond the law of [process] wear_per_s (the Preston coefficient falls only as that law says)",
     "the disc's and the pad's deformation beyond the Winkler pad model, and heat",
     "the robot's path and speed errors (the program's poses and speeds are taken as executed)")
 """What the verifier does not model: its figures are a simulation, not a measurement."""

@@ -24,9 +24,13 @@ its own:
   average), with a denser one in a band along the face's edges, each point weighted by the face area it stands
   for; no grid of the planner's.
 
-What the verifier does not model: the force loop's dynamics (the force is taken as the set force at every
-pose, landings included), paper wear (K constant), the disc's and pad's elastic deformation beyond the
-Winkler pad model, and the robot's path deviations.  Its figures are a simulation, not a measurement.
+* **time**: the Preston coefficient of every step is that of the paper's wear law at the step's time since the
+  last paper change, and every touch-down holds while the force rises (:mod:`hubopt.model.dynamics`; with the
+  defaults, no wear and the set force at once).
+
+What the verifier does not model: the force loop's dynamics beyond that rise at touch-down (the force is the set
+force at every other pose), the disc's and pad's elastic deformation beyond the Winkler pad model, and the
+robot's path deviations.  Its figures are a simulation, not a measurement.
 """
 from __future__ import annotations
 
@@ -35,12 +39,14 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import scipy.sparse as sp
 import shapely
 import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
+from ..model import dynamics as dyn
 from ..model.figures import DepthStats, depth_stats
 from ..motion.trajectory import Trajectory
 from ..params import ProcessParams, _TomlMixin, spec
@@ -164,7 +170,9 @@ class Verification:
     out: a collision of the disc with the part); untouched_steps : contact steps at which the disc meets
     nothing; edge : the figures within ``edge_band_mm`` of the face's edges; resolution; wall_s [s];
     collisions / collision_poses : the poses where the tool's plate or housing meets the part, of those tested;
-    reachable (k,) bool : which points a clear tool pose touches (None: no map); params : the process.
+    reachable (k,) bool : which points a clear tool pose touches (None: no map); params : the process; holds :
+    the touch-downs whose holds were replayed (with a landing transient); basis : the depth split by the wear
+    clock (:class:`RemovalBasis`, when asked for).
     """
 
     points: VerifyPoints = field(repr=False)
@@ -183,6 +191,8 @@ class Verification:
     collision_poses: int = 0
     reachable: np.ndarray | None = field(default=None, repr=False)
     params: ProcessParams | None = field(default=None, repr=False)
+    holds: int = 0
+    basis: "RemovalBasis | None" = field(default=None, repr=False)
 
     @property
     def reach_stats(self) -> DepthStats:
@@ -209,7 +219,7 @@ class Verification:
                 "steps": self.steps, "h_min_mm": self.h_range_mm[0], "h_max_mm": self.h_range_mm[1],
                 "bottomed_steps": self.bottomed_steps, "untouched_steps": self.untouched_steps,
                 "seed": self.points.seed, "resolution": self.resolution.to_dict(), "wall_s": self.wall_s,
-                "collisions": self.collisions, "collision_poses": self.collision_poses,
+                "collisions": self.collisions, "collision_poses": self.collision_poses, "holds": self.holds,
                 "reachable_share": self.reachable_share, "within_tol_reachable": self.reach_stats.within_tol,
                 "within_tol_face": s.within_tol}
 
@@ -291,21 +301,24 @@ class _ForceBalance:
         t = _first_hit(self.mesh, el.reshape(-1, 3) - back * down, down)
         return (t - back).reshape(len(ax), len(self.local))
 
-    def solve(self, poses: _Poses, chunk: int = 256) -> np.ndarray:
-        """h (k,) [mm] with F(h) = the set force, nan where no element meets the part."""
+    def solve(self, poses: _Poses, chunk: int = 256, force_n: np.ndarray | None = None) -> np.ndarray:
+        """h (k,) [mm] with F(h) = the force (k,) [N] (None: the set force), nan where no element meets the
+        part."""
         out = np.full(len(poses.contact), np.nan)
+        F = np.broadcast_to(self.p.force_n if force_n is None else np.asarray(force_n, float), out.shape)
         for s in range(0, len(out), chunk):
             sl = slice(s, s + chunk)
-            out[sl] = self._newton(self.gaps(_Poses(poses.contact[sl], poses.axes[sl], poses.centre[sl])))
+            out[sl] = self._newton(self.gaps(_Poses(poses.contact[sl], poses.axes[sl], poses.centre[sl])), F[sl])
         return out
 
-    def _newton(self, g: np.ndarray) -> np.ndarray:
-        """h (k,) of F(h) = F for gaps (k, N): safeguarded Newton steps (bisection where a step leaves the
-        bracket), on each row's elements below the bracket's top only."""
-        w, F, beta = self.w, self.p.force_n, self.p.beta
+    def _newton(self, g: np.ndarray, force_n: np.ndarray) -> np.ndarray:
+        """h (k,) of F(h) = force_n (k,) for gaps (k, N): safeguarded Newton steps (bisection where a step leaves
+        the bracket), on each row's elements below the bracket's top only."""
+        w, beta = self.w, self.p.beta
         g = np.sort(np.where(np.isfinite(g), g, np.inf), axis=1)
         h = np.full(len(g), np.nan)
         rows = np.flatnonzero(np.isfinite(g[:, 0]))
+        F = np.asarray(force_n, float)[rows]
         lo = g[rows, 0] + (F / (w * g.shape[1])) ** (1.0 / beta)     # every element at the nearest gap
         hi = g[rows, 0] + (F / w) ** (1.0 / beta)                     # one element alone carries F
         x = lo.copy()
@@ -324,7 +337,7 @@ class _ForceBalance:
             done = (np.abs(f) <= 1e-10 * F) | (hi - lo <= 1e-12)
             h[rows[done]] = x[done]
             keep = ~done
-            rows, x, lo, hi = rows[keep], nxt[keep], lo[keep], hi[keep]
+            rows, x, lo, hi, F = rows[keep], nxt[keep], lo[keep], hi[keep], F[keep]
         h[rows] = x
         return h
 
@@ -450,13 +463,105 @@ def collisions(traj: Trajectory, quats: np.ndarray, clearance, radius_mm: float,
     return int(hit.sum()), len(hit)
 
 
+@dataclass(frozen=True)
+class RemovalBasis:
+    """The verifier's depth split by the paper's wear clock, for fitting the process model to a measurement.
+
+    moves (k, b) : the depth [um] that the moving contact removes at each point while the wear clock is in bin
+    b, per unit Preston coefficient [um / (um/(MPa mm))]; holds (k, b) : the depth that the touch-downs' holds
+    remove per unit K and per second of the force's rise time; clock_s (b,) : the bins' middles [s].  With a
+    Preston coefficient K, a wear rate a [1/s] and a rise time tau [s] the depth is
+    ``K * (moves + tau * holds) @ exp(-a * clock_s)`` (:meth:`depth_um`).  The clock counts the moves' contact
+    time (the holds' own time is not in it: it is small beside the sub-regions' grinding times).
+    """
+
+    moves: sp.csr_matrix = field(repr=False)
+    holds: sp.csr_matrix = field(repr=False)
+    clock_s: np.ndarray = field(repr=False)
+    bin_s: float
+
+    def depth_um(self, preston_k: float, wear_per_s: float = 0.0, landing_rise_s: float = 0.0) -> np.ndarray:
+        """Depth (k,) [um] for the given process coefficients."""
+        e = np.exp(-wear_per_s * self.clock_s)
+        return preston_k * (self.moves @ e + landing_rise_s * (self.holds @ e))
+
+
+class _BasisSum:
+    """Sums (point, clock bin, depth) triples into a sparse (points, bins) matrix, chunk by chunk."""
+
+    def __init__(self, points: int, bins: int):
+        self.shape = (points, bins)
+        self.total = sp.csr_matrix(self.shape)
+        self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.size = 0
+
+    def add(self, q: np.ndarray, b: int, c: np.ndarray) -> None:
+        self.parts.append((q, np.full(len(q), b), c))
+        self.size += len(q)
+        if self.size > 2_000_000:
+            self.flush()
+
+    def flush(self) -> sp.csr_matrix:
+        if self.parts:
+            q, b, c = (np.concatenate(x) for x in zip(*self.parts))
+            self.total = self.total + sp.csr_matrix((c, (q, b)), shape=self.shape)
+            self.parts, self.size = [], 0
+        return self.total
+
+
+def _removal(pts: np.ndarray, bins: _Bins, poses: _Poses, h: np.ndarray, length: np.ndarray, dirs: np.ndarray,
+             feed: np.ndarray, dt: np.ndarray, p: ProcessParams, progress=None):
+    """The depth [um] that each integration step removes at the points under the disc, at the process's K:
+    yields (step, point indices, depth) for every step with h finite.  Steps are poses (k) with h (k,) [mm], the
+    step's length (k,) [mm] and direction (k, 3), the feed velocity (k, 3) [mm/s] and the time (k,) [s]; a step
+    of length 0 is a pose held still."""
+    R, H, E, beta = p.disc_radius_mm, p.pad_thickness_mm, p.stiffness_mpa, p.beta
+    om = p.spindle_rad_s
+    E_k = p.preston_k * E / H ** beta
+    steps = np.flatnonzero(np.isfinite(h))
+    hz = np.where(np.isfinite(h), h, 0.0)
+    tilt_xy = np.linalg.norm(poses.axes[:, :2, 2], axis=1)
+    reach = R + np.maximum(hz, 0.0) * tilt_xy / np.maximum(np.abs(poses.axes[:, 2, 2]), 0.2) + 0.5
+    chunk = 256
+    for s in range(0, len(steps), chunk):
+        st = steps[s:s + chunk]
+        pose, q_all = bins.near(poses.centre[st, :2], reach[st])
+        bounds = np.searchsorted(pose, np.arange(len(st) + 1))
+        for j, i in enumerate(st):
+            q = q_all[bounds[j]:bounds[j + 1]]
+            if not len(q):
+                continue
+            local = (pts[q] - poses.centre[i]) @ poses.axes[i]          # (a, b, -gap) in {d}
+            pen = hz[i] + local[:, 2]
+            half = 0.5 * length[i]
+            a, b = local[:, 0], local[:, 1]
+            rho2 = a * a + b * b
+            under = (pen > 0) & (rho2 <= (R + half) ** 2)
+            if not under.any():
+                continue
+            q, a, b, pen = q[under], a[under], b[under], pen[under]
+            rho = np.sqrt(rho2[under])
+            # The rate jumps where the disc's rim passes a point: the share of the step for which the point is
+            # under the disc, its radius linear along the step (the point moves by -dirs in {d}), weights it.
+            e = dirs[i] @ poses.axes[i][:, :2]
+            slope = np.abs(a * e[0] + b * e[1]) / np.maximum(rho, 1e-9) * length[i]
+            share = np.clip((R - rho) / np.maximum(slope, 1e-12) + 0.5, 0.0, 1.0)
+            # Sliding speed of the disc over the point: spin about z_d plus the tool's feed (in {d}).
+            fd = feed[i] @ poses.axes[i]
+            slide = np.hypot(fd[0] - om * b, fd[1] + om * a)
+            yield i, q, share * E_k * pen ** beta * slide * dt[i]
+        if progress is not None:
+            progress(min(s + chunk, len(steps)) / len(steps))
+
+
 def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, points: VerifyPoints,
-           res: Resolution = Resolution(), progress=None, clearance=None, reachable: np.ndarray | None = None
-           ) -> Verification:
+           res: Resolution = Resolution(), progress=None, clearance=None, reachable: np.ndarray | None = None,
+           basis_bin_s: float | None = None) -> Verification:
     """Replay the program ``traj`` on ``part_mesh`` (the whole part, mm, wheel frame) and give the depth at
     ``points`` (see the module).  progress : optional callable(fraction done); clearance : a
     :class:`~hubopt.model.tool.Clearance` to count the poses where the tool strikes the part; reachable (k,)
-    bool : which points a clear pose touches (for the figures over the reachable face)."""
+    bool : which points a clear pose touches (for the figures over the reachable face); basis_bin_s : with a
+    bin width [s] of the wear clock, the result also holds the :class:`RemovalBasis` (for calibration)."""
     t0 = time.perf_counter()
     p = params
     if len(traj) < 2 or not traj.contact_moves.any():
@@ -493,57 +598,58 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     poses = _poses_at(traj, quats, smv, u_mid, p.disc_radius_mm)
     solved = len(st_s)
 
+    # The wear clock and the touch-downs' holds (see hubopt.model.dynamics).
+    step_run = np.searchsorted(runs.first, smv, side="right") - 1
+    hold = np.full(len(runs.first), dyn.hold_s(p))
+    clock, hold_start = dyn.wear_clock(dt, step_run, traj.cell[runs.first], p, hold)
+    wear = dyn.wear_factor(clock, p)
+
     pts = points.points_mm
     depth = np.zeros(len(pts))
     bins = _Bins(pts[:, :2], 4.0)
-    R, H, E, beta = p.disc_radius_mm, p.pad_thickness_mm, p.stiffness_mpa, p.beta
-    om = p.spindle_rad_s
+    n_bins = int(np.floor(clock.max() / basis_bin_s)) + 1 if basis_bin_s else 0
+    moves_sum, holds_sum = _BasisSum(len(pts), n_bins), _BasisSum(len(pts), n_bins)
+    step_bin = np.floor(clock / basis_bin_s).astype(int) if basis_bin_s else None
+    tick = None if progress is None else (lambda f: progress(0.4 + 0.5 * f))
+    for i, q, c in _removal(pts, bins, poses, h, length, dirs, feed, dt, p, tick):
+        depth[q] += wear[i] * c
+        if basis_bin_s:
+            moves_sum.add(q, step_bin[i], c / p.preston_k)
     live = np.isfinite(h)
-    hz = np.where(live, h, 0.0)
-    tilt_xy = np.linalg.norm(poses.axes[:, :2, 2], axis=1)
-    reach = R + np.maximum(hz, 0.0) * tilt_xy / np.maximum(np.abs(poses.axes[:, 2, 2]), 0.2) + 0.5
-    chunk = 256
-    steps = np.flatnonzero(live)
-    E_k = p.preston_k * E / H ** beta
-    for s in range(0, len(steps), chunk):
-        st = steps[s:s + chunk]
-        pose, q_all = bins.near(poses.centre[st, :2], reach[st])
-        bounds = np.searchsorted(pose, np.arange(len(st) + 1))
-        for j, i in enumerate(st):
-            q = q_all[bounds[j]:bounds[j + 1]]
-            if not len(q):
-                continue
-            local = (pts[q] - poses.centre[i]) @ poses.axes[i]          # (a, b, -gap) in {d}
-            pen = hz[i] + local[:, 2]
-            half = 0.5 * length[i]
-            a, b = local[:, 0], local[:, 1]
-            rho2 = a * a + b * b
-            under = (pen > 0) & (rho2 <= (R + half) ** 2)
-            if not under.any():
-                continue
-            q, a, b, pen = q[under], a[under], b[under], pen[under]
-            rho = np.sqrt(rho2[under])
-            # The rate jumps where the disc's rim passes a point: the share of the step for which the point is
-            # under the disc, its radius linear along the step (the point moves by -dirs in {d}), weights it.
-            e = dirs[i] @ poses.axes[i][:, :2]
-            slope = np.abs(a * e[0] + b * e[1]) / np.maximum(rho, 1e-9) * length[i]
-            share = np.clip((R - rho) / np.maximum(slope, 1e-12) + 0.5, 0.0, 1.0)
-            # Sliding speed of the disc over the point: spin about z_d plus the tool's feed (in {d}).
-            fd = feed[i] @ poses.axes[i]
-            slide = np.hypot(fd[0] - om * b, fd[1] + om * a)
-            depth[q] += share * E_k * pen ** beta * slide * dt[i]
-        if progress is not None:
-            progress(0.4 + 0.6 * min(s + chunk, len(steps)) / len(steps))
-    stats = depth_stats(depth, p.target_depth_um, p.max_over_um, float(dt.sum()), weights=points.area_mm2)
+    # Holds: at every run's first waypoint, still, the force rising through the quadrature's shares of F.
+    holds = 0
+    if p.landing_rise_s > 0 or basis_bin_s:
+        shares, weights = dyn.hold_quadrature()
+        r_k = np.repeat(np.arange(len(runs.first)), len(shares))
+        at = _poses_at(traj, quats, runs.first[r_k], np.zeros(len(r_k)), p.disc_radius_mm)
+        h_hold = fb.solve(at, force_n=np.tile(shares, len(runs.first)) * p.force_n)
+        w_t = np.tile(weights, len(runs.first))                   # [rise times]
+        zero = np.zeros((len(r_k), 3))
+        hold_wear = dyn.wear_factor(hold_start + 0.5 * hold, p)
+        hold_bin = (np.minimum(np.floor((hold_start + 0.5 * hold) / basis_bin_s).astype(int), n_bins - 1)
+                    if basis_bin_s else None)
+        for i, q, c in _removal(pts, bins, at, h_hold, np.zeros(len(r_k)), zero, zero, w_t, p):
+            if p.landing_rise_s > 0:
+                depth[q] += hold_wear[r_k[i]] * p.landing_rise_s * c
+            if basis_bin_s:
+                holds_sum.add(q, hold_bin[r_k[i]], c / p.preston_k)
+        holds = len(runs.first) if p.landing_rise_s > 0 else 0
+    basis = (RemovalBasis(moves_sum.flush(), holds_sum.flush(), (np.arange(n_bins) + 0.5) * basis_bin_s,
+                          float(basis_bin_s)) if basis_bin_s else None)
+    time_s = float(dt.sum() + holds * dyn.hold_s(p))
+    stats = depth_stats(depth, p.target_depth_um, p.max_over_um, time_s, weights=points.area_mm2)
     near_edge = points.edge_mm <= res.edge_band_mm
     edge = (depth_stats(depth[near_edge], p.target_depth_um, p.max_over_um, weights=points.area_mm2[near_edge])
             if near_edge.any() else stats)
     over = int(np.sum(depth > p.target_depth_um + p.max_over_um + 1e-9))
     hr = (float(np.nanmin(h)), float(np.nanmax(h))) if live.any() else (0.0, 0.0)
-    bottomed = int(np.sum(hz > H))
+    H = p.pad_thickness_mm
+    bottomed = int(np.sum(np.where(live, h, 0.0) > H))
     hits, tested = collisions(traj, quats, clearance, p.disc_radius_mm) if clearance is not None else (0, 0)
+    if progress is not None:
+        progress(1.0)
     out = Verification(points, depth, stats, over, solved, len(h), hr, bottomed, int((~live).sum()), edge, res,
-                       time.perf_counter() - t0, hits, tested, reachable, p)
+                       time.perf_counter() - t0, hits, tested, reachable, p, holds, basis)
     log.info("verifier: %d stations, %d steps, %d points; %.1f %% within tolerance, largest over-grind %.2f um "
              "(%d points), %.1f s", solved, len(h), len(pts), 100 * stats.within_tol, stats.max_over_um, over,
              out.wall_s)

@@ -172,3 +172,45 @@ def test_refined_feed_agrees_with_the_simulator_and_improves_the_face(planned, d
     unrefined = simulate_plan(plan_hub(surface=planned.surface, config=off))
     assert depth_map.stats.within_tol > unrefined.stats.within_tol
     assert depth_map.stats.rms_um < unrefined.stats.rms_um
+
+
+def test_wear_and_touch_down_terms_against_the_verifier():
+    """The planner's own wear factors and touch-down depth (process_terms) against the verifier's replay, which
+    models both on its own code path; and a feed refined with them grinds the wanted depth more evenly under
+    that process than one that ignores them."""
+    from shapely.geometry import box
+
+    from hubopt.motion.refine import process_terms
+    from hubopt.verify.verifier import Resolution, verify, verify_points
+
+    from ..helpers import plate
+    p = dataclasses.replace(P, wear_per_s=0.01, landing_rise_s=0.3, paper_change="never")
+    traj = straight_pass(-60.0, 60.0, 70.0, 5.0)
+    timing = time_parameterise(traj, p)
+    mesh = plate(20.0, 160.0)
+    pts = verify_points(box(-110, 66, 40, 74), mesh, Resolution(spacing_mm=1.0), seed=2)
+    model = feed_model(traj, PLANE, pts.points_mm, p, step_mm=1.0)
+    k, fixed = process_terms(traj, timing, model, PLANE, p)
+    t = model.pose_mm / 5.0
+    clock = np.cumsum(t) - 0.5 * t + 3.0 * 0.3          # contact time since the start, the hold first
+    np.testing.assert_allclose(k, np.exp(-0.01 * clock), rtol=2e-3)
+    # The hold's depth (without wear): planner and verifier (its own force balance) agree within 3 % of its peak.
+    res = Resolution(elements=1600, step_mm=1.0, sub_mm=0.25)
+    p0 = dataclasses.replace(p, wear_per_s=0.0)
+    held = (verify(traj, p0, mesh, pts, res).depth_um
+            - verify(traj, dataclasses.replace(p0, landing_rise_s=0.0), mesh, pts, res).depth_um)
+    fixed0 = process_terms(traj, timing, model, PLANE, p0)[1]
+    assert held.max() > 5.0
+    np.testing.assert_allclose(fixed0, held, atol=0.03 * held.max())
+    far = np.linalg.norm(pts.points_mm[:, :2] - [-60.0, 70.0], axis=1) > 2.5 * P.disc_radius_mm
+    assert far.any() and np.all(fixed0[far] == 0.0)
+    # Refined for 80 um with and without the terms, judged by the verifier under the process.
+    from scipy.sparse import diags
+    aware = dataclasses.replace(model, A=model.A @ diags(k))
+    errors = []
+    inside = np.abs(pts.points_mm[:, 0] + 10.0) < 40.0           # from 1.3 disc radii after the touch-down on
+    for m_, f_ in ((model, None), (aware, fixed)):
+        refined, _ = refine_feed(traj, timing, m_, p, aim_um=0.0, time_weight=0.0, fixed_um=f_)
+        d = verify(refined, p, mesh, pts, res).depth_um[inside]
+        errors.append(float(np.sqrt(np.mean((d - p.target_depth_um) ** 2))))
+    assert errors[1] < 0.5 * errors[0], errors

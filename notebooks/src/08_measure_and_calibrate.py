@@ -1,0 +1,87 @@
+import sys
+from pathlib import Path
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+from nb import write  # noqa: E402
+
+write(Path(__file__).resolve().parents[1] / "08_measure_and_calibrate.ipynb", [
+("md", """# 08 · After grinding: measure, calibrate, plan again
+
+The loop a process engineer runs: plan, grind, scan, calibrate the process model on the scan, plan again with
+the calibrated model. Here the grinding and the scanner are simulated, so that the truth is known: a plate with
+an off-centre hole (200 x 150 mm) is planned with the paper's Preston coefficient, then "ground" by the
+verifier with a process that removes 12 % more, whose paper wears (K falling 0.3 % per second of grinding) and
+whose force rises over 0.25 s at every touch-down, and the paper is not changed. The scan is that surface every 0.3 mm with 5 um of noise,
+1 % outliers, turned by a few degrees and shifted by a few mm. On the command line the same steps are
+`hubopt measure OUTDIR after.ply --out DIR` and `hubopt calibrate OUTDIR DIR --json cal.json`."""),
+("code", """import dataclasses, tempfile, tomllib
+from pathlib import Path
+import matplotlib.pyplot as plt
+import numpy as np
+import trimesh
+from hubopt.batch.example import SMALL_CONFIG
+from hubopt.measure.depth import synthetic_scan
+from hubopt.pipeline.config import Config
+from hubopt.pipeline.measurement import calibrate_saved, measure_saved, replay_saved
+from hubopt.pipeline.plan import plan_hub, verify_trajectory
+from hubopt.verify.verifier import Resolution, verify, verify_points
+
+folder = Path(tempfile.mkdtemp())
+plate = trimesh.creation.box((200.0, 150.0, 12.0))
+plate.apply_translation([0.0, 0.0, -6.0])
+hole = trimesh.creation.cylinder(radius=22.0, height=40.0, sections=128)
+hole.apply_translation([-35.0, 20.0, 0.0])
+plate.difference(hole).export(folder / "plate.stl")
+config = Config.from_dict(tomllib.loads(SMALL_CONFIG)["config"])
+config = dataclasses.replace(config, verify=Resolution(), plan=dataclasses.replace(config.plan, refine="face"),
+                             process=dataclasses.replace(config.process, paper_change="never"))
+planned = plan_hub(folder / "plate.stl", config, axis=(0.0, 0.0, 1.0))
+print(f"{len(planned.plan.trajectory)} waypoints, K = {config.process.preston_k} um/(MPa mm)")"""),
+("md", """## Grinding and scanning, simulated
+The true process replayed by the verifier at a finer resolution than the plan's and on its own points; the scan
+made from that surface."""),
+("code", """true = dataclasses.replace(config.process, preston_k=1.12 * config.process.preston_k, wear_per_s=3e-3,
+                           landing_rise_s=0.25)
+face = planned.face
+truth_points = verify_points(face.region, face.mesh, Resolution(spacing_mm=0.8), seed=7)
+truth = verify(planned.plan.trajectory, true, face.part_mesh, truth_points,
+               Resolution(elements=3200, step_mm=1.0, h_tol_mm=0.001, sub_mm=0.25))
+scan = synthetic_scan(face.part_mesh, truth_points.points_mm, truth.depth_um, noise_um=5.0, outliers=0.01,
+                      rotation_deg=(2.0, -1.5, 3.0), translation_mm=(3.0, -2.0, 4.0), seed=3)
+trimesh.PointCloud(scan).export(folder / "after.ply")
+print(f"scan: {len(scan)} points; true depth {truth.stats.within_tol:.1%} within tolerance")"""),
+("md", """## Measure
+The plan's program replayed by the verifier at the plan's own points (its prediction), the scan registered to
+the part where the plan grinds nothing, and the removal read at the points against the CAD model."""),
+("code", """replay = replay_saved(planned.plan)
+m = measure_saved(replay, folder / "after.ply")
+print(f"registration: fit RMS {1000 * m.after.fit_rms_mm:.1f} um ({m.after.start} start), "
+      f"{100 * m.after.overlap:.1f} % of the scan on the part")
+print(f"measured {m.stats.within_tol:.1%} within tolerance, predicted {m.predicted.within_tol:.1%}; "
+      f"measured - predicted {m.minus_predicted_mean_um:+.1f} um mean, {m.minus_predicted_rms_um:.1f} um RMS")
+from hubopt.io.plot import plot_face_depth, plot_face_difference
+fig, (a, b) = plt.subplots(1, 2, figsize=(13, 4.8))
+ok = m.measured
+plot_face_depth(m.points_mm[ok], m.depth_um[ok], true.target_depth_um, true.max_over_um, "measured depth", ax=a)
+plot_face_difference(m.points_mm, m.depth_um - m.predicted_um, "measured - predicted [um]", ax=b)
+fig.tight_layout()
+fig"""),
+("md", """## Calibrate
+K, the wear rate and the rise time fitted by least squares (CasADi, Ipopt) over the executed program."""),
+("code", """cal = calibrate_saved(replay, m.depth_um)
+for name, t in (("preston_k", true.preston_k), ("wear_per_s", true.wear_per_s),
+                ("landing_rise_s", true.landing_rise_s)):
+    ci = getattr(cal, name + "_ci")
+    print(f"{name:15s} fitted {getattr(cal, name):.5g}  95 % [{ci[0]:.5g}, {ci[1]:.5g}]  true {t:.5g}")
+print(f"residual {cal.fit_rms_um:.2f} um RMS, with the plan's model {cal.plan_rms_um:.2f} um")"""),
+("md", """## Plan again with the calibrated model
+The part planned with the calibrated coefficients: the feed refinement plans with the K that each pose will
+have as the paper wears and with the depth of the touch-downs' holds. Both plans replayed with the true
+process."""),
+("code", """calibrated = dataclasses.replace(config, process=cal.process(config.process))
+again = plan_hub(folder / "plate.stl", calibrated, axis=(0.0, 0.0, 1.0))
+judge = dataclasses.replace(config, process=true)
+for label, plan in (("first plan", planned), ("calibrated plan", again)):
+    v = verify_trajectory(plan.plan.trajectory, plan.face, judge, 11)
+    print(f"{label:16s} under the true process: {v.stats.within_tol:.1%} within tolerance, "
+          f"mean depth {np.average(v.depth_um, weights=v.points.area_mm2):.1f} um (wanted {true.target_depth_um:g})")"""),
+])
