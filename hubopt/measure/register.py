@@ -1,14 +1,16 @@
-"""Registration of a scan to the part (open3d): a global registration on features, then ICP on the part's areas
-that the plan did not grind, so that the removal itself does not pull the fit.
+"""Registration of a scan to the part (open3d): a coarse registration (ICP from local starts, a global
+registration on features when they fail), then ICP on the part's areas that the plan did not grind, so that the
+removal itself does not pull the fit.
 
 1. The part's mesh (mm, wheel frame) is sampled every ``icp_mm`` (seeded) with its triangles' normals; the
    samples near the face points where the plan removes more than ``ground_um`` are marked as ground.
-2. Global: scan and part downsampled to ``voxel_mm``, FPFH features, fast global registration (FGR) of the
-   scan's features to the part's.
-3. ICP, point to plane with a Tukey loss, from each of three starts (the scan as given, the centroids
-   matched, the global registration) on the whole part at the coarse voxel with a shrinking correspondence
-   distance; the start whose result has the most scan points within 1 mm of the part wins.  Then ICP of
-   ``FINE_POINTS`` of the scan's points on the part's ungrounded samples (``icp_mm`` apart).
+2. Coarse: scan and part downsampled to ``voxel_mm``; ICP, point to plane with a Tukey loss, on the whole part
+   with a shrinking correspondence distance, from the scan as given and from its centroid moved onto the
+   part's.  When neither puts ``GLOBAL_BELOW`` of the scan within 1 mm of the part, also from its principal axes
+   put on the part's (the least-spread axis, a wheel's, either way round, turned about it every 30 deg); when
+   none of those does, from a global registration too: FPFH features and fast global registration (FGR) of the
+   scan's to the part's.  The start whose result has the most scan points within 1 mm of the part wins.
+3. Fine: ICP of ``FINE_POINTS`` of the scan's points on the part's ungrounded samples (``icp_mm`` apart).
 4. The fit: the distances of (a random 50,000 of) the registered scan's points to the part's mesh where the part
    was not ground; the RMS of those within ``band_mm`` and within 5 robust standard deviations (1.4826 times the
    median distance) is ``fit_rms_mm``.  A fit worse than ``max_fit_rms_mm``, or with less than
@@ -27,6 +29,9 @@ from ..errors import InputError
 from .scan import MeasureParams, Scan
 
 log = logging.getLogger(__name__)
+
+GLOBAL_BELOW = 0.95
+"""Further starts are tried while no start has put this share of the scan within 1 mm of the part."""
 
 FINE_POINTS = 150_000
 """Scan points (a seeded random subset) in the fine ICP."""
@@ -119,8 +124,6 @@ def register_scan(scan: Scan, mesh: trimesh.Trimesh, ground_mm: np.ndarray, para
                   seed: int = 0, ground_radius_mm: float = 1.5) -> Registration:
     """Register ``scan`` to the part ``mesh`` (see the module).  ground_mm (g, 3) : the face points where the plan
     removes more than ``params.ground_um`` (left out of the fine ICP within ``ground_radius_mm``)."""
-    import open3d as o3d
-    reg = o3d.pipelines.registration
     pr = params
     target_pts, target_n = part_samples(mesh, pr.icp_mm, seed)
     if len(ground_mm):
@@ -135,28 +138,29 @@ def register_scan(scan: Scan, mesh: trimesh.Trimesh, ground_mm: np.ndarray, para
     source = _cloud(scan.points_mm)
     v = pr.voxel_mm
     s_down, t_down = source.voxel_down_sample(v), target.voxel_down_sample(v)
-    s_down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * v, max_nn=30))
-    s_down.orient_normals_consistent_tangent_plane(12)
-    t_down.normalize_normals()
-    feat = o3d.geometry.KDTreeSearchParamHybrid(radius=5.0 * v, max_nn=100)
-    s_f, t_f = reg.compute_fpfh_feature(s_down, feat), reg.compute_fpfh_feature(t_down, feat)
-    o3d.utility.random.seed(int(seed))
-    fgr = reg.registration_fgr_based_on_feature_matching(
-        s_down, t_down, s_f, t_f, reg.FastGlobalRegistrationOption(maximum_correspondence_distance=1.5 * v))
     centre = np.eye(4)
     centre[:3, 3] = np.asarray(t_down.get_center()) - np.asarray(s_down.get_center())
-    starts = {"given": np.eye(4), "centroid": centre, "global": np.asarray(fgr.transformation)}
     part = PartSurface(mesh)
     rng = np.random.default_rng(seed)
     probe = scan.points_mm[rng.choice(len(scan), min(len(scan), 50_000), replace=False)]
     best = None
-    for name, T0 in starts.items():
+
+    def start(name: str, T0: np.ndarray) -> None:
+        nonlocal best
         T = _icp(s_down, t_down, T0, (4.0 * v, 2.0 * v, v))
         moved = probe @ T[:3, :3].T + T[:3, 3]
         overlap = float(np.mean(np.linalg.norm(moved - part.closest(moved)[0], axis=1) <= 1.0))
         log.info("registration from the %s start: %.1f %% of the scan within 1 mm of the part", name, 100 * overlap)
         if best is None or overlap > best[1] + 1e-9:
             best = (name, overlap, T)
+
+    start("given", np.eye(4))
+    start("centroid", centre)
+    if best[1] < GLOBAL_BELOW:
+        for k, T0 in enumerate(_principal_starts(np.asarray(s_down.points), np.asarray(t_down.points))):
+            start(f"principal axes {k + 1}", T0)
+    if best[1] < GLOBAL_BELOW:
+        start("global", _global(s_down, t_down, v, seed))
     name, _, T = best
     fine = scan.points_mm[rng.choice(len(scan), min(len(scan), FINE_POINTS), replace=False)]
     T = _icp(_cloud(fine), target_free, T, tuple(f * pr.icp_mm for f in (4.0, 2.0, 1.0, 0.5)))
@@ -181,6 +185,42 @@ def register_scan(scan: Scan, mesh: trimesh.Trimesh, ground_mm: np.ndarray, para
                          f"of it within 1 mm of the part (least [measure] min_overlap = {100 * pr.min_overlap:g} %); "
                          "check the scan's units (--scale) and that it is of this part")
     return out
+
+
+def _principal_starts(source: np.ndarray, target: np.ndarray, turns: int = 12) -> list[np.ndarray]:
+    """Starts that put the scan's principal axes on the part's: the least-spread axes (a wheel's axis) on each
+    other either way round, turned about it in ``turns`` steps (centroids on each other)."""
+    def axes(x):
+        c = x.mean(axis=0)
+        w, e = np.linalg.eigh(np.cov((x - c).T))
+        e = e[:, np.argsort(w)[::-1]]
+        return c, e * np.sign(np.linalg.det(e))
+    cs, es = axes(source)
+    ct, et = axes(target)
+    out = []
+    for flip in (np.diag([1.0, 1.0, 1.0]), np.diag([1.0, -1.0, -1.0])):
+        for th in 2.0 * np.pi * np.arange(turns) / turns:
+            rz = np.array([[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0], [0.0, 0.0, 1.0]])
+            R = et @ rz @ flip @ es.T
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, ct - R @ cs
+            out.append(T)
+    return out
+
+
+def _global(s_down, t_down, voxel: float, seed: int) -> np.ndarray:
+    """Fast global registration of FPFH features of the downsampled scan and part (``voxel`` [mm])."""
+    import open3d as o3d
+    reg = o3d.pipelines.registration
+    s_down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel, max_nn=30))
+    s_down.orient_normals_consistent_tangent_plane(12)
+    t_down.normalize_normals()
+    feat = o3d.geometry.KDTreeSearchParamHybrid(radius=5.0 * voxel, max_nn=100)
+    s_f, t_f = reg.compute_fpfh_feature(s_down, feat), reg.compute_fpfh_feature(t_down, feat)
+    o3d.utility.random.seed(int(seed))
+    fgr = reg.registration_fgr_based_on_feature_matching(
+        s_down, t_down, s_f, t_f, reg.FastGlobalRegistrationOption(maximum_correspondence_distance=1.5 * voxel))
+    return np.asarray(fgr.transformation, float)
 
 
 def _icp(source, target, T0: np.ndarray, distances_mm: tuple[float, ...]) -> np.ndarray:

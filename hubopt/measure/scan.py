@@ -27,7 +27,7 @@ class MeasureParams(_TomlMixin):
     icp_mm: float = spec(0.5, "mm", "voxel of the fine registration (ICP)", lo=0.05, hi=10.0, lo_open=False)
     max_fit_rms_mm: float = spec(0.05, "mm", "largest RMS distance of the registered scan from the part's ungrounded "
                                  "areas: a worse fit is refused", lo=0.0, hi=10.0)
-    min_overlap: float = spec(0.3, "1", "least share of the (downsampled) scan within 1 mm of the part after "
+    min_overlap: float = spec(0.5, "1", "least share of the (downsampled) scan within 1 mm of the part after "
                               "registration: less is refused", lo=0.0, hi=1.0, hi_open=False)
     ground_um: float = spec(2.0, "um", "areas where the plan removes more than this are left out of the fine "
                             "registration (it fits the scan to the part where nothing was ground)", lo=0.0)

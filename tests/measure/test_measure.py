@@ -109,6 +109,21 @@ def test_calibration_recovers_the_process(ground):
         np.average((replay.depth_um - true_at) ** 2, weights=w))
 
 
+def test_a_scan_turned_far_is_registered():
+    """A scanner frame far from the part's (turned 150 deg about one axis, 40 deg about another, 600 mm away):
+    no local start fits, the principal axes' starts do; the plate turned upside down (90 % of the scan on the
+    part, the hole elsewhere) is not taken."""
+    from hubopt.measure.register import register_scan
+    part = _part()
+    rot = (40.0, 10.0, -150.0)
+    scan = synthetic_scan(part, np.full((1, 3), 1e6), np.zeros(1), rotation_deg=rot,
+                          translation_mm=(300.0, -200.0, 500.0), seed=1)
+    reg = register_scan(Scan(scan, "far"), part, np.zeros((0, 3)))
+    R = Rotation.from_euler("xyz", rot, degrees=True).as_matrix()
+    assert np.degrees(Rotation.from_matrix(reg.transform[:3, :3] @ R).magnitude()) < 0.005
+    assert reg.start.startswith("principal") and reg.overlap > 0.98
+
+
 def test_a_scan_of_another_part_is_refused(ground):
     planned, replay, *_ = ground
     sphere = trimesh.creation.icosphere(4, radius=80.0)
