@@ -295,16 +295,11 @@ def _print_robot(robot: dict) -> None:
 def cmd_verify(args: argparse.Namespace) -> int:
     """Verify a written plan again: its program replayed on its model by the verifier; writes verify.json,
     depth_map.png and depth_histogram.png into the plan's folder (all or nothing)."""
-    from .io.export import load_plan
     from .io.report import write_verify_figures
     from .pipeline.verification import verify_saved
 
     folder = Path(args.outdir)
-    if not (folder / "plan.json").is_file():
-        raise InputError(f"{folder}: no plan.json there (give the folder that 'hubopt plan --out' wrote)")
-    plan = load_plan(folder / "plan.json")
-    if not Path(plan.model).is_file():
-        raise InputError(f"{folder / 'plan.json'}: its model file {plan.model} is not there")
+    plan = _saved_plan(args.outdir)
     from tqdm.contrib.logging import logging_redirect_tqdm
     with logging_redirect_tqdm():
         _, verified = verify_saved(plan, progress=not args.quiet)

@@ -99,7 +99,6 @@ class _Fit:
               ) -> tuple[np.ndarray, str]:
         lbx = np.zeros(3)
         ubx = np.where(free, np.inf, 0.0)
-        ubx[0] = np.inf
         sol = self.solver(x0=np.where(free, x0, 0.0), lbx=lbx, ubx=ubx, p=np.concatenate([measured, weights]))
         status = self.solver.stats()["return_status"]
         return np.asarray(sol["x"]).ravel(), status

@@ -126,11 +126,15 @@ def register_scan(scan: Scan, mesh: trimesh.Trimesh, ground_mm: np.ndarray, para
     removes more than ``params.ground_um`` (left out of the fine ICP within ``ground_radius_mm``)."""
     pr = params
     target_pts, target_n = part_samples(mesh, pr.icp_mm, seed)
-    if len(ground_mm):
-        near = cKDTree(np.asarray(ground_mm, float)).query(target_pts, distance_upper_bound=ground_radius_mm)[0]
-        free = ~np.isfinite(near)
-    else:
-        free = np.ones(len(target_pts), bool)
+    ground_tree = cKDTree(np.asarray(ground_mm, float)) if len(ground_mm) else None
+
+    def ungrounded(points: np.ndarray) -> np.ndarray:
+        """(n,) bool: points farther than ground_radius_mm from every ground point."""
+        if ground_tree is None:
+            return np.ones(len(points), bool)
+        return ~np.isfinite(ground_tree.query(points, distance_upper_bound=ground_radius_mm)[0])
+
+    free = ungrounded(target_pts)
     if free.sum() < 100:
         raise InputError("the plan grinds nearly all of the part: no ungrounded area is left to register the scan on")
     target = _cloud(target_pts, target_n)
@@ -167,10 +171,7 @@ def register_scan(scan: Scan, mesh: trimesh.Trimesh, ground_mm: np.ndarray, para
     moved = probe @ T[:3, :3].T + T[:3, 3]
     c, off = part.closest(moved)
     overlap = float(np.mean(np.linalg.norm(moved - c, axis=1) <= 1.0))
-    free_pts = np.ones(len(c), bool)
-    if len(ground_mm):
-        tree = cKDTree(np.asarray(ground_mm, float))
-        free_pts = ~np.isfinite(tree.query(c, distance_upper_bound=ground_radius_mm)[0])
+    free_pts = ungrounded(c)
     # Inliers: within band_mm of the part and within 5 robust standard deviations (scan outliers left out).
     near = free_pts & (np.abs(off) <= pr.band_mm)
     spread = 1.4826 * np.median(np.abs(off[near])) if near.any() else 0.0
