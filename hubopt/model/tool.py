@@ -24,10 +24,13 @@ class ToolShape(_TomlMixin):
 
     TABLE = "tool"
 
-    plate_radius_mm: float = spec(36.0, "mm", "radius of the backing plate the pad is glued on", lo=0.0)
-    plate_thickness_mm: float = spec(8.0, "mm", "thickness of the backing plate", lo=0.0)
-    housing_radius_mm: float = spec(40.0, "mm", "radius of the spindle housing, coaxial with the disc", lo=0.0)
-    housing_length_mm: float = spec(200.0, "mm", "length of the spindle housing above the plate", lo=0.0)
+    plate_radius_mm: float = spec(36.0, "mm", "radius of the backing plate the pad is glued on", lo=0.0,
+                                  hi=2000.0)
+    plate_thickness_mm: float = spec(8.0, "mm", "thickness of the backing plate", lo=0.0, hi=2000.0)
+    housing_radius_mm: float = spec(40.0, "mm", "radius of the spindle housing, coaxial with the disc",
+                                   lo=0.0, hi=2000.0)
+    housing_length_mm: float = spec(200.0, "mm", "length of the spindle housing above the plate",
+                                   lo=0.0, hi=2000.0)
     clearance_mm: float = spec(1.0, "mm", "least distance between the plate or housing and the part", lo=0.0,
                                lo_open=False)
 
