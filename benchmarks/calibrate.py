@@ -60,17 +60,35 @@ def _config(kind: str):
                                process=dataclasses.replace(cfg.process, paper_change="never"))
 
 
+TRUTH = {"elements": 3200, "step_mm": 1.0, "h_tol_mm": 0.001, "sub_mm": 0.25}
+"""The resolution of the simulated truth (the verifier's, finer than the plans')."""
+
+
+def ground(planned, cfg, row):
+    """The part of ``planned`` ground by the case's true process and scanned: (true process, the truth's points,
+    the truth's verification, the scan's points (n, 3) [mm])."""
+    from hubopt.measure.depth import synthetic_scan
+    from hubopt.verify.verifier import Resolution, verify, verify_points
+    _, _, kf, wear, rise, noise, outliers, rot, shift, seed = row
+    face = planned.face
+    truth_p = dataclasses.replace(cfg.process, preston_k=kf * cfg.process.preston_k, wear_per_s=wear,
+                                  landing_rise_s=rise)
+    truth_pts = verify_points(face.region, face.mesh, Resolution(spacing_mm=0.8), seed=seed)
+    truth = verify(planned.plan.trajectory, truth_p, face.part_mesh, truth_pts, Resolution(**TRUTH))
+    scan = synthetic_scan(face.part_mesh, truth_pts.points_mm, truth.depth_um, noise_um=noise, outliers=outliers,
+                          rotation_deg=rot, translation_mm=shift, seed=seed)
+    return truth_p, truth_pts, truth, scan
+
+
 def case(row) -> dict:
     from scipy.spatial import cKDTree
     from scipy.spatial.transform import Rotation
 
     from hubopt.geometry.surface import surface_from_mesh
     from hubopt.measure.calibrate import calibrate
-    from hubopt.measure.depth import synthetic_scan
     from hubopt.measure.measurement import measure
     from hubopt.measure.scan import Scan
     from hubopt.pipeline.plan import plan_hub, verify_trajectory
-    from hubopt.verify.verifier import Resolution, verify, verify_points
     name, kind, kf, wear, rise, noise, outliers, rot, shift, seed = row
     mesh, axis = _part(kind)
     cfg = _config(kind)
@@ -79,13 +97,7 @@ def case(row) -> dict:
     t0 = time.perf_counter()
     replay = verify_trajectory(planned.plan.trajectory, face, cfg, 0, basis_bin_s=2.0)
     replay_s = time.perf_counter() - t0
-    truth_p = dataclasses.replace(cfg.process, preston_k=kf * cfg.process.preston_k, wear_per_s=wear,
-                                  landing_rise_s=rise)
-    truth_pts = verify_points(face.region, face.mesh, Resolution(spacing_mm=0.8), seed=seed)
-    truth = verify(planned.plan.trajectory, truth_p, face.part_mesh, truth_pts,
-                   Resolution(elements=3200, step_mm=1.0, h_tol_mm=0.001, sub_mm=0.25))
-    scan = synthetic_scan(face.part_mesh, truth_pts.points_mm, truth.depth_um, noise_um=noise, outliers=outliers,
-                          rotation_deg=rot, translation_mm=shift, seed=seed)
+    truth_p, truth_pts, truth, scan = ground(planned, cfg, row)
     t0 = time.perf_counter()
     m = measure(replay.points.points_mm, replay.points.area_mm2, replay.depth_um, face.part_mesh, cfg.process,
                 Scan(scan, name), seed=0)

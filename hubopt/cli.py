@@ -1,7 +1,8 @@
 """The command line: ``hubopt plan`` (the whole plan of a hub, verified), ``hubopt verify`` (a written plan
-verified again), ``hubopt measure`` and ``hubopt calibrate`` (after grinding: the scans read as depth, the process
-model fitted to them), ``hubopt batch`` (many plans on Dask), ``hubopt layout`` (segmentation and sequencing only)
-and ``hubopt footprint`` (the contact demo)."""
+verified again), ``hubopt measure``, ``hubopt calibrate`` and ``hubopt rework`` (after grinding: the scans read
+as depth, the process model fitted to them, a corrective plan for what is still missing), ``hubopt batch`` (many
+plans on Dask), ``hubopt layout`` (segmentation and sequencing only) and ``hubopt footprint`` (the contact
+demo)."""
 from __future__ import annotations
 
 import argparse
@@ -186,7 +187,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
     robot program and report, written to --out (all or nothing)."""
     import dataclasses
 
-    from .io.folder import write_plan_folder
     from .pipeline.config import Config
     from .pipeline.outcome import plan_and_verify
 
@@ -199,9 +199,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
     with logging_redirect_tqdm():          # log lines above the progress bars, not through them
         outcome = plan_and_verify(args.model, config, scale=args.scale, axis=_axis(args.axis),
                                   progress=not args.quiet)
+    return _publish_outcome(outcome, out, args.force_control)
+
+
+def _publish_outcome(outcome, out: Path, force_control: bool) -> int:
+    """Write a plan's folder (all or nothing), print its figures and the gate's line; the exit status."""
+    from .io.folder import write_plan_folder
     figures = outcome.figures
     with _staged(out) as tmp:
-        program = write_plan_folder(outcome, tmp, force_control=args.force_control)
+        program = write_plan_folder(outcome, tmp, force_control=force_control)
     keys = ("sub_regions", "passes", "lifts", "grinding_s", "total_s", "planning_s")
     print(json.dumps({k: figures[k] for k in keys}, indent=2))
     _print_figures(figures["verify"], figures.get("planner"))
@@ -210,9 +216,36 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if figures.get("tighten_rounds"):
         print("verify and tighten: points over the guard by round: "
               + ", ".join(str(r["points_over_guard"]) for r in figures["tighten_rounds"]))
+    if "rework_of" in figures:
+        r = figures["rework_of"]
+        print(f"rework of a measured part: {100 * r['within_tol']:.1f} % of its {r['measured_points']} measured points "
+              f"were within tolerance, {r['short_points']} short of wanted by more than the tolerance; the figures "
+              "above are of measured + rework")
     print(f"wrote {out}/: plan.json, waypoints.csv, {program}, report.html (+ PNGs), summary.json, verify.json, "
           "config.toml")
     return _gate_line(figures["gate"])
+
+
+def cmd_rework(args: argparse.Namespace) -> int:
+    """A corrective plan for a measured part: what its measurement still lacks of the wanted depth, planned,
+    verified (measured + rework) and written to --out as hubopt plan writes a plan."""
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    from .pipeline.config import Config
+    from .pipeline.measurement import measured_prior, rework
+
+    plan = _saved_plan(args.outdir)
+    _positive(args.scale, "--scale")
+    measured = Path(args.measured)
+    if not measured.exists():
+        raise InputError(f"MEASURED {measured}: neither the folder that hubopt measure wrote nor a scan file")
+    config = None if args.config is None else Config.from_toml(args.config)
+    out = Path(args.out)
+    _check_out(out, args.overwrite)
+    with logging_redirect_tqdm():
+        prior = measured_prior(plan, measured, args.scale, progress=not args.quiet)
+        outcome = rework(plan, prior, config, progress=not args.quiet)
+    return _publish_outcome(outcome, out, args.force_control)
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
@@ -510,6 +543,15 @@ def build_parser() -> argparse.ArgumentParser:
                      "(default: the JSON's path with .toml)")
     ca_.add_argument("--scale", type=float, default=1.0, help="a scan file's factor to mm")
     ca_.set_defaults(func=cmd_calibrate)
+    rw = sub.add_parser("rework", help="a corrective plan for what a measured part still lacks of the wanted depth")
+    rw.add_argument("outdir", help="the folder that 'hubopt plan --out' wrote")
+    rw.add_argument("measured", help="the folder that 'hubopt measure' wrote, or an after-grinding scan file")
+    rw.add_argument("--config", help="TOML file of the configuration (default: the plan's; e.g. the one that "
+                    "'hubopt calibrate' wrote)")
+    rw.add_argument("--scale", type=float, default=1.0, help="a scan file's factor to mm")
+    rw.add_argument("--force-control", action="store_true", help="as for plan")
+    _out_arguments(rw)
+    rw.set_defaults(func=cmd_rework)
     return ap
 
 

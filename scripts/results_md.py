@@ -227,6 +227,22 @@ def calibrate(d: dict) -> list[str]:
     return out
 
 
+def rework(d: dict) -> list[str]:
+    out = ["The loop on simulated parts: planned, ground by a process the plan did not know (lower K, paper wear, "
+           "force rise at touch-down; the verifier at a finer resolution, on other points), scanned (5 um noise, 1 % "
+           "outliers, misaligned), measured, calibrated, and reworked with the calibrated model. \"True\" is the "
+           "rework's program replayed with the true process on the truly ground surface; \"verified\" is what "
+           "`hubopt rework` reports.", ""]
+    rows = [[r["case"], _pct(r["first_true_within_tol"]), _pct(r["measured_within_tol"]),
+             f"{_f(r['rework_force_n'], 2)} N, {r['rework_passes']} passes, {_f(r['rework_grinding_s'], 0)} s "
+             f"(first {_f(r['first_grinding_s'], 0)} s)", _pct(r["rework_verified_within_tol"]),
+             _pct(r["second_true_within_tol"]), f"{r['first_true_over_points']} / {r['second_true_over_points']}",
+             _f(r["second_true_max_over_um"], 1)] for r in d["cases"]]
+    return out + _table(["case", "first grind, true", "measured", "rework", "rework, verified",
+                         "after rework, true", "points over, true (first / after)",
+                         "largest over-grind after [um]"], rows)
+
+
 SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("full_plan", "The whole plan", "benchmarks/full_plan.py", full_plan),
     ("greedy_vs_global", "Spacing planners", "benchmarks/greedy_vs_global.py", greedy_vs_global),
@@ -240,6 +256,7 @@ SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("cell", "The robot cell", "benchmarks/cell.py", cell),
     ("batch", "Batches on Dask", "benchmarks/batch.py", batch),
     ("calibrate", "Measurement and calibration", "benchmarks/calibrate.py", calibrate),
+    ("rework", "Rework of a measured part", "benchmarks/rework.py", rework),
 ]
 
 

@@ -34,6 +34,7 @@ import numpy as np
 from ..cell.reach import CellReach
 from ..cell.robots import tool_data
 from ..errors import InputError
+from ..measure.prior import Prior
 from ..model.figures import DepthStats
 from ..motion.trajectory import Timing, Trajectory
 from ..pipeline.cells import CellPlan
@@ -66,7 +67,8 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
             "planning_s": plan.planning_s, "order": _arr(plan.order), "types": _arr(plan.types),
             "cells": [_cell_to_dict(c) for c in plan.cells],
             "trajectory": {"points_mm": _arr(t.points_mm), "normals": _arr(t.normals), "feed_dir": _arr(t.feed_dir),
-                           "speed_mm_s": _arr(t.speed_mm_s), "contact": _arr(t.contact), "cell": _arr(t.cell)}}
+                           "speed_mm_s": _arr(t.speed_mm_s), "contact": _arr(t.contact), "cell": _arr(t.cell)},
+            **({} if plan.prior is None else {"prior": plan.prior.to_dict()})}
 
 
 def _get(d: Any, key: str, where: str) -> Any:
@@ -208,7 +210,19 @@ def plan_from_dict(d: Any) -> Plan:
         raise InputError("axis must not be zero")
     planning_s = _number(_get(d, "planning_s", ""), "planning_s", lo=0.0)
     return Plan(model, config, cells, order, types, traj, planning_s, v, scale, tuple(float(a) for a in axis),
-                _frame(d))
+                _frame(d), _prior(d))
+
+
+def _prior(d: dict[str, Any]) -> Prior | None:
+    """A rework plan's prior depth (points and depths), checked; None for a plan of an unground face."""
+    if "prior" not in d:
+        return None
+    pr = d["prior"]
+    pts = _array(_get(pr, "points_mm", "prior"), "prior.points_mm", (None, 3))
+    if not len(pts):
+        raise InputError("prior.points_mm has no point")
+    depth = _array(_get(pr, "depth_um", "prior"), "prior.depth_um", (len(pts),))
+    return Prior(pts, depth)
 
 
 def _frame(d: dict[str, Any]) -> np.ndarray:

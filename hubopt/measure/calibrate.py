@@ -101,7 +101,8 @@ class _Fit:
         ubx = np.where(free, np.inf, 0.0)
         sol = self.solver(x0=np.where(free, x0, 0.0), lbx=lbx, ubx=ubx, p=np.concatenate([measured, weights]))
         status = self.solver.stats()["return_status"]
-        return np.asarray(sol["x"]).ravel(), status
+        # Ipopt keeps its bounds to its tolerance (a coefficient of 0 may come back as -1e-8): held at them.
+        return np.clip(np.asarray(sol["x"]).ravel(), lbx, ubx), status
 
 
 def _dm(A: sp.spmatrix) -> ca.DM:

@@ -301,6 +301,15 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         if limit_um.shape != (A.shape[0],) or not np.all(np.isfinite(limit_um)):
             raise InputError(f"refine limit_um: expected {A.shape[0]} finite limits [um], got shape {limit_um.shape}")
         lim_o = np.minimum(limit_um[hit_rows] - fixed[hit_rows], lim_base)
+    # No feed removes less than the fastest: where even that exceeds a limit (a touch-down's hold beside a spot
+    # that is already at the limit), no feed holds it; such points are given up (no limit: pulling the feed
+    # towards the fastest around them would not save them and would cost the rest), and the verifier counts them.
+    least = np.asarray(Ao @ np.full(A.shape[1], 1.0 / v_hi)).ravel()
+    floor = least > lim_o
+    if floor.any():
+        log.info("feed refinement: at %d points even %g mm/s removes more than the limit (by up to %.2f um): no feed "
+                 "holds them", int(floor.sum()), v_hi, float((least - lim_o)[floor].max()))
+        lim_o = np.where(floor, np.inf, lim_o)
     rows = np.flatnonzero(lim_o < lim_base)             # tightened points: held from the first solve
     if int(knot_every) != knot_every or knot_every < 1:
         raise InputError(f"refine knot_every = {knot_every!r}: expected a whole number >= 1")

@@ -241,6 +241,20 @@ def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: 
     counts = {"runs_turned": turned, "waypoints_left_out": int((c & ~keep).sum()), "runs_left_out": 0}
     if keep.all():
         return replace(traj, feed_dir=feed), counts
+    out, counts["runs_left_out"] = leave_out(replace(traj, feed_dir=feed), keep, moves)
+    log.info("tool clearance: %d contact runs tilted to the other side, %d contact waypoints left out where the tool "
+             "would strike the part (%d runs whole)", turned, counts["waypoints_left_out"], counts["runs_left_out"])
+    return out, counts
+
+
+def leave_out(traj: Trajectory, keep: np.ndarray, moves: MoveParams) -> tuple[Trajectory, int]:
+    """The trajectory without the contact waypoints where ``keep`` (n,) bool is false, each contact run split
+    there: the tool lifts ``moves.lift_mm`` off the last kept waypoint and lands on the next.  Returns the
+    trajectory and how many runs were left out whole."""
+    c = np.asarray(traj.contact, bool)
+    keep = np.asarray(keep, bool) | ~c
+    feed = traj.feed_dir
+    left_out = 0
     up = np.array([0.0, 0.0, moves.lift_mm])
     P, N, D, V, C, K = [], [], [], [], [], []
 
@@ -261,19 +275,17 @@ def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: 
         a, b = k, runs[k]
         pieces = contact_runs(keep[a:b + 1])
         if not pieces:
-            counts["runs_left_out"] += 1
+            left_out += 1
         for j, (p0, p1) in enumerate(pieces):
-            if j > 0:                                        # land on the next clear piece
+            if j > 0:                                        # land on the next kept piece
                 add(a + p0, True, moves.travel_mm_s)
             for i in range(a + p0, a + p1 + 1):
                 add(i, False)
-            if j + 1 < len(pieces):                          # lift off before the part that collides
+            if j + 1 < len(pieces):                          # lift off before the part left out
                 add(a + p1, True, moves.landing_mm_s)
         k = b + 1
-    out = Trajectory(np.array(P), np.array(N), np.array(D), np.array(V, float), np.array(C, bool), np.array(K, int))
-    log.info("tool clearance: %d contact runs tilted to the other side, %d contact waypoints left out where the tool "
-             "would strike the part (%d runs whole)", turned, counts["waypoints_left_out"], counts["runs_left_out"])
-    return out, counts
+    return Trajectory(np.array(P), np.array(N), np.array(D), np.array(V, float), np.array(C, bool),
+                      np.array(K, int)), left_out
 
 
 def move_poses(traj: Trajectory, first: int, last: int, params: ProcessParams, step_mm: float = 2.0

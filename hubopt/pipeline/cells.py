@@ -27,6 +27,7 @@ from ..errors import InputError, SolveError
 from ..geometry.face import Face
 from ..geometry.passes import Pass, SurfaceLifter, cell_levels, cell_passes
 from ..geometry.segmentation import Cell, Segmentation
+from ..measure.prior import Prior
 from ..model.contact import Plane, plane_frames, solve_contact
 from ..model.figures import BELOW_TOL_UM, DepthStats
 from ..model.removal import footprint
@@ -122,9 +123,11 @@ def _cell_window(family, cell: Cell) -> tuple[float, float, float, bool]:
 
 
 def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, prediction: DepthPrediction,
-             params: ProcessParams, cfg: PlanConfig, reach_mm: float) -> tuple[Run, float, bool, float]:
+             params: ProcessParams, cfg: PlanConfig, reach_mm: float, prior: Prior | None = None
+             ) -> tuple[Run, float, bool, float]:
     """The spacing run of a sub-region (aimed at ``params.target_depth_um``), its t_ref, whether it is closed,
-    and its middle station (see the module's docstring)."""
+    and its middle station (see the module's docstring).  prior : depth the face already has (a rework), added
+    to the base depth that the run tops up."""
     lo, hi = cell_levels(seg, cell)
     width = hi - lo
     paths = max(1, int(round(width / cfg.pass_gap_mm)) + 1)
@@ -144,7 +147,8 @@ def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, pr
     xy = family.strip_xy(T.ravel(), PH.ravel())
     material = shapely.contains_xy(region, xy[:, 0], xy[:, 1]).reshape(T.shape)
     own = shapely.contains_xy(cell.polygon(seg.r_mm), xy[:, 0], xy[:, 1]).reshape(T.shape) & material
-    base = np.where(material, prediction.depth(xy).reshape(T.shape), 0.0)
+    base = prediction.depth(xy) + (0.0 if prior is None else prior.at_xy(xy))
+    base = np.where(material, base.reshape(T.shape), 0.0)
     target = np.full(T.shape, params.target_depth_um)
     spare = max(width - (paths - 1) * cfg.gap_min_mm, 0.0)
     phi0 = lo + min(cfg.pass_gap_mm / 2, spare) if paths > 1 else (lo + hi) / 2
@@ -156,12 +160,14 @@ def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, pr
 
 
 def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: SurfaceLifter, prediction: DepthPrediction,
-              params: ProcessParams, cfg: PlanConfig, plane_profile, reach_mm: float) -> tuple[CellPlan, bool]:
-    """Spacing and dwell of one sub-region by the configured planner; and whether its passes are closed."""
+              params: ProcessParams, cfg: PlanConfig, plane_profile, reach_mm: float, prior: Prior | None = None
+              ) -> tuple[CellPlan, bool]:
+    """Spacing and dwell of one sub-region by the configured planner; and whether its passes are closed
+    (prior: see :func:`cell_run`)."""
     # The NLPs aim at wanted + aim; the over-grind limit stays at wanted + over-grind.
     aimed = dataclasses.replace(params, target_depth_um=params.target_depth_um + cfg.aim_um,
                                 max_over_um=max(params.max_over_um - cfg.aim_um, 0.0))
-    run, t_ref, closed, t_mid = cell_run(family, seg, cell, face.region, prediction, aimed, cfg, reach_mm)
+    run, t_ref, closed, t_mid = cell_run(family, seg, cell, face.region, prediction, aimed, cfg, reach_mm, prior)
     lo, hi = cell_levels(seg, cell)
     # An open sub-region's passes end at the face's edges, where the patch overhangs a window or the rim: its
     # profiles are measured along the passes.  A closed one's at its middle station (the cost would be ~150
@@ -265,10 +271,12 @@ class CellPlans:
 
 
 def plan_cells(seg: Segmentation, face: Face, lifter: SurfaceLifter, config: Config,
-               progress: bool = False) -> CellPlans:
+               progress: bool = False, prior: Prior | None = None) -> CellPlans:
     """Plan the spacing and dwell of every sub-region, inner levels first: where the face curves across the
     feed the patch lies outward of the path (the dish of a hub), so a sub-region tops up what the one inside
-    it left (see the module's docstring)."""
+    it left (see the module's docstring).  prior : the depth the face already has (a rework): each sub-region
+    tops it up, and one where no face point of its own is short of wanted by more than the tolerance below
+    (``BELOW_TOL_UM``) gets no passes."""
     from tqdm.auto import tqdm
     p, cfg = config.process, config.plan
     family = seg.family
@@ -285,15 +293,37 @@ def plan_cells(seg: Segmentation, face: Face, lifter: SurfaceLifter, config: Con
         if area < cfg.min_cell_mm2:
             log.info("sub-region %d: %.0f mm^2, below min_cell_mm2: no passes", cell.index, area)
             continue
-        cp, closed = plan_cell(family, seg, cell, face, lifter, prediction, p, cfg, profile, reach)
+        if prior is not None and not _short(cell, seg, face, prior, p, cfg):
+            log.info("sub-region %d: no face point of it is short of wanted by more than %g um: no passes", cell.index,
+                     BELOW_TOL_UM)
+            continue
+        cp, closed = plan_cell(family, seg, cell, face, lifter, prediction, p, cfg, profile, reach, prior)
         if len(cp.levels_mm):
             passes = cell_passes(seg, cell, cp.levels_mm, lifter, p.ds_mm)
             passes, cp = attach_feed(cp, passes, family, p, closed)
             prediction.add(cp)
             passes_of[cell.index] = passes
         plans[cell.index] = cp
+    if not passes_of and prior is not None:
+        raise InputError(f"nothing to rework: no sub-region has a face point short of wanted "
+                         f"({p.target_depth_um:g} um) by more than {BELOW_TOL_UM:g} um")
     if not passes_of:
         largest = max((c.polygon(seg.r_mm).area for c in seg.cells), default=0.0)
         raise InputError(f"no sub-region of the face gets passes: the largest of the {len(seg.cells)} sub-regions is "
                          f"{largest:.0f} mm^2 ([plan] min_cell_mm2 = {cfg.min_cell_mm2:g} mm^2)")
     return CellPlans(plans, passes_of, prediction)
+
+
+def _short(cell: Cell, seg: Segmentation, face: Face, prior: Prior, params: ProcessParams, cfg: PlanConfig) -> bool:
+    """Whether a face point of the sub-region, on a grid ``row_mm`` apart, is short of wanted by more than the
+    tolerance below (``BELOW_TOL_UM``) under the ``prior`` depth."""
+    poly = shapely.intersection(cell.polygon(seg.r_mm), face.region)
+    if poly.is_empty:
+        return False
+    x0, y0, x1, y1 = poly.bounds
+    gx, gy = np.meshgrid(np.arange(x0, x1 + cfg.row_mm, cfg.row_mm), np.arange(y0, y1 + cfg.row_mm, cfg.row_mm))
+    xy = np.column_stack([gx.ravel(), gy.ravel()])
+    xy = xy[shapely.contains_xy(poly, xy[:, 0], xy[:, 1])]
+    if not len(xy):
+        xy = np.array(poly.representative_point().coords)
+    return bool(np.any(prior.at_xy(xy) < params.target_depth_um - BELOW_TOL_UM))

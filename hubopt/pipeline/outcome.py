@@ -25,10 +25,12 @@ class Outcome:
 
 
 def plan_and_verify(model: str | Path | None = None, config: Config = Config(), *, surface: Surface | None = None,
-                    scale: float = 1.0, axis="auto", progress: bool = False) -> Outcome:
+                    scale: float = 1.0, axis="auto", progress: bool = False, model_to_wheel=None,
+                    prior=None) -> Outcome:
     """:func:`~hubopt.pipeline.plan.plan_hub`, then the planner's prediction, the verification and the summary;
     the arguments are those of ``plan_hub``."""
-    planned = plan_hub(model, config, surface=surface, scale=scale, axis=axis, progress=progress)
+    planned = plan_hub(model, config, surface=surface, scale=scale, axis=axis, progress=progress,
+                       model_to_wheel=model_to_wheel, prior=prior)
     depth_map = simulate_plan(planned, progress=progress)
     verified = verify_planned(planned, depth_map, progress=progress)
     return Outcome(planned, depth_map, verified, summary(planned, depth_map, verified))

@@ -29,7 +29,9 @@ from ..geometry.face import Face, select_face, smooth_face
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_contact_move, zigzag
 from ..geometry.segmentation import Segmentation, segment
 from ..geometry.surface import Surface, load_surface
-from ..model.feasibility import check_force
+from ..measure.prior import Prior
+from ..model.feasibility import check_force, hold_full_rate_s
+from ..model.figures import BELOW_TOL_UM, depth_stats
 from ..motion.refine import FeedRefinement, feed_model, process_terms, refine_feed
 from ..motion.trajectory import (
     Timing,
@@ -37,6 +39,7 @@ from ..motion.trajectory import (
     build_trajectory,
     clear_trajectory,
     drop_bottomed,
+    leave_out,
     safe_air_moves,
     time_parameterise,
 )
@@ -65,7 +68,8 @@ class Plan:
     planning_s : wall time of the planning [s]; scale, axis (3,) : how the model file was read into the wheel
     frame (:func:`~hubopt.geometry.surface.load_surface`; axis: the wheel's axis in the file, towards the face);
     model_to_wheel (4, 4) : the rigid transform from the file's coordinates times ``scale`` to the wheel frame,
-    in which the waypoints are written.
+    in which the waypoints are written; prior : the depth the face had before this program (a rework of a
+    measured part, :func:`hubopt.pipeline.rework.rework`), counted in every verified figure; None: none.
     """
 
     model: str
@@ -79,6 +83,7 @@ class Plan:
     scale: float = 1.0
     axis: tuple = (0.0, 0.0, 1.0)
     model_to_wheel: np.ndarray = field(default_factory=lambda: np.eye(4))
+    prior: Prior | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -135,12 +140,14 @@ class Layout:
 
 
 def layout_face(model: str | Path | None, config: Config, *, surface: Surface | None = None, scale: float = 1.0,
-                axis="auto") -> Layout:
+                axis="auto", model_to_wheel: np.ndarray | None = None) -> Layout:
     """Load the model (or take ``surface``), select its face, smooth a coarse one as the config says, and
     segment it.  ``model`` None: the shipped default hub.  scale : factor to mm; axis : "auto" (the wheel frame
-    found from the mesh) or the wheel axis (3,) in the file, towards the face."""
+    found from the mesh) or the wheel axis (3,) in the file, towards the face; model_to_wheel (4, 4) : a recorded
+    frame, used instead of finding one."""
     cfg = config.plan
-    model, surface, face = load_face(model, config, surface=surface, scale=scale, axis=axis)
+    model, surface, face = load_face(model, config, surface=surface, scale=scale, axis=axis,
+                                     model_to_wheel=model_to_wheel)
     seg = segment(face.region, cfg.sweep_family(), cfg.r_mm, min_width_mm=2 * config.process.disc_radius_mm)
     return Layout(model, surface, face, seg, SurfaceLifter(face.mesh), float(scale))
 
@@ -218,11 +225,80 @@ def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motio
     return Motion(traj, time_parameterise(traj, p), clearance=counts)
 
 
-def refine_motion(motion: Motion, layout: Layout, config: Config) -> Motion:
+def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) -> Motion:
+    """A rework's trajectory ground only where something is missing, and nowhere past the limit even at the
+    fastest feed.  At the feed refinement's points (its grid, the face's edges and the dense cloud it holds under
+    the limit), with the feed model's footprints of every move:
+
+    * a point is short when ``prior`` leaves it short of wanted by more than the tolerance below
+      (``BELOW_TOL_UM``); a contact move is a candidate when its poses grind a short point;
+    * with the candidates' waypoints kept, the least depth at each point is what the kept moves grind at
+      ``v_max_mm_s``; where prior + least exceeds wanted + over-grind - ``refine_over_margin_um`` (or where a
+      point the prior already puts past it is touched at all), both waypoints of every kept move that touches
+      the point are left out, and the least depth is found again, until no point exceeds (over-grinding is
+      never traded for depth; the feed can then hold every point under its limit).  With a landing transient,
+      the least depth includes every piece's touch-down hold (its first pose for
+      :func:`~hubopt.model.feasibility.hold_full_rate_s`), so a touch-down moves on to where its spot has room.
+
+    The waypoints not kept are left out, each run split there by a lift
+    (:func:`~hubopt.motion.trajectory.leave_out`); the air moves are routed clear again and the whole timed
+    again."""
+    p, cfg, moves = config.process, config.plan, config.moves
+    face, lifter, traj = layout.face, layout.lifter, motion.trajectory
+    pts = np.vstack([face_cloud(face.region, lifter, cfg.refine_spacing_mm).points_mm,
+                     edge_cloud(face.region, lifter, cfg.refine_spacing_mm / 2).points_mm,
+                     face_cloud(face.region, lifter, cfg.sim_spacing_mm).points_mm])
+    pre = prior.at(pts)
+    short = pre < p.target_depth_um - BELOW_TOL_UM
+    limit = p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um
+    removal = feed_model(traj, face.contact_surface(p.pad_thickness_mm), pts, p, cfg.refine_step_mm)
+    A = sp.csc_matrix(removal.A)
+    move = np.asarray(removal.pose_move, int)
+    contact = np.asarray(traj.contact, bool)
+    keep = np.zeros(len(traj), bool)
+    grinds_short = move[np.asarray(A[short].getnnz(axis=0)) > 0]
+    keep[grinds_short] = keep[grinds_short + 1] = True
+    hold_s = hold_full_rate_s(p)                      # a touch-down's hold, as seconds at the full rate
+    first_pose = np.full(len(traj), -1)
+    moved, at = np.unique(move, return_index=True)
+    first_pose[moved] = at                                          # each move's first pose
+    rounds = 0
+    while True:
+        live = keep[move] & keep[move + 1] & contact[move] & contact[move + 1]          # (q,) poses still ground
+        slow = np.where(live, 1.0 / p.v_max_mm_s, 0.0)
+        if hold_s > 0:                                # the hold at every touch-down: the first move of each piece
+            kept = keep & contact
+            starts = np.flatnonzero(kept & ~np.concatenate([[False], kept[:-1]]))
+            q0 = first_pose[starts[first_pose[starts] >= 0]]
+            slow[q0] += hold_s / np.asarray(removal.pose_mm, float)[q0]
+            live = live | (slow > 0)
+        least = A @ slow
+        over = (least > 0) & ((pre + least > limit + 1e-9) | (pre > limit))
+        if not over.any() or rounds >= 50:
+            break
+        struck = np.unique(move[live][np.asarray(A[over][:, live].getnnz(axis=0)) > 0])
+        keep[struck] = keep[struck + 1] = False
+        rounds += 1
+    dropped = int((contact & ~keep).sum())
+    traj, whole = leave_out(traj, keep, moves)
+    clear = face.clearance(config.tool, p)
+    safe_z = float(face.part_mesh.bounds[1, 2]) + moves.lift_mm
+    traj, raised = safe_air_moves(traj, clear, p, moves, safe_z)
+    log.info("rework: %d of %d contact waypoints left out (nothing short under them, or past the limit at %g mm/s; "
+             "%d rounds; %d runs whole), %d air stretches routed over the part", dropped, int(contact.sum()),
+             p.v_max_mm_s, rounds, whole, raised)
+    counts = dict(motion.clearance)
+    counts.update({"rework_waypoints_left_out": dropped, "rework_runs_left_out": whole})
+    return Motion(traj, time_parameterise(traj, p), clearance=counts)
+
+
+def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None) -> Motion:
     """The trajectory with its feed planned again for an even depth over the whole face
     (:func:`hubopt.motion.refine.refine_feed`), timed again.  With paper wear or a force rise at touch-down in the
     process, the refinement plans with the K that each pose has at the wear clock of the spacing stage's feed and
-    with the depth of the touch-downs' holds (:func:`hubopt.motion.refine.process_terms`)."""
+    with the depth of the touch-downs' holds (:func:`hubopt.motion.refine.process_terms`).  prior : the depth the
+    face already has (a rework): the wanted depth and the limit at each point are what it leaves
+    (:func:`prior_terms`)."""
     p, cfg = config.process, config.plan
     face, lifter = layout.face, layout.lifter
     cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
@@ -236,19 +312,41 @@ def refine_motion(motion: Motion, layout: Layout, config: Config) -> Motion:
         # The K each pose will have (at the wear clock of the spacing stage's feed) and the touch-downs' holds.
         pose_k, fixed = process_terms(motion.trajectory, motion.timing, removal, surface, p)
         removal = replace(removal, A=sp.csr_matrix(removal.A @ sp.diags(pose_k)))
+    target, limit = prior_terms(removal.points_mm, prior, config)
     traj, refinement = refine_feed(motion.trajectory, motion.timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
                                    over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
-                                   knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), fixed_um=fixed)
+                                   knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), fixed_um=fixed,
+                                   target_um=target, limit_um=limit)
     return Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
 
 
+def prior_terms(points_mm: np.ndarray, prior: Prior | None, config: Config
+                ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The feed refinement's wanted depth and over-grind limit (m,) [um] at its points (m, 3) [mm] on a face that
+    already has the ``prior`` depth (None, None without one): wanted is what the prior leaves short of the
+    process's wanted depth (less the aim where the prior is already there, so that no removal is aimed at), the
+    limit what it leaves below wanted + over-grind - ``refine_over_margin_um``.  Points the prior already puts
+    past that limit are held at the limit of a fresh face: no program can mend them, and the verifier counts
+    them over."""
+    if prior is None:
+        return None, None
+    p, cfg = config.process, config.plan
+    pre = prior.at(points_mm)
+    target = np.maximum(p.target_depth_um - pre, -cfg.aim_um)
+    plain = p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um
+    room = plain - pre
+    return target, np.where(room > 0, room, plain)
+
+
 def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, progress: bool = False,
-                      desc: str = "verification", reach=None, basis_bin_s: float | None = None) -> Verification:
+                      desc: str = "verification", reach=None, basis_bin_s: float | None = None,
+                      prior: Prior | None = None) -> Verification:
     """The verifier's replay of ``traj`` on the part of ``face`` (:func:`hubopt.verify.verifier.verify`), at its
     points drawn with ``seed`` and the resolution of the config's ``[verify]`` table.  reach : a
     :class:`~hubopt.pipeline.reach.Reach` map; with it the verifier also counts the poses where the tool strikes
     the part and gives the figures over the reachable face; basis_bin_s : the result also holds the depth split
-    by the wear clock in bins this wide [s] (for calibration)."""
+    by the wear clock in bins this wide [s] (for calibration); prior : the depth the face had before (a
+    rework), counted in the verified depth and figures."""
     res = config.verify
     points = verify_points(face.region, face.mesh, res, seed=seed)
     bar = progress_bar(progress, 100, desc)
@@ -261,48 +359,61 @@ def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, p
         extra = {"clearance": face.clearance(config.tool, config.process), "reachable": reach.at(points.points_mm)}
     try:
         return verify(traj, config.process, part_mesh(face), points, res, progress=tick, basis_bin_s=basis_bin_s,
-                      **extra)
+                      prior_um=None if prior is None else prior.at(points.points_mm), **extra)
     finally:
         bar.close()
 
 
-def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: bool = False
-                   ) -> tuple[Motion, tuple[dict, ...]]:
+def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: bool = False,
+                   prior: Prior | None = None) -> tuple[Motion, tuple[dict, ...]]:
     """Verify and tighten, at most ``[plan] tighten_rounds`` times: the verifier replays the refined
     trajectory on its own points (seed ``seed + 1 + round``, never those of the final verification); where its
     depth exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit at each of its own points
     within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less e, and the feed is
-    refined again from the last one.  Stops when no verified point exceeds.  Returns the motion and one dict per
-    round (verified within tolerance, points over, largest excess [um], model points tightened)."""
+    refined again from the last one.  Stops when no verified point exceeds.  prior : the depth the face already
+    has (a rework): counted in the verified depth; points that it alone puts past the guard are not tightened
+    for (no feed mends them).  Returns the motion and one dict per round (verified within tolerance, points
+    over, largest excess [um], model points tightened)."""
     cfg, p = config.plan, config.process
     if motion.refinement is None or cfg.tighten_rounds == 0:
         return motion, ()
     from scipy.spatial import cKDTree
     model = motion.refinement.model
     tree = cKDTree(model.points_mm)
-    limit = np.full(len(model.points_mm), p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um)
+    _, limit = prior_terms(model.points_mm, prior, config)
+    if limit is None:
+        limit = np.full(len(model.points_mm), p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um)
     bound = p.target_depth_um + p.max_over_um - cfg.verify_guard_um
+    fixed = 0.0 if motion.refinement.fixed_um is None else motion.refinement.fixed_um
+    least = np.asarray(model.A @ np.full(model.A.shape[1], 1.0 / p.v_max_mm_s)).ravel() + fixed   # fastest feed
     rounds = []
     for r in range(cfg.tighten_rounds):
         v = verify_trajectory(motion.trajectory, layout.face, config, cfg.seed + 1 + r, progress,
-                              f"verify and tighten {r + 1}")
+                              f"verify and tighten {r + 1}", prior=prior)
         excess = v.depth_um - bound
-        bad = np.flatnonzero(excess > 0)
+        mendable = excess > 0
+        if prior is not None:
+            mendable &= prior.at(v.points.points_mm) < bound
+        bad = np.flatnonzero(mendable)
         row = {"round": r + 1, "within_tol": v.stats.within_tol, "points_over_guard": int(bad.size),
-               "largest_excess_um": float(max(excess.max(), 0.0)), "over_points": v.over_points}
+               "largest_excess_um": float(max(excess[mendable].max(initial=0.0), 0.0)),
+               "over_points": v.over_points}
         if not bad.size:
             rounds.append(row)
             break
         depth = motion.refinement.depth_after_um
         near = tree.query_ball_point(v.points.points_mm[bad], cfg.refine_spacing_mm)
+        before = limit.copy()
         for i, js in zip(bad, near):
             js = np.asarray(js if js else [tree.query(v.points.points_mm[i])[1]], int)
-            limit[js] = np.minimum(limit[js], depth[js] - excess[i])
-        row["model_points_tightened"] = int(np.sum(limit < limit.max()))
+            new = depth[js] - excess[i]
+            ok = new >= least[js]                   # below what the fastest feed removes, no feed holds it
+            limit[js[ok]] = np.minimum(limit[js[ok]], new[ok])
+        row["model_points_tightened"] = int(np.sum(limit < before))
         traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
                                        over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
                                        knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit,
-                                       fixed_um=motion.refinement.fixed_um)
+                                       fixed_um=motion.refinement.fixed_um, target_um=motion.refinement.target_um)
         # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
         first = motion.refinement
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,
@@ -317,7 +428,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
 
 
 def assemble_plan(layout: Layout, config: Config, cells: CellPlans, sequenced: Sequenced, motion: Motion,
-                  planning_s: float) -> Plan:
+                  planning_s: float, prior: Prior | None = None) -> Plan:
     """The :class:`Plan` of the stages' results: the sub-regions' plans by cell index, the visiting order and
     the path types indexed like them."""
     planned_cells = sorted(cells.plans)
@@ -328,18 +439,24 @@ def assemble_plan(layout: Layout, config: Config, cells: CellPlans, sequenced: S
     types[[pos[i] for i in sequenced.cells]] = seq.types
     return Plan(layout.model, config, tuple(cells.plans[i] for i in planned_cells), order, types, motion.trajectory,
                 planning_s, scale=layout.scale, axis=layout.axis,
-                model_to_wheel=np.array(layout.surface.model_to_wheel, float))
+                model_to_wheel=np.array(layout.surface.model_to_wheel, float), prior=prior)
 
 
 def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surface: Surface | None = None,
-             scale: float = 1.0, axis="auto", progress: bool = False) -> Planned:
+             scale: float = 1.0, axis="auto", progress: bool = False, model_to_wheel: np.ndarray | None = None,
+             prior: Prior | None = None) -> Planned:
     """Plan a hub: the face and its sub-regions, every sub-region's spacing and dwell, their sequence, the
     trajectory and (``[plan] refine = "face"``) its feed refinement.  ``model`` None: the shipped default hub;
-    scale, axis: see :func:`layout_face`; progress: tqdm bars.  A force outside the window in which the process
+    scale, axis, model_to_wheel: see :func:`layout_face`; progress: tqdm bars; prior : the depth the face already
+    has (a rework of a measured part): every stage tops it up, sub-regions with nothing short get no passes, and
+    the verification counts it.  A force outside the window in which the process
     can grind the wanted depth (:func:`~hubopt.model.feasibility.check_force`) is refused before anything else."""
     t_all = time.perf_counter()
     stage: dict[str, float] = {}
-    check_force(config.process, config.plan.gap_min_mm, config.plan.gap_max_mm)
+    # A rework's force must grind the most that its prior leaves short, not the whole wanted depth.
+    short_um = None if prior is None else config.process.target_depth_um - float(prior.depth_um.min())
+    check_force(config.process if short_um is None or short_um <= 0 else
+                replace(config.process, target_depth_um=short_um), config.plan.gap_min_mm, config.plan.gap_max_mm)
 
     def timed(key, fn, *args, **kwargs):
         t0 = time.perf_counter()
@@ -347,20 +464,23 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
         stage[key] = stage.get(key, 0.0) + time.perf_counter() - t0
         return out
 
-    layout = timed("face_and_segmentation_s", layout_face, model, config, surface=surface, scale=scale, axis=axis)
+    layout = timed("face_and_segmentation_s", layout_face, model, config, surface=surface, scale=scale, axis=axis,
+                   model_to_wheel=model_to_wheel)
     reach = timed("reach_s", reach_map, layout.face, layout.lifter, config)
-    cells = timed("spacing_s", plan_cells, layout.segmentation, layout.face, layout.lifter, config, progress)
+    cells = timed("spacing_s", plan_cells, layout.segmentation, layout.face, layout.lifter, config, progress, prior)
     sequenced = timed("sequencing_and_trajectory_s", sequence_cells, cells.passes, layout, config)
     motion = timed("sequencing_and_trajectory_s", trajectory_of, sequenced, layout, config)
+    if prior is not None:
+        motion = timed("sequencing_and_trajectory_s", trim_motion, motion, layout, config, prior)
     rounds: tuple[dict, ...] = ()
     if config.plan.refine == "face":
         bar = progress_bar(progress, 1, "feed refinement")
-        motion = timed("refine_s", refine_motion, motion, layout, config)
+        motion = timed("refine_s", refine_motion, motion, layout, config, prior)
         bar.update(1)
         bar.close()
-        motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress)
+        motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress, prior)
     robot = timed("cell_s", cell_reach, motion.trajectory, motion.timing, config.process, config.tool, config.cell)
-    plan = assemble_plan(layout, config, cells, sequenced, motion, time.perf_counter() - t_all)
+    plan = assemble_plan(layout, config, cells, sequenced, motion, time.perf_counter() - t_all, prior)
     log.info("plan: %d sub-regions, %d passes, %d lifts, %.0f s grinding + %.0f s moves", len(sequenced.cells),
              sum(len(c.levels_mm) for c in plan.cells), sequenced.sequence.lifts, motion.timing.contact_s,
              motion.timing.air_s)
@@ -383,6 +503,13 @@ def simulate_plan(planned: Planned, progress: bool = False, spacing_mm: float | 
                   planned.face.contact_surface(planned.plan.config.process.pad_thickness_mm),
                   step_mm or cfg.sim_step_mm, progress=tick)
     bar.close()
+    prior = planned.plan.prior
+    if prior is not None:
+        depth = dm.depth_um + prior.at(cloud.points_mm)
+        p = planned.plan.config.process
+        dm = replace(dm, depth_um=depth, stats=depth_stats(depth, p.target_depth_um, p.max_over_um, dm.stats.time_s))
+        log.info("simulation with the measured depth before the rework: MR %.2f um, %.1f %% within tolerance, largest "
+                 "over-grind %.2f um", dm.stats.mr_um, 100 * dm.stats.within_tol, dm.stats.max_over_um)
     return dm
 
 

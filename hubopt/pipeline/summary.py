@@ -5,6 +5,7 @@ from typing import Any
 
 import numpy as np
 
+from ..model.figures import BELOW_TOL_UM, depth_stats
 from .plan import Planned
 
 
@@ -49,6 +50,12 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
     out["frame"] = {"axis": list(plan.axis), "model_to_wheel": np.asarray(plan.model_to_wheel, float).tolist(),
                     "why": planned.surface.frame_why}
     out["clearance"] = dict(planned.clearance)
+    if plan.prior is not None:
+        pr, p = plan.prior, plan.config.process
+        s = depth_stats(pr.depth_um, p.target_depth_um, p.max_over_um)
+        out["rework_of"] = {"measured_points": len(pr.depth_um), "within_tol": s.within_tol, "mr_um": s.mr_um,
+                            "max_over_um": s.max_over_um,
+                            "short_points": int(np.sum(pr.depth_um < p.target_depth_um - BELOW_TOL_UM))}
     robot = planned.robot.to_dict() if planned.robot is not None else None
     if robot is not None:
         out["robot"] = robot
@@ -73,8 +80,8 @@ def quality_gate(verify: dict, min_within: float, robot: dict | None = None) -> 
     and the arm reaches every waypoint within its margins and speeds; a program that grinds nothing fails
     whatever ``min_within`` is.  {"passed": bool, "reasons": [one line each]}."""
     reasons = []
-    if not verify.get("max_depth_um", 0.0) > 0.0:
-        reasons.append("the program grinds nothing (the verified depth is 0 um everywhere)")
+    if not verify.get("program_max_depth_um", verify.get("max_depth_um", 0.0)) > 0.0:
+        reasons.append("the program grinds nothing (the verified depth it removes is 0 um everywhere)")
     if verify["within_tol_reachable"] < min_within:
         reasons.append(f"{verify['within_tol_reachable']:.1%} of the reachable face within tolerance, below "
                        f"[plan] min_within = {min_within:.0%}")

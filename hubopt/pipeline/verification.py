@@ -50,10 +50,12 @@ class Verified:
 def verify_face(plan: Plan, face: Face, progress: bool = False, reach: Reach | None = None) -> Verification:
     """The verifier's replay of ``plan``'s program on the part of ``face``, at the points drawn with the
     plan's seed and the resolution of its ``[verify]`` table, with the tool's collisions counted and the
-    figures over the reachable face (``reach``: the map, made here when not given)."""
+    figures over the reachable face (``reach``: the map, made here when not given); a rework's figures count
+    the depth its face had before (``plan.prior``)."""
     if reach is None:
         reach = reach_map(face, SurfaceLifter(face.mesh), plan.config)
-    return verify_trajectory(plan.trajectory, face, plan.config, plan.config.plan.seed, progress, reach=reach)
+    return verify_trajectory(plan.trajectory, face, plan.config, plan.config.plan.seed, progress, reach=reach,
+                             prior=plan.prior)
 
 
 def compare(verification: Verification, depth_map: DepthMap | None) -> Verified:

@@ -172,7 +172,8 @@ class Verification:
     collisions / collision_poses : the poses where the tool's plate or housing meets the part, of those tested;
     reachable (k,) bool : which points a clear tool pose touches (None: no map); params : the process; holds :
     the touch-downs whose holds were replayed (with a landing transient); basis : the depth split by the wear
-    clock (:class:`RemovalBasis`, when asked for).
+    clock (:class:`RemovalBasis`, when asked for); prior_um (k,) [um] : the depth the points had before the
+    program (a rework), counted in depth_um and the figures (None: none).
     """
 
     points: VerifyPoints = field(repr=False)
@@ -193,6 +194,7 @@ class Verification:
     params: ProcessParams | None = field(default=None, repr=False)
     holds: int = 0
     basis: "RemovalBasis | None" = field(default=None, repr=False)
+    prior_um: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def reach_stats(self) -> DepthStats:
@@ -221,7 +223,9 @@ class Verification:
                 "seed": self.points.seed, "resolution": self.resolution.to_dict(), "wall_s": self.wall_s,
                 "collisions": self.collisions, "collision_poses": self.collision_poses, "holds": self.holds,
                 "reachable_share": self.reachable_share, "within_tol_reachable": self.reach_stats.within_tol,
-                "within_tol_face": s.within_tol}
+                "within_tol_face": s.within_tol,
+                "program_max_depth_um": float(np.max(self.depth_um - (0 if self.prior_um is None else self.prior_um))),
+                "prior": self.prior_um is not None}
 
 
 # ------------------------------------------------------------------------------------------ the motion
@@ -556,12 +560,14 @@ def _removal(pts: np.ndarray, bins: _Bins, poses: _Poses, h: np.ndarray, length:
 
 def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, points: VerifyPoints,
            res: Resolution = Resolution(), progress=None, clearance=None, reachable: np.ndarray | None = None,
-           basis_bin_s: float | None = None) -> Verification:
+           basis_bin_s: float | None = None, prior_um: np.ndarray | None = None) -> Verification:
     """Replay the program ``traj`` on ``part_mesh`` (the whole part, mm, wheel frame) and give the depth at
     ``points`` (see the module).  progress : optional callable(fraction done); clearance : a
     :class:`~hubopt.model.tool.Clearance` to count the poses where the tool strikes the part; reachable (k,)
     bool : which points a clear pose touches (for the figures over the reachable face); basis_bin_s : with a
-    bin width [s] of the wear clock, the result also holds the :class:`RemovalBasis` (for calibration)."""
+    bin width [s] of the wear clock, the result also holds the :class:`RemovalBasis` (for calibration); prior_um
+    (k,) [um] : depth the points had before the program (a rework of a measured part), counted in the depth and
+    the figures (the basis holds the program's removal only)."""
     t0 = time.perf_counter()
     p = params
     if len(traj) < 2 or not traj.contact_moves.any():
@@ -605,7 +611,9 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     wear = dyn.wear_factor(clock, p)
 
     pts = points.points_mm
-    depth = np.zeros(len(pts))
+    if prior_um is not None and (np.shape(prior_um) != (len(pts),) or not np.all(np.isfinite(prior_um))):
+        raise InputError(f"verify prior_um: expected {len(pts)} finite depths [um], got shape {np.shape(prior_um)}")
+    depth = np.zeros(len(pts)) if prior_um is None else np.array(prior_um, float)
     bins = _Bins(pts[:, :2], 4.0)
     n_bins = int(np.floor(clock.max() / basis_bin_s)) + 1 if basis_bin_s else 0
     moves_sum, holds_sum = _BasisSum(len(pts), n_bins), _BasisSum(len(pts), n_bins)
@@ -649,7 +657,8 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     if progress is not None:
         progress(1.0)
     out = Verification(points, depth, stats, over, solved, len(h), hr, bottomed, int((~live).sum()), edge, res,
-                       time.perf_counter() - t0, hits, tested, reachable, p, holds, basis)
+                       time.perf_counter() - t0, hits, tested, reachable, p, holds, basis,
+                       None if prior_um is None else np.asarray(prior_um, float))
     log.info("verifier: %d stations, %d steps, %d points; %.1f %% within tolerance, largest over-grind %.2f um "
              "(%d points), %.1f s", solved, len(h), len(pts), 100 * stats.within_tol, stats.max_over_um, over,
              out.wall_s)

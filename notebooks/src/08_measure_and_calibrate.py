@@ -4,15 +4,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
 from nb import write  # noqa: E402
 
 write(Path(__file__).resolve().parents[1] / "08_measure_and_calibrate.ipynb", [
-("md", """# 08 · After grinding: measure, calibrate, plan again
+("md", """# 08 · After grinding: measure, calibrate, rework, plan again
 
-The loop a process engineer runs: plan, grind, scan, calibrate the process model on the scan, plan again with
-the calibrated model. Here the grinding and the scanner are simulated, so that the truth is known: a plate with
+The loop a process engineer runs: plan, grind, scan, calibrate the process model on the scan, rework what the
+part still lacks, and plan the next parts with the calibrated model. Here the grinding and the scanner are simulated, so that the truth is known: a plate with
 an off-centre hole (200 x 150 mm) is planned with the paper's Preston coefficient, then "ground" by the
 verifier with a process that removes 12 % more, whose paper wears (K falling 0.3 % per second of grinding) and
 whose force rises over 0.25 s at every touch-down, and the paper is not changed. The scan is that surface every 0.3 mm with 5 um of noise,
 1 % outliers, turned by a few degrees and shifted by a few mm. On the command line the same steps are
-`hubopt measure OUTDIR after.ply --out DIR` and `hubopt calibrate OUTDIR DIR --json cal.json`."""),
+`hubopt measure OUTDIR after.ply --out DIR`, `hubopt calibrate OUTDIR DIR --json cal.json` and
+`hubopt rework OUTDIR DIR --config cal.toml --out FIX`."""),
 ("code", """import dataclasses, tempfile, tomllib
 from pathlib import Path
 import matplotlib.pyplot as plt
@@ -21,7 +22,8 @@ import trimesh
 from hubopt.batch.example import SMALL_CONFIG
 from hubopt.measure.depth import synthetic_scan
 from hubopt.pipeline.config import Config
-from hubopt.pipeline.measurement import calibrate_saved, measure_saved, replay_saved
+from hubopt.measure.prior import Prior
+from hubopt.pipeline.measurement import calibrate_saved, measure_saved, replay_saved, rework
 from hubopt.pipeline.plan import plan_hub, verify_trajectory
 from hubopt.verify.verifier import Resolution, verify, verify_points
 
@@ -73,13 +75,36 @@ for name, t in (("preston_k", true.preston_k), ("wear_per_s", true.wear_per_s),
     ci = getattr(cal, name + "_ci")
     print(f"{name:15s} fitted {getattr(cal, name):.5g}  95 % [{ci[0]:.5g}, {ci[1]:.5g}]  true {t:.5g}")
 print(f"residual {cal.fit_rms_um:.2f} um RMS, with the plan's model {cal.plan_rms_um:.2f} um")"""),
+("md", """## Rework the part
+A corrective plan for what the measurement says the part still lacks, planned with the calibrated model: the
+measured depth is where every stage starts, sub-regions and waypoints with nothing short are left out, and the
+force is lowered so that one fast pass grinds at most 5 um. It is judged here twice: by the verifier as
+`hubopt rework` reports it (measured + rework), and replayed with the true process on the true ground
+surface."""),
+("code", """calibrated = dataclasses.replace(config, process=cal.process(config.process))
+fix = rework(planned.plan, Prior(m.points_mm, m.depth_um), calibrated)
+f = fix.figures
+print(f"rework: force {fix.planned.plan.config.process.force_n:.3g} N, {f['passes']} passes, "
+      f"{f['grinding_s']:.0f} s grinding (the first plan {planned.timing.contact_s:.0f} s)")
+print(f"measured before the rework {f['rework_of']['within_tol']:.1%} within tolerance; verified after "
+      f"{f['within_tol']:.1%}, {f['over_points']} points over")
+judge = dataclasses.replace(config, process=true)
+# the rework's program runs at its own force (lowered for the rework), in the true process
+at_force = dataclasses.replace(judge, process=dataclasses.replace(true, force_n=fix.planned.plan.config.process.force_n))
+after = verify_trajectory(fix.planned.plan.trajectory, face, at_force, 11,
+                          prior=Prior(truth_points.points_mm, truth.depth_um))
+print(f"under the true process, on the truly ground surface: {after.stats.within_tol:.1%} within tolerance "
+      f"(the first grind {truth.stats.within_tol:.1%}), largest over-grind {after.stats.max_over_um:.1f} um")"""),
+("md", """The rework leaves out every waypoint whose moves, or whose touch-down's hold, would push a point past the
+limit even at the fastest feed. With the force rising over 0.25 s at every touch-down, each hold grinds a spot,
+and the first grind's own holds have already over-ground spots along the passes; so here it keeps little, and
+what the part lacks stays mostly unground. Without a landing transient `benchmarks/rework.py` shows the loop
+closing (`docs/results.md`)."""),
 ("md", """## Plan again with the calibrated model
 The part planned with the calibrated coefficients: the feed refinement plans with the K that each pose will
 have as the paper wears and with the depth of the touch-downs' holds. Both plans replayed with the true
 process."""),
-("code", """calibrated = dataclasses.replace(config, process=cal.process(config.process))
-again = plan_hub(folder / "plate.stl", calibrated, axis=(0.0, 0.0, 1.0))
-judge = dataclasses.replace(config, process=true)
+("code", """again = plan_hub(folder / "plate.stl", calibrated, axis=(0.0, 0.0, 1.0))
 for label, plan in (("first plan", planned), ("calibrated plan", again)):
     v = verify_trajectory(plan.plan.trajectory, plan.face, judge, 11)
     print(f"{label:16s} under the true process: {v.stats.within_tol:.1%} within tolerance, "

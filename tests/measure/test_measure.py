@@ -109,6 +109,17 @@ def test_calibration_recovers_the_process(ground):
         np.average((replay.depth_um - true_at) ** 2, weights=w))
 
 
+def test_a_process_without_wear_or_rise_calibrates_to_zero_and_gives_a_valid_config(ground):
+    """Exact data of K alone: the fit holds the wear rate and the rise time at their bound 0 (not Ipopt's -1e-8),
+    and the calibrated process is a valid one."""
+    _, replay, truth_p, _, _, _ = ground
+    exact = replay.basis.depth_um(truth_p.preston_k)
+    cal = calibrate(replay.basis, exact, replay.points.points_mm, replay.points.area_mm2, replay.params)
+    assert cal.preston_k == pytest.approx(truth_p.preston_k, rel=1e-4)
+    assert 0.0 <= cal.wear_per_s < 1e-6 and 0.0 <= cal.landing_rise_s < 1e-4
+    assert cal.process(replay.params).preston_k == cal.preston_k
+
+
 def test_a_scan_turned_far_is_registered():
     """A scanner frame far from the part's (turned 150 deg about one axis, 40 deg about another, 600 mm away):
     no local start fits, the principal axes' starts do; the plate turned upside down (90 % of the scan on the

@@ -1,0 +1,150 @@
+"""Rework: a corrective plan for what a measured part still lacks of the wanted depth.
+
+The ground part is simulated: a plate with an off-centre hole planned with the feed refinement, its verified
+depth taken as the measurement, 25 % short on the half x > 0 (the Preston coefficient 25 % low there); the
+rework is planned through the command line from a measurement folder and judged by the verifier on measured +
+rework."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from hubopt.batch.example import SMALL_CONFIG
+from hubopt.cli import main
+from hubopt.errors import InputError
+from hubopt.io.export import load_plan, save_plan
+from hubopt.measure.prior import Prior
+from hubopt.model.figures import BELOW_TOL_UM, depth_stats
+from hubopt.pipeline.config import Config
+from hubopt.pipeline.measurement import pass_peak_um, rework_config
+from hubopt.pipeline.outcome import plan_and_verify
+from hubopt.pipeline.verification import verify_saved
+
+from .test_measure import _part
+
+SHORT = 0.75
+"""The measured share of the verified depth on the half x > 0."""
+
+
+def _config() -> Config:
+    text = SMALL_CONFIG.replace("tighten_rounds = 0", "tighten_rounds = 2").replace('refine = "off"', 'refine = "face"')
+    return Config.from_dict(tomllib.loads(text)["config"])
+
+
+def _measured_folder(folder, points, depth):
+    folder.mkdir()
+    np.savez_compressed(folder / "measured.npz", points_mm=points, area_mm2=np.ones(len(points)), depth_um=depth,
+                        count=np.ones(len(points), int), predicted_um=depth)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def reworked(tmp_path_factory):
+    cfg = _config()
+    folder = tmp_path_factory.mktemp("rework")
+    _part().export(folder / "plate.stl")
+    first = plan_and_verify(folder / "plate.stl", cfg, axis=(0.0, 0.0, 1.0))
+    plan_dir = folder / "plan"
+    plan_dir.mkdir()
+    save_plan(first.planned.plan, plan_dir / "plan.json")
+    v = first.verified.verification
+    pts = v.points.points_mm
+    measured = np.where(pts[:, 0] > 0, SHORT, 1.0) * v.depth_um
+    measured[::97] = np.nan                              # points the scan did not see
+    m_dir = _measured_folder(folder / "measured", pts, measured)
+    out = folder / "rework"
+    status = main(["--quiet", "rework", str(plan_dir), str(m_dir), "--out", str(out)])
+    prior = Prior(pts, measured)
+    return cfg, status, out, prior, v, first.figures["grinding_s"]
+
+
+def test_rework_fills_what_the_measurement_lacks_and_over_grinds_nothing_new(reworked):
+    cfg, status, out, prior, first, first_grinding_s = reworked
+    p = cfg.process
+    summary = json.loads((out / "summary.json").read_text())
+    verified = json.loads((out / "verify.json").read_text())
+    pre = prior.at(first.points.points_mm)
+    before = depth_stats(pre, p.target_depth_um, p.max_over_um, weights=first.points.area_mm2)
+    already_over = int(np.sum(pre > p.target_depth_um + p.max_over_um + 1e-9))
+    assert before.within_tol < 0.6
+    assert verified["within_tol"] > before.within_tol + 0.25
+    assert verified["over_points"] <= already_over
+    assert verified["max_over_um"] <= before.max_over_um + 1e-6
+    assert summary["rework_of"]["short_points"] > 0
+    assert 0 < summary["grinding_s"] < 0.5 * first_grinding_s          # it grinds what is missing, not the face again
+    assert status == (0 if summary["gate"]["passed"] else 3)
+    assert (out / "program.mod").is_file() or any(out.glob("*.script"))
+
+
+def test_rework_grinds_what_is_short_and_leaves_what_is_done(reworked):
+    cfg, _, out, prior, _, _ = reworked
+    p = cfg.process
+    plan = load_plan(out / "plan.json")
+    _, v = verify_saved(plan)
+    pts = v.verification.points.points_mm
+    pre = prior.at(pts)
+    own = v.verification.depth_um - pre
+    done = pre >= p.target_depth_um
+    short = pre < p.target_depth_um - BELOW_TOL_UM
+    past = pre > p.target_depth_um + p.max_over_um - cfg.plan.refine_over_margin_um
+    assert done.sum() > 50 and short.sum() > 50
+    assert own.min() > -1e-4                                   # the plan file keeps depths to 0.1 nm
+    assert own[done].mean() < BELOW_TOL_UM / 2 < own[short].mean()
+    assert own[past].max(initial=0.0) <= 0.5                   # a point past the limit is not touched
+    # what is missing is filled: the short points' mean shortfall falls to under half
+    assert np.mean(p.target_depth_um - (pre + own)[short]) < 0.5 * np.mean(p.target_depth_um - pre[short])
+
+
+def test_a_rework_plan_keeps_its_prior_and_verifies_again_the_same(reworked, tmp_path):
+    _, _, out, prior, _, _ = reworked
+    plan = load_plan(out / "plan.json")
+    assert plan.prior is not None
+    assert np.abs(plan.prior.depth_um - prior.depth_um).max() < 1e-3
+    assert np.abs(plan.prior.at(prior.points_mm[:50]) - prior.depth_um[:50]).max() < 1e-3
+    verified = json.loads((out / "verify.json").read_text())
+    _, again = verify_saved(plan)
+    assert again.verification.stats.within_tol == pytest.approx(verified["within_tol"], abs=1e-9)
+    assert again.verification.over_points == verified["over_points"]
+
+
+def test_nothing_to_rework_is_one_line_and_writes_nothing(reworked, tmp_path, capsys):
+    cfg, _, out, prior, _, _ = reworked
+    plan = load_plan(out / "plan.json")
+    save_plan(dataclasses.replace(plan, prior=None), tmp_path / "plan.json")
+    done = _measured_folder(tmp_path / "m", prior.points_mm, np.full(len(prior.points_mm), cfg.process.target_depth_um))
+    capsys.readouterr()
+    assert main(["--quiet", "rework", str(tmp_path), str(done), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nothing to rework" in err[0]
+    assert not (tmp_path / "r").exists()
+    assert main(["--quiet", "rework", str(tmp_path), str(tmp_path / "none"), "--out", str(tmp_path / "r")]) == 2
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_rework_force_grinds_half_the_tolerance_in_one_fast_pass():
+    cfg = Config()
+    p = cfg.process
+    peaks = [pass_peak_um(dataclasses.replace(p, force_n=f), p.v_max_mm_s) for f in (3.0, 6.0, 12.0, 24.0)]
+    assert np.all(np.diff(peaks) > 0)                               # deeper with more force
+    assert pass_peak_um(p, 0.5 * p.v_max_mm_s) == pytest.approx(2 * peaks[2], rel=1e-9)   # depth ~ 1 / feed
+    low = rework_config(cfg)
+    assert low.process.force_n < p.force_n
+    assert pass_peak_um(low.process, p.v_max_mm_s) == pytest.approx(BELOW_TOL_UM / 2, rel=2e-3)
+    gentle = dataclasses.replace(cfg, process=dataclasses.replace(p, force_n=1.0))
+    assert rework_config(gentle) == gentle                           # never raised
+
+
+def test_prior_reads_the_nearest_measured_point_and_refuses_bad_shapes():
+    pts = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 10.0, 0.0]])
+    pr = Prior(pts, np.array([1.0, np.nan, 3.0]))
+    assert len(pr.depth_um) == 2
+    assert pr.at(np.array([[9.0, 0.0, 0.0], [0.0, 8.0, 0.0]])).tolist() == [1.0, 3.0]
+    assert pr.at_xy(np.array([[1.0, 9.0]])).tolist() == [3.0]
+    with pytest.raises(InputError, match="expected points"):
+        Prior(pts[:, :2], np.ones(3))
+    with pytest.raises(InputError, match="no point"):
+        Prior(pts, np.full(3, np.nan))
