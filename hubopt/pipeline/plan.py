@@ -234,9 +234,9 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
       (``BELOW_TOL_UM``); a contact move is a candidate when its poses grind a short point;
     * with the candidates' waypoints kept, the least depth at each point is what the kept moves grind at
       ``v_max_mm_s``; where prior + least exceeds wanted + over-grind - ``refine_over_margin_um`` (or where a
-      point the prior already puts past it is touched at all), both waypoints of every kept move that touches
-      the point are left out, and the least depth is found again, until no point exceeds (over-grinding is
-      never traded for depth; the feed can then hold every point under its limit).  With a landing transient,
+      point the prior already puts past it is touched at all), both waypoints of the kept move that grinds most
+      there are left out, and the least depth is found again, until no point exceeds (over-grinding is never
+      traded for depth; the feed can then hold every point under its limit).  With a landing transient,
       the least depth includes every piece's touch-down hold (its first pose for
       :func:`~hubopt.model.feasibility.hold_full_rate_s`), so a touch-down moves on to where its spot has room.
 
@@ -262,6 +262,7 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
     first_pose = np.full(len(traj), -1)
     moved, at = np.unique(move, return_index=True)
     first_pose[moved] = at                                          # each move's first pose
+    share = np.asarray(removal.pose_mm, float)
     rounds = 0
     while True:
         live = keep[move] & keep[move + 1] & contact[move] & contact[move + 1]          # (q,) poses still ground
@@ -270,14 +271,17 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
             kept = keep & contact
             starts = np.flatnonzero(kept & ~np.concatenate([[False], kept[:-1]]))
             q0 = first_pose[starts[first_pose[starts] >= 0]]
-            slow[q0] += hold_s / np.asarray(removal.pose_mm, float)[q0]
+            slow[q0] += hold_s / share[q0]
             live = live | (slow > 0)
         least = A @ slow
         over = (least > 0) & ((pre + least > limit + 1e-9) | (pre > limit))
-        if not over.any() or rounds >= 50:
+        if not over.any() or rounds >= 500:
             break
-        struck = np.unique(move[live][np.asarray(A[over][:, live].getnnz(axis=0)) > 0])
-        keep[struck] = keep[struck + 1] = False
+        # At each offending point only the move that grinds most there is left out (a touch-down's hold among
+        # them moves the touch-down on); the least depth is then found again.
+        sub = sp.csr_matrix(A[over] @ sp.diags(slow))
+        worst = np.unique(move[np.asarray(sub.argmax(axis=1)).ravel()])
+        keep[worst] = keep[worst + 1] = False
         rounds += 1
     dropped = int((contact & ~keep).sum())
     traj, whole = leave_out(traj, keep, moves)
