@@ -1,11 +1,23 @@
-"""Shared helpers of the benchmark scripts: argument parsing, timing and JSON output."""
+"""Shared helpers of the benchmark scripts: argument parsing, timing, the commit and JSON output."""
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import time
 from pathlib import Path
 from typing import Any, Callable
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def commit() -> str | None:
+    """The repository's commit the benchmark runs at (None outside a git checkout)."""
+    try:
+        run = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    except OSError:
+        return None
+    return run.stdout.strip() or None
 
 
 def parser(description: str, default_json: str) -> argparse.ArgumentParser:

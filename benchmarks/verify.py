@@ -4,7 +4,8 @@ resolution is halved.
 
 Each (model, mode) is planned by ``hubopt plan`` into ``DIR/verify_<model>_<mode>/`` (or read from a folder
 given with ``--plans``), then verified at the default resolution and, with ``--converge``, at the finer one
-(half the element size, station and integration steps).  Targets: no verified point above wanted +
+(half the element size, station and integration steps).  Each case records the checkout's commit (plan folders
+given with ``--plans`` should come from the same one).  Targets: no verified point above wanted +
 over-grind; on the default hub at least 92 % of the face within tolerance, verified; the verifier under 60 s
 on the default hub; halving its resolution changes the depth by under 0.5 um RMS.
 
@@ -22,7 +23,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import parser, write_json  # noqa: E402
+from _common import commit, parser, write_json  # noqa: E402
 
 
 def verify_folder(folder: Path, converge: bool) -> dict:
@@ -46,7 +47,8 @@ def verify_folder(folder: Path, converge: bool) -> dict:
         v = verify_face(plan, face)
         ver = dict(v.to_dict(), wall_s=time.perf_counter() - t0)
         points = v.points
-    row = {"model": Path(plan.model).stem, "spacing": plan.config.plan.spacing, "within_tol": ver["within_tol"],
+    row = {"model": Path(plan.model).stem, "spacing": plan.config.plan.spacing, "commit": commit(),
+           "within_tol": ver["within_tol"],
            "max_over_um": ver["max_over_um"], "over_points": ver["over_points"],
            "planner_vs_verifier_rms_um": summary.get("planner_vs_verifier_rms_um"),
            "planner_within_tol": summary.get("planner", {}).get("within_tol", summary.get("within_tol")),

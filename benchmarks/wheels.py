@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import parser, write_json  # noqa: E402
+from _common import commit, parser, write_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 WHEELS = ROOT.parent / "shared" / "wheels"
@@ -52,15 +52,6 @@ def all_models() -> dict[str, tuple[Path, float]]:
     return out
 
 
-def _commit() -> str | None:
-    """The repository's commit the run planned with (None outside a git checkout)."""
-    try:
-        run = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    except OSError:
-        return None
-    return run.stdout.strip() or None
-
-
 def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float) -> dict:
     """Plan one model with ``hubopt plan`` (its own process) and read what it wrote."""
     folder = out / f"wheels_{name}"
@@ -73,7 +64,7 @@ def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float) -
         code, err = run.returncode, run.stderr.strip().splitlines()
     except subprocess.TimeoutExpired:
         code, err = None, [f"timed out after {timeout_s:.0f} s"]
-    row = {"model": name, "commit": _commit(), "file": path.name, "scale": scale, "exit": code,
+    row = {"model": name, "commit": commit(), "file": path.name, "scale": scale, "exit": code,
            "planned": code in (0, 3),
            "error": err[-1] if (err and code not in (0,)) else None, "wall_s": time.perf_counter() - t0,
            "axis": None, "reachable_share": None, "within_tol_reachable": None, "within_tol_face": None,

@@ -141,11 +141,13 @@ def verify(d: dict) -> list[str]:
     rows = []
     for c in d["cases"]:
         fine = c.get("finer", {})
-        rows.append([c["model"], c["spacing"], _pct(c["within_tol"]), _pct(c.get("planner_within_tol")),
+        rows.append([c["model"], c["spacing"], c.get("commit") or "-", _pct(c["within_tol"]),
+                     _pct(c.get("planner_within_tol")),
                      _f(c["max_over_um"], 2), _f(c["over_points"]), _f(c.get("planner_max_over_um"), 2),
                      _f(c.get("planner_vs_verifier_rms_um"), 2), _f(c["verify_wall_s"], 0),
                      _f(fine.get("depth_change_rms_um"), 2), _f(fine.get("depth_change_max_um"), 2)])
-    out += _table(["model", "spacing", "within tol. (verifier)", "within tol. (planner)", "largest over-grind [um]",
+    out += _table(["model", "spacing", "commit", "within tol. (verifier)", "within tol. (planner)",
+                   "largest over-grind [um]",
                    "points over", "planner's over-grind [um]", "planner - verifier RMS [um]", "verifier [s]",
                    "halved resolution: change RMS [um]", "change max [um]"], rows)
     out += ["", "Targets: " + ", ".join(f"{k.replace('_', ' ')}: {_f(v)}" for k, v in d["targets"].items())]
