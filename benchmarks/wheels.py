@@ -24,9 +24,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import commit, parser, write_json  # noqa: E402
+from _common import ROOT, commit, parser, write_json  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
 WHEELS = ROOT.parent / "shared" / "wheels"
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")
 
