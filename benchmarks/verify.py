@@ -54,7 +54,8 @@ def verify_folder(folder: Path, converge: bool) -> dict:
            "planner_within_tol": summary.get("planner", {}).get("within_tol", summary.get("within_tol")),
            "planner_max_over_um": summary.get("planner", {}).get("max_over_um", summary.get("max_over_um")),
            "verify_wall_s": ver["wall_s"], "points": ver["points"], "steps": ver["steps"], "stations": ver["stations"],
-           "tighten_rounds": summary.get("tighten_rounds", []), "planning_s": summary.get("planning_s")}
+           "tighten_rounds": summary.get("tighten_rounds", []), "planning_s": summary.get("planning_s"),
+           "gate_passed": summary.get("gate", {}).get("passed")}
     if converge:
         if v is None:
             v = verify(plan.trajectory, plan.config.process, part_mesh(face), points, plan.config.verify)
@@ -85,8 +86,11 @@ def main() -> None:
         for model in args.models:
             for mode in args.modes:
                 folder = Path(args.out) / f"verify_{model}_{mode}"
-                subprocess.run([sys.executable, "-m", "hubopt.cli", "--quiet", "plan", str(shipped_model_path(model)),
-                                "--spacing", mode, "--out", str(folder), "--overwrite"], check=True)
+                run = subprocess.run([sys.executable, "-m", "hubopt.cli", "--quiet", "plan",
+                                      str(shipped_model_path(model)), "--spacing", mode, "--out", str(folder),
+                                      "--overwrite"])
+                if run.returncode not in (0, 3):          # 3: written, but it fails the quality gate
+                    sys.exit(f"verify.py: planning {model} ({mode}) failed with exit status {run.returncode}")
                 folders.append(folder)
     rows = []
     for folder in folders:
