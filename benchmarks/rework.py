@@ -74,7 +74,7 @@ def case(row) -> dict:
            "rework_force_n": fix.planned.plan.config.process.force_n, "rework_passes": f["passes"],
            "rework_grinding_s": f["grinding_s"], "rework_planning_s": rework_s,
            "rework_verified_within_tol": f["within_tol"], "rework_verified_over_points": f["over_points"],
-           "rework_gate_passed": f["gate"]["passed"],
+           "rework_gate_passed": f["gate"]["passed"], "rework_gate_reasons": f["gate"].get("reasons", []),
            "second_true_within_tol": second.stats.within_tol, "second_true_mr_um": second.stats.mr_um,
            "second_true_max_over_um": second.stats.max_over_um, "second_true_over_points": second.over_points,
            "first_true_over_points": truth.over_points}

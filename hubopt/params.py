@@ -279,4 +279,8 @@ class MoveParams(_TomlMixin):
     hop_mm: float = spec(2.0, "mm", "height of the hop between neighbouring passes (ramps off and on at the "
                          "passes' feeds, across at the travel speed); 0: stay in contact on the surface",
                          lo=0.0, lo_open=False)
+    max_turn_deg_s: float = spec(90.0, "deg/s", "fastest turn of the tool while grinding: on a tight curve (an "
+                                 "arc near the axis) the feed is held to this turn rate, which the wrists of the "
+                                 "cell's arms meet away from their singularity ([cell] checks the joints)", lo=1.0,
+                                 hi=3600.0, lo_open=False, hi_open=False)
 

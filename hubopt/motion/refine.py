@@ -245,7 +245,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
                 time_weight: float = 0.01, max_iter: int = 300, over_weight: float = 0.0,
                 over_margin_um: float = 0.0, over_rounds: int = 1, knot_every: int = 3,
                 limit_um: np.ndarray | None = None, target_um: np.ndarray | None = None,
-                fixed_um: np.ndarray | None = None) -> tuple[Trajectory, FeedRefinement]:
+                fixed_um: np.ndarray | None = None, v_max_mm_s: np.ndarray | None = None
+                ) -> tuple[Trajectory, FeedRefinement]:
     """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
     the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
 
@@ -258,7 +259,9 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     verify-and-tighten rounds of :func:`hubopt.pipeline.plan.tighten_motion`; held as hard constraints); target_um
     (m,) [um]: the wanted depth at each of the model's points (None: the process's everywhere); fixed_um (m,) [um]:
     depth removed at the points whatever the feed (the touch-downs' holds, :func:`process_terms`), counted in the
-    depth, the mean square and the limits.  Returns the
+    depth, the mean square and the limits; v_max_mm_s (n,) [mm/s]: the fastest feed at each of the model's
+    waypoints (a tight curve's turn limit, :func:`~hubopt.motion.trajectory.turn_speed_caps`; None: the
+    process's ``v_max_mm_s`` everywhere), held at the knots.  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
@@ -291,7 +294,14 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     fixed = np.zeros(m_pts) if fixed_um is None else np.asarray(fixed_um, float)
     before = model.depth(sig0) + fixed
     aim_v = target + aim_um - fixed                     # what the feed must remove, on top of the fixed depth
-    v_lo, v_hi = p.v_min_mm_s, p.v_max_mm_s
+    v_lo = p.v_min_mm_s
+    if v_max_mm_s is None:
+        v_top = np.full(n, p.v_max_mm_s)
+    else:
+        v_top = np.asarray(v_max_mm_s, float)
+        if v_top.shape != (n,) or not np.all(np.isfinite(v_top) & (v_top >= v_lo)):
+            raise InputError(f"refine v_max_mm_s: expected {n} feeds >= v_min_mm_s [mm/s], got shape {v_top.shape}")
+        v_top = np.minimum(v_top, p.v_max_mm_s)
     lim_v = target + p.max_over_um - over_margin_um - fixed
     lim_base = lim_v[hit_rows]
     if limit_um is None:
@@ -304,17 +314,19 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     # No feed removes less than the fastest: where even that exceeds a limit (a touch-down's hold beside a spot
     # that is already at the limit), no feed holds it; such points are given up (no limit: pulling the feed
     # towards the fastest around them would not save them and would cost the rest), and the verifier counts them.
-    least = np.asarray(Ao @ np.full(A.shape[1], 1.0 / v_hi)).ravel()
+    least = np.asarray(Ao @ model.pose_slowness(1.0 / v_top)).ravel()
     floor = least > lim_o
     if floor.any():
-        log.info("feed refinement: at %d points even %g mm/s removes more than the limit (by up to %.2f um): no feed "
-                 "holds them", int(floor.sum()), v_hi, float((least - lim_o)[floor].max()))
+        log.info("feed refinement: at %d points even the fastest feed (%g mm/s, less on tight curves) removes more "
+                 "than the limit (by up to %.2f um): no feed holds them", int(floor.sum()), p.v_max_mm_s,
+                 float((least - lim_o)[floor].max()))
         lim_o = np.where(floor, np.inf, lim_o)
     rows = np.flatnonzero(lim_o < lim_base)             # tightened points: held from the first solve
     if int(knot_every) != knot_every or knot_every < 1:
         raise InputError(f"refine knot_every = {knot_every!r}: expected a whole number >= 1")
     knots, K, L = _knots(traj, model, int(knot_every))
     nk = len(knots)
+    v_hi = v_top[knots]                                         # (nk,) the fastest feed at each knot
     v0 = np.clip(1.0 / sig0[knots], v_lo, v_hi)
     # The variables are the squared speeds w = v^2 = 1 / sigma^2 at the knots: the acceleration limit
     # |w1 - w0| <= 2 A_max L is then linear, the squared speeds at the poses' shares' ends too, and the depth
@@ -415,7 +427,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         log.warning("feed refinement: Ipopt stopped (%s) after %d iterations", status, iters)
     # The executed speeds (the time parameterisation of the result, which keeps the limit to Ipopt's tolerance).
     speed = np.array(traj.speed_mm_s, float, copy=True)
-    speed[model.waypoints] = 1.0 / sig1
+    speed[model.waypoints] = np.minimum(1.0 / sig1, v_top)     # v^2 between the knots stays under the caps
     ends = np.flatnonzero(traj.contact[:-1] & ~traj.contact[1:])
     speed[ends + 1] = speed[ends]             # a ramp leaving a contact run (a lift or a hop) starts at its speed
     refined = replace(traj, speed_mm_s=speed)

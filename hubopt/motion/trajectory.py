@@ -366,6 +366,32 @@ def safe_air_moves(traj: Trajectory, clearance, params: ProcessParams, moves: Mo
     return out, done
 
 
+def turn_speed_caps(traj: Trajectory, params: ProcessParams, max_turn_deg_s: float) -> np.ndarray:
+    """(n,) the fastest feed [mm/s] at each waypoint at which the tool turns no faster than ``max_turn_deg_s``
+    along the contact moves beside it: a move of length L over which the tool frame turns by the angle a allows
+    max_turn * L / a; a waypoint takes the least of its moves' (never below ``v_min_mm_s``; the process's
+    ``v_max_mm_s`` where it does not bind, and away from contact)."""
+    n = len(traj)
+    caps = np.full(n, float(params.v_max_mm_s))
+    if n < 2:
+        return caps
+    rot = Rotation.from_quat(traj.orientations(params), scalar_first=True)
+    angle = (rot[:-1].inv() * rot[1:]).magnitude()
+    length = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
+    move = np.where(traj.contact_moves & (angle > 1e-12),
+                    np.radians(max_turn_deg_s) * length / np.maximum(angle, 1e-12), np.inf)
+    caps[:-1] = np.minimum(caps[:-1], move)
+    caps[1:] = np.minimum(caps[1:], move)
+    return np.maximum(caps, params.v_min_mm_s)
+
+
+def turn_limited(traj: Trajectory, params: ProcessParams, max_turn_deg_s: float) -> Trajectory:
+    """The trajectory with each contact waypoint's speed held to :func:`turn_speed_caps`."""
+    caps = turn_speed_caps(traj, params, max_turn_deg_s)
+    speed = np.where(traj.contact, np.minimum(traj.speed_mm_s, caps), traj.speed_mm_s)
+    return replace(traj, speed_mm_s=speed)
+
+
 def time_parameterise(traj: Trajectory, params: ProcessParams) -> Timing:
     """Executed speeds and times: in contact the largest profile at or below the planned speeds with
     |dv/dt| <= A_max (boundary speeds of a contact run free: the ramps match them); in the air the planned

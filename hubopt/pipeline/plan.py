@@ -42,6 +42,8 @@ from ..motion.trajectory import (
     leave_out,
     safe_air_moves,
     time_parameterise,
+    turn_limited,
+    turn_speed_caps,
 )
 from ..planning.sequencing import MoveModel, Sequence, sequence
 from ..verify.simulate import simulate
@@ -222,7 +224,12 @@ def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motio
     traj, counts = clear_trajectory(traj, clear, p, moves)
     traj, _ = drop_bottomed(traj, layout.face.contact_surface(p.pad_thickness_mm), p)
     traj, counts["air_stretches_raised"] = safe_air_moves(traj, clear, p, moves, safe_z)
+    traj = turn_limited(traj, p, moves.max_turn_deg_s)
     return Motion(traj, time_parameterise(traj, p), clearance=counts)
+
+
+_TRIM_ROUNDS = 500
+"""The most rounds in which :func:`trim_motion` leaves out the worst move at each point still past the limit."""
 
 
 def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) -> Motion:
@@ -263,10 +270,12 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
     moved, at = np.unique(move, return_index=True)
     first_pose[moved] = at                                          # each move's first pose
     share = np.asarray(removal.pose_mm, float)
+    # each pose's slowness at the fastest feed its move allows (v_max, less on a tight curve)
+    fastest = removal.pose_slowness(1.0 / turn_speed_caps(traj, p, moves.max_turn_deg_s)[removal.waypoints])
     rounds = 0
     while True:
         live = keep[move] & keep[move + 1] & contact[move] & contact[move + 1]          # (q,) poses still ground
-        slow = np.where(live, 1.0 / p.v_max_mm_s, 0.0)
+        slow = np.where(live, fastest, 0.0)
         if hold_s > 0:                                # the hold at every touch-down: the first move of each piece
             kept = keep & contact
             starts = np.flatnonzero(kept & ~np.concatenate([[False], kept[:-1]]))
@@ -275,7 +284,13 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
             live = live | (slow > 0)
         least = A @ slow
         over = (least > 0) & ((pre + least > limit + 1e-9) | (pre > limit))
-        if not over.any() or rounds >= 500:
+        if not over.any():
+            break
+        if rounds >= _TRIM_ROUNDS:
+            log.warning("rework: after %d rounds of leaving out moves, %d points are still ground past wanted + "
+                        "over-grind - refine_over_margin_um at %g mm/s (by up to %.1f um); the feed refinement gives "
+                        "them up and the verifier counts them", rounds, int(over.sum()), p.v_max_mm_s,
+                        float(np.max(np.where(over, pre + least - limit, 0.0))))
             break
         # At each offending point only the move that grinds most there is left out (a touch-down's hold among
         # them moves the touch-down on); the least depth is then found again.
@@ -317,10 +332,11 @@ def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior |
         pose_k, fixed = process_terms(motion.trajectory, motion.timing, removal, surface, p)
         removal = replace(removal, A=sp.csr_matrix(removal.A @ sp.diags(pose_k)))
     target, limit = prior_terms(removal.points_mm, prior, config)
+    caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[removal.waypoints]
     traj, refinement = refine_feed(motion.trajectory, motion.timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
                                    over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
                                    knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), fixed_um=fixed,
-                                   target_um=target, limit_um=limit)
+                                   target_um=target, limit_um=limit, v_max_mm_s=caps)
     return Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
 
 
@@ -389,7 +405,8 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         limit = np.full(len(model.points_mm), p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um)
     bound = p.target_depth_um + p.max_over_um - cfg.verify_guard_um
     fixed = 0.0 if motion.refinement.fixed_um is None else motion.refinement.fixed_um
-    least = np.asarray(model.A @ np.full(model.A.shape[1], 1.0 / p.v_max_mm_s)).ravel() + fixed   # fastest feed
+    caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[model.waypoints]
+    least = model.depth(1.0 / caps) + fixed                              # at the fastest feed
     rounds = []
     for r in range(cfg.tighten_rounds):
         v = verify_trajectory(motion.trajectory, layout.face, config, cfg.seed + 1 + r, progress,
@@ -417,7 +434,8 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
                                        over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
                                        knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit,
-                                       fixed_um=motion.refinement.fixed_um, target_um=motion.refinement.target_um)
+                                       fixed_um=motion.refinement.fixed_um, target_um=motion.refinement.target_um,
+                                       v_max_mm_s=caps)
         # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
         first = motion.refinement
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,

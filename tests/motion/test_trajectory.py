@@ -1,8 +1,8 @@
-"""The trajectory: its time parameterisation (the feed and acceleration limits, exact times), its waypoints on
-the surface, and its pass ends.  Where a pass meets the face's edge the tilted disc lies behind its contact
-point, over the void, and only a sliver of the pad touches, so h(F) jumps: h along poses must not be
-interpolated across the jump, and the trajectory must not keep a waypoint where the pad would bottom out (h
-above its thickness)."""
+"""The trajectory: its time parameterisation (the feed and acceleration limits, exact times), the feed on
+tight curves held to the tool's turn rate, its waypoints on the surface, and its pass ends.  Where a pass meets
+the face's edge the tilted disc lies behind its contact point, over the void, and only a sliver of the pad
+touches, so h(F) jumps: h along poses must not be interpolated across the jump, and the trajectory must not
+keep a waypoint where the pad would bottom out (h above its thickness)."""
 from __future__ import annotations
 
 import numpy as np
@@ -14,7 +14,14 @@ from hypothesis import strategies as st
 from hubopt.errors import InputError
 from hubopt.geometry.passes import SurfaceLifter
 from hubopt.model.contact import JUMP_MM, DiscGrid, MeshSurface, approach_along, approach_many, tool_frames
-from hubopt.motion.trajectory import Trajectory, acceleration, drop_bottomed, share_slowness, time_parameterise
+from hubopt.motion.trajectory import (
+    Trajectory,
+    acceleration,
+    drop_bottomed,
+    share_slowness,
+    time_parameterise,
+    turn_limited,
+)
 from hubopt.params import ProcessParams
 
 P = ProcessParams()
@@ -139,3 +146,28 @@ def test_time_parameterisation_keeps_the_limits_and_its_times_are_exact(speeds, 
 def test_a_planned_speed_that_is_not_positive_is_refused():
     with pytest.raises(InputError, match="waypoint 2"):
         time_parameterise(_line(np.array([5.0, 5.0, 0.0, 5.0]), np.ones(4, bool)), P)
+
+
+@settings(max_examples=40, deadline=None)
+@given(radius=st.floats(1.0, 300.0), speed=st.floats(1.0, 50.0), turn=st.floats(10.0, 720.0))
+def test_the_feed_on_a_tight_arc_turns_the_tool_no_faster_than_its_limit(radius, speed, turn):
+    """An arc pass of any radius at any feed: after :func:`turn_limited` the tool frame turns at most the
+    limit along every contact move (its angle over the move's time at the mean of its ends' speeds), and a
+    waypoint's feed is lowered only where the arc at that feed would turn it faster."""
+    from scipy.spatial.transform import Rotation
+    p = ProcessParams()
+    a = np.linspace(0.0, np.pi, 181)
+    pts = np.column_stack([radius * np.cos(a), radius * np.sin(a), np.zeros_like(a)])
+    feed = np.column_stack([-np.sin(a), np.cos(a), np.zeros_like(a)])
+    n = len(a)
+    traj = Trajectory(pts, np.tile([0.0, 0.0, 1.0], (n, 1)), feed, np.full(n, speed), np.ones(n, bool),
+                      np.zeros(n, int))
+    out = turn_limited(traj, p, turn)
+    rot = Rotation.from_quat(out.orientations(p), scalar_first=True)
+    angle = np.degrees((rot[:-1].inv() * rot[1:]).magnitude())
+    length = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    rate = angle / (length / np.maximum(out.speed_mm_s[:-1], out.speed_mm_s[1:]))
+    floor = np.maximum(out.speed_mm_s[:-1], out.speed_mm_s[1:]) <= p.v_min_mm_s + 1e-12
+    assert np.all((rate <= turn * (1 + 1e-9)) | floor)
+    free = np.degrees(speed / radius) <= turn          # the arc turns the tool at v / r
+    assert (np.allclose(out.speed_mm_s, speed) if free else np.all(out.speed_mm_s < speed))
