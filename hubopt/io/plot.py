@@ -168,12 +168,20 @@ def plot_face_difference(points_mm: np.ndarray, diff_um: np.ndarray, title: str 
     return fig if fig is not None else ax.figure
 
 
-def plot_reach(points_mm: np.ndarray, reachable: np.ndarray, title: str = "", ax=None):
-    """The reachability map (wheel-plane view): face points a clear tool pose touches in grey, the others red."""
+def plot_reach(points_mm: np.ndarray, reachable: np.ndarray, title: str = "", ax=None,
+               along_passes: np.ndarray | None = None):
+    """The reachability map (wheel-plane view): face points a clear tool pose touches in grey, the others red;
+    with ``along_passes`` (bool, like ``reachable``), the reachable points that no pose feeding along the passes
+    touches in orange."""
     fig = None
     if ax is None:
         fig, ax = plt.subplots(figsize=(8, 7))
     r = np.asarray(reachable, bool)
+    if along_passes is not None:
+        other = r & ~np.asarray(along_passes, bool)
+        r = r & ~other
+        ax.scatter(points_mm[other, 0], points_mm[other, 1], s=1.0, color="orange",
+                   label="reachable, but not feeding along the passes", rasterized=True)
     ax.scatter(points_mm[r, 0], points_mm[r, 1], s=0.5, color="0.75", label="reachable", rasterized=True)
     ax.scatter(points_mm[~r, 0], points_mm[~r, 1], s=1.5, color="r", label="unreachable with this tool",
                rasterized=True)

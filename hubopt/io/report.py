@@ -73,8 +73,10 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
     names.append("planner_depth_map.png")
     reach = ""
     if planned.reach is not None:
-        fig = plot_reach(planned.reach.points_mm, planned.reach.reachable,
-                         title=f"{planned.reach.share:.1%} of the face reachable with the tool clear of the part")
+        rc = planned.reach
+        along = "" if rc.along_share is None else f" ({rc.along_share:.1%} feeding along the passes)"
+        fig = plot_reach(rc.points_mm, rc.reachable, along_passes=rc.along_passes,
+                         title=f"{rc.share:.1%} of the face reachable with the tool clear of the part{along}")
         fig.savefig(out / "reach_map.png", dpi=100)
         plt.close(fig)
         names.append("reach_map.png")

@@ -1,7 +1,9 @@
 """Which parts of the face the tool can reach: at every point of a grid over the face, the tool is posed with
 its contact edge there, feeding in each of eight directions (every 45 degrees in the wheel plane, so either
-tilt side of a pass in any direction); the point is reachable when one of these poses keeps the plate and
-the housing clear of the part (:class:`~hubopt.model.tool.Clearance`)."""
+tilt side of a pass in any direction) and along the sweep family's curve through the point (either way); the
+point is reachable when one of these poses keeps the plate and the housing clear of the part
+(:class:`~hubopt.model.tool.Clearance`), and reachable along the passes when one of the last two does: the
+plan's passes feed along those curves, so the rest of the reachable face needs passes in another direction."""
 from __future__ import annotations
 
 import logging
@@ -22,11 +24,20 @@ DIRECTIONS = 8
 @dataclass(frozen=True)
 class Reach:
     """The reachability map: grid points (m, 3) [mm] on the face, reachable (m,) bool, the grid's spacing [mm]
-    (each point stands for spacing^2 of projected area)."""
+    (each point stands for spacing^2 of projected area); along_passes (m,) bool: reachable feeding along the
+    sweep family's curves (a subset of reachable; None: not tested)."""
 
     points_mm: np.ndarray = field(repr=False)
     reachable: np.ndarray = field(repr=False)
     spacing_mm: float
+    along_passes: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def along_share(self) -> float | None:
+        """Share of the face's projected area reachable feeding along the passes (None: not tested)."""
+        if self.along_passes is None:
+            return None
+        return float(self.along_passes.mean()) if len(self.along_passes) else 1.0
 
     @property
     def share(self) -> float:
@@ -47,8 +58,16 @@ def reach_map(face: Face, lifter: SurfaceLifter, config: Config) -> Reach:
     p = config.process
     cloud = face_cloud(face.region, lifter, config.plan.reach_spacing_mm)
     clear = face.clearance(config.tool, p)
-    reachable = np.zeros(len(cloud), bool)
-    todo = np.arange(len(cloud))
+    family = config.plan.sweep_family()
+    along = np.zeros(len(cloud), bool)
+    if len(cloud):
+        tangent = family.directions(family.strip_coords(cloud.points_mm[:, :2])[0])[0]
+        tangent = np.column_stack([tangent, np.zeros(len(cloud))])
+        for sign in (1.0, -1.0):
+            todo = np.flatnonzero(~along)
+            along[todo] = ~clear.collides(cloud.points_mm[todo], cloud.normals[todo], sign * tangent[todo], p)
+    reachable = along.copy()
+    todo = np.flatnonzero(~reachable)
     for k in range(DIRECTIONS):
         if not todo.size:
             break
@@ -60,7 +79,8 @@ def reach_map(face: Face, lifter: SurfaceLifter, config: Config) -> Reach:
         ok = ~clear.collides(cloud.points_mm[todo], nrm, feed, p)
         reachable[todo[ok]] = True
         todo = todo[~ok]
-    out = Reach(cloud.points_mm, reachable, cloud.spacing_mm)
-    log.info("reach: %.1f %% of the face reachable with the tool clear of the part (%d grid points, %g mm)",
-             100 * out.share, len(cloud), cloud.spacing_mm)
+    out = Reach(cloud.points_mm, reachable, cloud.spacing_mm, along)
+    log.info("reach: %.1f %% of the face reachable with the tool clear of the part, %.1f %% feeding along the %s "
+             "(%d grid points, %g mm)", 100 * out.share, 100 * out.along_share, family.name, len(cloud),
+             cloud.spacing_mm)
     return out

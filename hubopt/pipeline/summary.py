@@ -61,6 +61,7 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
         out["robot"] = robot
     if planned.reach is not None:
         out["reachable_share"] = planned.reach.share
+        out["reachable_along_passes_share"] = planned.reach.along_share
     if verified is not None:
         v = verified.to_dict()
         out["verify"] = v

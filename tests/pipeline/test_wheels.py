@@ -9,6 +9,7 @@ import pytest
 import trimesh
 
 from hubopt.geometry.hubgen import HubSpec, build_hub
+from hubopt.geometry.passes import SurfaceLifter
 from hubopt.geometry.surface import surface_from_mesh
 from hubopt.model.contact import (
     DiscGrid,
@@ -121,6 +122,23 @@ def test_deep_dish_hub_is_planned_clear_of_its_lip(deep_planned):
     assert v.reach_stats.within_tol >= v.stats.within_tol
     free = plan_hub(surface=surface_from_mesh(build_hub(SMALL), "flat"), config=FAST)
     assert free.reach.share > deep_planned.reach.share
+
+
+def test_reach_along_the_passes_is_the_clear_feed_along_the_sweep_curves(deep_planned):
+    """The map's points reachable along the passes are those where a tool pose feeding along the sweep arc
+    through them, either way, is clear; they are a part of the reachable points."""
+    rc, face = deep_planned.reach, deep_planned.face
+    assert rc.along_passes is not None and not np.any(rc.along_passes & ~rc.reachable)
+    p = FAST.process
+    clear = face.clearance(FAST.tool, p)
+    rng = np.random.default_rng(3)
+    k = rng.choice(len(rc.points_mm), size=min(300, len(rc.points_mm)), replace=False)
+    xy = rc.points_mm[k, :2]
+    tangent = np.column_stack([-xy[:, 1], xy[:, 0], np.zeros(len(k))]) / np.hypot(xy[:, 0], xy[:, 1])[:, None]
+    nrm = np.asarray(SurfaceLifter(face.mesh).lift(xy)[1])
+    either = ~clear.collides(rc.points_mm[k], nrm, tangent, p) | ~clear.collides(rc.points_mm[k], nrm, -tangent, p)
+    assert np.array_equal(either, rc.along_passes[k])
+    assert 0.0 < rc.along_share <= rc.share
 
 
 def test_quality_gate_reasons():
