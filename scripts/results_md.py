@@ -239,10 +239,12 @@ def rework(d: dict) -> list[str]:
              f"{_f(r['rework_force_n'], 2)} N, {r['rework_passes']} passes, {_f(r['rework_grinding_s'], 0)} s "
              f"(first {_f(r['first_grinding_s'], 0)} s)", _pct(r["rework_verified_within_tol"]),
              _pct(r["second_true_within_tol"]), f"{r['first_true_over_points']} / {r['second_true_over_points']}",
-             _f(r["second_true_max_over_um"], 1)] for r in d["cases"]]
+             _f(r["second_true_max_over_um"], 1),
+             "passed" if r.get("rework_gate_passed") else "; ".join(r.get("rework_gate_reasons", [])) or "failed"]
+            for r in d["cases"]]
     return out + _table(["case", "first grind, true", "measured", "rework", "rework, verified",
                          "after rework, true", "points over, true (first / after)",
-                         "largest over-grind after [um]"], rows)
+                         "largest over-grind after [um]", "rework's quality gate"], rows)
 
 
 SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
