@@ -145,11 +145,12 @@ def verify(d: dict) -> list[str]:
                      _pct(c.get("planner_within_tol")),
                      _f(c["max_over_um"], 2), _f(c["over_points"]), _f(c.get("planner_max_over_um"), 2),
                      _f(c.get("planner_vs_verifier_rms_um"), 2), _f(c["verify_wall_s"], 0),
-                     _f(fine.get("depth_change_rms_um"), 2), _f(fine.get("depth_change_max_um"), 2)])
+                     _f(fine.get("depth_change_rms_um"), 2), _f(fine.get("depth_change_max_um"), 2),
+                     {True: "passed", False: "failed"}.get(c.get("gate_passed"), "-")])
     out += _table(["model", "spacing", "commit", "within tol. (verifier)", "within tol. (planner)",
                    "largest over-grind [um]",
                    "points over", "planner's over-grind [um]", "planner - verifier RMS [um]", "verifier [s]",
-                   "halved resolution: change RMS [um]", "change max [um]"], rows)
+                   "halved resolution: change RMS [um]", "change max [um]", "quality gate"], rows)
     out += ["", "Targets: " + ", ".join(f"{k.replace('_', ' ')}: {_f(v)}" for k, v in d["targets"].items())]
     return out
 
