@@ -159,6 +159,29 @@ def test_tightened_limits_hold_as_hard_constraints():
         refine_feed(traj, timing, model, P, limit_um=limit[:-1])
 
 
+def test_per_waypoint_feed_caps_hold_and_the_depth_follows_them():
+    """A cap on the feed over a stretch of a straight pass (as a tight curve's turn limit gives): the refined
+    feed never exceeds it at any waypoint there (where the free refinement feeds faster), and a cap below
+    v_min or of a wrong shape is refused."""
+    traj = straight_pass(-80.0, 80.0, 0.0, 40.0)
+    timing = time_parameterise(traj, P)
+    xs, ys = np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0)
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    model = feed_model(traj, PLANE, pts, P)
+    x = traj.points_mm[model.waypoints, 0]
+    cap = np.where(np.abs(x) < 15.0, 2.0, P.v_max_mm_s)
+    out, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=1.0, v_max_mm_s=cap)
+    assert np.all(out.speed_mm_s[model.waypoints] <= cap + 1e-9)
+    assert np.all(held.speed_mm_s <= cap + 1e-9)
+    _, free = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=1.0)
+    assert free.speed_mm_s[np.abs(x) < 15.0].min() > 2.0 + 1.0         # the cap binds: the free feed is faster
+    with pytest.raises(InputError, match="v_max_mm_s"):
+        refine_feed(traj, timing, model, P, v_max_mm_s=np.full(len(model.waypoints), 0.5 * P.v_min_mm_s))
+    with pytest.raises(InputError, match="v_max_mm_s"):
+        refine_feed(traj, timing, model, P, v_max_mm_s=cap[:-1])
+
+
 def test_refined_feed_agrees_with_the_simulator_and_improves_the_face(planned, depth_map):
     """The feed refinement's own model (2 mm points, 1.5 mm poses) against the simulator (its cloud and pose
     step) over the whole small hub: mean within 2 um, RMS within 10 um.  And the refined feed puts
