@@ -469,8 +469,9 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
-class Interrupted(Exception):
-    """SIGINT or SIGTERM: the run stops, with the signal's exit status (130 or 143)."""
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM: the run stops, with the signal's exit status (130 or 143).  A BaseException, as
+    KeyboardInterrupt is: no ``except Exception`` on the way (a library's, or a stage's fallback) swallows it."""
 
     def __init__(self, signum: int):
         super().__init__(signal.Signals(signum).name)
