@@ -139,15 +139,19 @@ def test_over_grind_stage_holds_every_point_under_the_limit():
         refine_feed(traj, timing, model, P, over_weight=1.0, over_margin_um=P.max_over_um + 1.0)
 
 
+def _pass_on_plane(feed_mm_s: float):
+    """A straight pass over the plane at ``feed_mm_s``, its timing, face points every 4 mm along and 2 mm across
+    it, and its feed model."""
+    traj = straight_pass(-80.0, 80.0, 0.0, feed_mm_s)
+    X, Y = np.meshgrid(np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0))
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    return traj, time_parameterise(traj, P), pts, feed_model(traj, PLANE, pts, P)
+
+
 def test_tightened_limits_hold_as_hard_constraints():
     """Per-point limits below the over-grind limit (the verify-and-tighten rounds) hold exactly at those points
     (to Ipopt's tolerance), however the mean square pulls; a wrong shape is refused."""
-    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
-    timing = time_parameterise(traj, P)
-    xs, ys = np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0)
-    X, Y = np.meshgrid(xs, ys)
-    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
-    model = feed_model(traj, PLANE, pts, P)
+    traj, timing, pts, model = _pass_on_plane(10.0)
     _, free = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=100.0)
     limit = np.full(len(pts), P.target_depth_um + P.max_over_um)
     tight = np.flatnonzero((np.abs(pts[:, 0]) < 10.0) & (np.abs(pts[:, 1]) < 6.0))
@@ -163,12 +167,7 @@ def test_per_waypoint_feed_caps_hold_and_the_depth_follows_them():
     """A cap on the feed over a stretch of a straight pass (as a tight curve's turn limit gives): the refined
     feed never exceeds it at any waypoint there (where the free refinement feeds faster), and a cap below
     v_min or of a wrong shape is refused."""
-    traj = straight_pass(-80.0, 80.0, 0.0, 40.0)
-    timing = time_parameterise(traj, P)
-    xs, ys = np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0)
-    X, Y = np.meshgrid(xs, ys)
-    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
-    model = feed_model(traj, PLANE, pts, P)
+    traj, timing, _, model = _pass_on_plane(40.0)
     x = traj.points_mm[model.waypoints, 0]
     cap = np.where(np.abs(x) < 15.0, 2.0, P.v_max_mm_s)
     out, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=1.0, v_max_mm_s=cap)
