@@ -288,8 +288,8 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
             break
         if rounds >= _TRIM_ROUNDS:
             log.warning("rework: after %d rounds of leaving out moves, %d points are still ground past wanted + "
-                        "over-grind - refine_over_margin_um at %g mm/s (by up to %.1f um); the feed refinement gives "
-                        "them up and the verifier counts them", rounds, int(over.sum()), p.v_max_mm_s,
+                        "over-grind - refine_over_margin_um at the fastest feed (by up to %.1f um); the feed "
+                        "refinement gives them up and the verifier counts them", rounds, int(over.sum()),
                         float(np.max(np.where(over, pre + least - limit, 0.0))))
             break
         # At each offending point only the move that grinds most there is left out (a touch-down's hold among

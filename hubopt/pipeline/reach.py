@@ -59,26 +59,28 @@ def reach_map(face: Face, lifter: SurfaceLifter, config: Config) -> Reach:
     cloud = face_cloud(face.region, lifter, config.plan.reach_spacing_mm)
     clear = face.clearance(config.tool, p)
     family = config.plan.sweep_family()
-    along = np.zeros(len(cloud), bool)
-    if len(cloud):
+    m = len(cloud)
+
+    def clear_in_turn(found: np.ndarray, feeds) -> None:
+        """Mark in ``found`` (m,) the points not yet found that a pose feeding along one of ``feeds`` ((m, 3)
+        each, tried in turn) keeps clear.  A feed along a point's normal has no tangent direction: it is
+        tilted off (such a point is a wall, not face)."""
+        for feed in feeds:
+            todo = np.flatnonzero(~found)
+            if not todo.size:
+                break
+            f, nrm = feed[todo], cloud.normals[todo]
+            f = np.where((np.abs(np.einsum("ij,ij->i", f, nrm)) > 0.999)[:, None], [0.0, 0.0, 1.0], f)
+            found[todo] = ~clear.collides(cloud.points_mm[todo], nrm, f, p)
+
+    along = np.zeros(m, bool)
+    if m:
         tangent = family.directions(family.strip_coords(cloud.points_mm[:, :2])[0])[0]
-        tangent = np.column_stack([tangent, np.zeros(len(cloud))])
-        for sign in (1.0, -1.0):
-            todo = np.flatnonzero(~along)
-            along[todo] = ~clear.collides(cloud.points_mm[todo], cloud.normals[todo], sign * tangent[todo], p)
+        tangent = np.column_stack([tangent, np.zeros(m)])
+        clear_in_turn(along, (tangent, -tangent))
     reachable = along.copy()
-    todo = np.flatnonzero(~reachable)
-    for k in range(DIRECTIONS):
-        if not todo.size:
-            break
-        a = 2 * np.pi * k / DIRECTIONS
-        feed = np.tile([np.cos(a), np.sin(a), 0.0], (todo.size, 1))
-        nrm = cloud.normals[todo]
-        # a feed along the normal has no tangent direction: tilt it off (such a point is a wall, not face)
-        feed = np.where((np.abs(np.einsum("ij,ij->i", feed, nrm)) > 0.999)[:, None], [0.0, 0.0, 1.0], feed)
-        ok = ~clear.collides(cloud.points_mm[todo], nrm, feed, p)
-        reachable[todo[ok]] = True
-        todo = todo[~ok]
+    angles = 2 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
+    clear_in_turn(reachable, (np.tile([np.cos(a), np.sin(a), 0.0], (m, 1)) for a in angles))
     out = Reach(cloud.points_mm, reachable, cloud.spacing_mm, along)
     log.info("reach: %.1f %% of the face reachable with the tool clear of the part, %.1f %% feeding along the %s "
              "(%d grid points, %g mm)", 100 * out.share, 100 * out.along_share, family.name, len(cloud),
