@@ -3,8 +3,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
 from nb import write  # noqa: E402
 
-write(Path(__file__).resolve().parents[1] / "08_measure_and_calibrate.ipynb", [
-("md", """# 08 · After grinding: measure, calibrate, rework, plan again
+write(Path(__file__).resolve().parents[1] / "07_measure_and_calibrate.ipynb", [
+("md", """# 07 · After grinding: measure, calibrate, rework, plan again
 
 The loop a process engineer runs: plan, grind, scan, calibrate the process model on the scan, rework what the
 part still lacks, and plan the next parts with the calibrated model. Here the grinding and the scanner are simulated, so that the truth is known: a plate with

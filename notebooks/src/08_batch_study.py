@@ -3,8 +3,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
 from nb import write  # noqa: E402
 
-write(Path(__file__).resolve().parents[1] / "07_batch_study.ipynb", [
-("md", """# 07 · A force study on Dask
+write(Path(__file__).resolve().parents[1] / "08_batch_study.ipynb", [
+("md", """# 08 · A force study on Dask
 
 A process engineer's study of the grinding force: the same part planned at several forces, one Dask task per
 plan, and the plans' figures side by side. `hubopt.batch.example` writes a small study (an annular plate,
