@@ -315,6 +315,9 @@ def _print_figures(verify: dict, planner: dict | None) -> None:
           f"largest over-grind {verify['max_over_um']:.2f} um{beside('max_over_um', '{:.2f}')} at "
           f"{verify['over_points']} of {verify['points']} points; MR {verify['mr_um']:.2f} um, "
           f"RMS {verify['rms_um']:.2f} um{beside('rms_um', '{:.2f}')}")
+    if "over_points_new" in verify:
+        print(f"rework: {verify['over_points_before']} points were over the limit before it (measured), deepened "
+              f"by up to {verify['max_deepened_over_um']:.2f} um; {verify['over_points_new']} other points pushed over")
 
 
 def _print_robot(robot: dict) -> None:
@@ -356,7 +359,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     _print_figures(figures, planner)
     print(f"wrote {folder}/: verify.json, depth_map.png, depth_histogram.png")
     from .pipeline.summary import quality_gate
-    return _gate_line(quality_gate(figures, plan.config.plan.min_within, robot))
+    return _gate_line(quality_gate(figures, plan.config.plan.min_within, robot, plan.config.plan.verify_guard_um))
 
 
 def _saved_plan(outdir: str):

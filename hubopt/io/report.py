@@ -42,6 +42,17 @@ def _figures_table(summary: dict[str, Any]) -> str:
     return "<table>" + head + "".join(rows) + "</table>"
 
 
+def _rework_line(summary: dict[str, Any]) -> str:
+    """For a rework: what its program adds to the points that the measurement put over the limit, and how many
+    others it pushes over (empty otherwise)."""
+    v = summary.get("verify") or {}
+    if "over_points_new" not in v:
+        return ""
+    return (f"<p>Rework: {v['over_points_before']} verified points were over the limit before it (the measured "
+            f"depth); its program deepens them by up to {v['max_deepened_over_um']:.2f} um and pushes "
+            f"{v['over_points_new']} other points over the limit (up to {v['max_new_over_um']:.2f} um).</p>")
+
+
 def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any], out: Path,
                  verified=None) -> list[str]:
     """Write layout.png, depth_map.png, depth_histogram.png and report.html into ``out``; return the names.
@@ -111,6 +122,7 @@ img{{max-width:100%}}</style></head><body>
 <p>Spacing: {html.escape(summary['spacing'])}; wanted depth {p.target_depth_um:g} um, over-grind limit
 {p.max_over_um:g} um, force {p.force_n:g} N. {html.escape(source)}</p>
 {_figures_table(summary)}
+{_rework_line(summary)}
 {tighten}
 <p>The verifier does not model: </p><ul>{missing}</ul>
 <p>Its figures are a simulation, not a measurement of a ground part.</p>

@@ -89,20 +89,6 @@ def force_window(params: ProcessParams, gap_min_mm: float, gap_max_mm: float,
     return ForceWindow(float(least), float(most), float(bottom), (float(depths[0]), float(depths[1])))
 
 
-def hold_full_rate_s(params: ProcessParams, grid: DiscGrid = DiscGrid(30, 180)) -> float:
-    """A touch-down's hold (:mod:`hubopt.model.dynamics`) as seconds at the full force's rate on a plane:
-    tau * sum_j w_j R(share_j F) / R(F) [s] (0 without a landing transient)."""
-    from .dynamics import hold_quadrature
-    if params.landing_rise_s <= 0:
-        return 0.0
-    m = _PlaneModel(params, grid)
-    H = params.pad_thickness_mm
-    full = m.rate(_h_at_force(m, params.force_n, H))
-    shares, weights = hold_quadrature()
-    rates = [m.rate(_h_at_force(m, float(a) * params.force_n, H)) for a in shares]
-    return float(params.landing_rise_s * np.dot(weights, rates) / full)
-
-
 def _h_at_force(m: _PlaneModel, force_n: float, H: float) -> float:
     hi = H
     while m.force(hi) < force_n and hi < 1e3 * H:

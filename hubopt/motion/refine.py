@@ -142,13 +142,37 @@ def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, par
                      np.asarray(ps.move, int))
 
 
+def hold_matrix(traj: Trajectory, waypoints: np.ndarray, points_mm: np.ndarray, surface: GapSurface,
+                params: ProcessParams, grid: DiscGrid = DiscGrid(20, 90)) -> sp.csc_matrix:
+    """The depth [um] (m, k) that a touch-down's hold (:mod:`hubopt.model.dynamics`) at each of the k
+    ``waypoints`` removes at the m ``points_mm`` with a fresh paper: the tool still at the waypoint, its force
+    rising through the hold quadrature's shares of F, h solved on ``surface`` at each share.  Zero without a
+    landing transient."""
+    p = params
+    waypoints = np.asarray(waypoints, int)
+    out = sp.csc_matrix((len(points_mm), len(waypoints)))
+    if p.landing_rise_s <= 0 or not len(waypoints):
+        return out
+    frames = [tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], p) for k in waypoints]
+    shares, weights = dyn.hold_quadrature()
+    for share, w in zip(shares, weights):
+        pj = replace(p, force_n=float(share * p.force_n))
+        h = approach_along(frames, surface, pj, grid, what="touch-downs")
+        ok = np.flatnonzero(np.isfinite(h))
+        if not ok.size:
+            continue
+        rate = removal_matrix([frames[i] for i in ok], h[ok], points_mm, pj, substeps=1)       # (ok, m) [um/s]
+        pick = sp.csr_matrix((np.ones(ok.size), (np.arange(ok.size), ok)), shape=(ok.size, len(waypoints)))
+        out = out + (p.landing_rise_s * w) * sp.csc_matrix(rate.T @ pick)
+    return sp.csc_matrix(out)
+
+
 def process_terms(traj: Trajectory, timing: Timing, model: FeedModel, surface: GapSurface, params: ProcessParams,
                   grid: DiscGrid = DiscGrid(20, 90)) -> tuple[np.ndarray, np.ndarray]:
     """What the paper's wear and the force's rise at touch-down (:mod:`hubopt.model.dynamics`) do to the feed
     model of ``traj`` at the speeds of ``timing``: the factor K(t) / K (q,) of every pose at its wear clock, and the
-    depth (m,) [um] that the touch-downs' holds remove at the model's points whatever the feed (the hold at each
-    contact run's first waypoint, its force rising through the quadrature's shares of F, h solved on
-    ``surface`` at each)."""
+    depth (m,) [um] that the touch-downs' holds remove at the model's points whatever the feed
+    (:func:`hold_matrix` at each contact run's first waypoint, at the wear of its hold)."""
     p = params
     runs = contact_runs(traj.contact)
     first = np.array([a for a, _ in runs], int)
@@ -161,16 +185,8 @@ def process_terms(traj: Trajectory, timing: Timing, model: FeedModel, surface: G
     hold_clock = hold_clock + 0.5 * hold
     fixed = np.zeros(len(model.points_mm))
     if p.landing_rise_s > 0 and len(first):
-        frames = [tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], p) for k in first]
-        shares, weights = dyn.hold_quadrature()
-        for share, w in zip(shares, weights):
-            pj = replace(p, force_n=float(share * p.force_n))
-            h = approach_along(frames, surface, pj, grid, what="touch-downs")
-            ok = np.isfinite(h)
-            if not ok.any():
-                continue
-            rate = removal_matrix([f for f, k in zip(frames, ok) if k], h[ok], model.points_mm, pj, substeps=1)
-            fixed += p.landing_rise_s * w * np.asarray(rate.T @ dyn.wear_factor(hold_clock[ok], p)).ravel()
+        H = hold_matrix(traj, first, model.points_mm, surface, p, grid)
+        fixed = np.asarray(H @ dyn.wear_factor(hold_clock, p)).ravel()
     return dyn.wear_factor(clock, p), fixed
 
 

@@ -30,9 +30,9 @@ from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_conta
 from ..geometry.segmentation import Segmentation, segment
 from ..geometry.surface import Surface, load_surface
 from ..measure.prior import Prior
-from ..model.feasibility import check_force, hold_full_rate_s
+from ..model.feasibility import check_force
 from ..model.figures import BELOW_TOL_UM, depth_stats
-from ..motion.refine import FeedRefinement, feed_model, process_terms, refine_feed
+from ..motion.refine import FeedRefinement, feed_model, hold_matrix, process_terms, refine_feed
 from ..motion.trajectory import (
     Timing,
     Trajectory,
@@ -244,8 +244,9 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
       point the prior already puts past it is touched at all), both waypoints of the kept move that grinds most
       there are left out, and the least depth is found again, until no point exceeds (over-grinding is never
       traded for depth; the feed can then hold every point under its limit).  With a landing transient,
-      the least depth includes every piece's touch-down hold (its first pose for
-      :func:`~hubopt.model.feasibility.hold_full_rate_s`), so a touch-down moves on to where its spot has room.
+      the least depth includes every kept piece's touch-down hold (at its first waypoint, by
+      :func:`~hubopt.motion.refine.hold_matrix`, the feed refinement's own), so a touch-down moves on to where
+      its spot has room.
 
     The waypoints not kept are left out, each run split there by a lift
     (:func:`~hubopt.motion.trajectory.leave_out`); the air moves are routed clear again and the whole timed
@@ -265,24 +266,27 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
     keep = np.zeros(len(traj), bool)
     grinds_short = move[np.asarray(A[short].getnnz(axis=0)) > 0]
     keep[grinds_short] = keep[grinds_short + 1] = True
-    hold_s = hold_full_rate_s(p)                      # a touch-down's hold, as seconds at the full rate
-    first_pose = np.full(len(traj), -1)
-    moved, at = np.unique(move, return_index=True)
-    first_pose[moved] = at                                          # each move's first pose
-    share = np.asarray(removal.pose_mm, float)
+    surface = face.contact_surface(p.pad_thickness_mm)
+    holds: dict[int, sp.csc_matrix] = {}              # a touch-down's hold depth at pts, by its waypoint
     # each pose's slowness at the fastest feed its move allows (v_max, less on a tight curve)
     fastest = removal.pose_slowness(1.0 / turn_speed_caps(traj, p, moves.max_turn_deg_s)[removal.waypoints])
     rounds = 0
     while True:
         live = keep[move] & keep[move + 1] & contact[move] & contact[move + 1]          # (q,) poses still ground
         slow = np.where(live, fastest, 0.0)
-        if hold_s > 0:                                # the hold at every touch-down: the first move of each piece
+        moving = sp.csr_matrix(A @ sp.diags(slow))
+        least = np.asarray(moving.sum(axis=1)).ravel()
+        starts = np.zeros(0, int)
+        if p.landing_rise_s > 0:                      # the hold at every touch-down: each kept piece's first waypoint
             kept = keep & contact
             starts = np.flatnonzero(kept & ~np.concatenate([[False], kept[:-1]]))
-            q0 = first_pose[starts[first_pose[starts] >= 0]]
-            slow[q0] += hold_s / share[q0]
-            live = live | (slow > 0)
-        least = A @ slow
+            new = [k for k in starts if k not in holds]
+            if new:
+                H = hold_matrix(traj, np.array(new, int), pts, surface, p)
+                holds.update({k: H[:, [j]] for j, k in enumerate(new)})
+            held = sp.csr_matrix(sp.hstack([holds[k] for k in starts])) if len(starts) else None
+            if held is not None:
+                least += np.asarray(held.sum(axis=1)).ravel()
         over = (least > 0) & ((pre + least > limit + 1e-9) | (pre > limit))
         if not over.any():
             break
@@ -292,11 +296,17 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
                         "refinement gives them up and the verifier counts them", rounds, int(over.sum()),
                         float(np.max(np.where(over, pre + least - limit, 0.0))))
             break
-        # At each offending point only the move that grinds most there is left out (a touch-down's hold among
-        # them moves the touch-down on); the least depth is then found again.
-        sub = sp.csr_matrix(A[over] @ sp.diags(slow))
-        worst = np.unique(move[np.asarray(sub.argmax(axis=1)).ravel()])
-        keep[worst] = keep[worst + 1] = False
+        # At each offending point only the move that grinds most there is left out (a touch-down's hold counts
+        # as its piece's first move, so leaving it out moves the touch-down on); the least depth is found again.
+        sub = moving[over]
+        worst_move = move[np.asarray(sub.argmax(axis=1)).ravel()]
+        worst = np.asarray(sub.max(axis=1).todense()).ravel()
+        if len(starts):
+            hs = held[over]
+            by_hold = np.asarray(hs.max(axis=1).todense()).ravel() > worst
+            worst_move = np.where(by_hold, starts[np.asarray(hs.argmax(axis=1)).ravel()], worst_move)
+        worst_move = np.unique(worst_move)
+        keep[worst_move] = keep[worst_move + 1] = False
         rounds += 1
     dropped = int((contact & ~keep).sum())
     traj, whole = leave_out(traj, keep, moves)

@@ -70,23 +70,35 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
         out["bottomed_poses"] = v["bottomed_steps"]
         out["figures"] = "verifier"
         out["planner_vs_verifier_rms_um"] = v["planner_vs_verifier_rms_um"]
-        out["gate"] = quality_gate(v, plan.config.plan.min_within, robot)
+        out["gate"] = quality_gate(v, plan.config.plan.min_within, robot, plan.config.plan.verify_guard_um)
     return out
 
 
-def quality_gate(verify: dict, min_within: float, robot: dict | None = None) -> dict[str, Any]:
+def quality_gate(verify: dict, min_within: float, robot: dict | None = None, guard_um: float = 0.0
+                 ) -> dict[str, Any]:
     """The quality gate over the verifier's figures (``verify.json``'s keys) and the arm's (``robot``,
     :meth:`~hubopt.cell.reach.CellReach.to_dict`): it passes when the verified share of the reachable face within
     tolerance is at least ``min_within``, no verified point is over the limit, the tool strikes the part nowhere
     and the arm reaches every waypoint within its margins and speeds; a program that grinds nothing fails
-    whatever ``min_within`` is.  {"passed": bool, "reasons": [one line each]}."""
+    whatever ``min_within`` is.  For a rework (figures with ``over_points_new``) the over-grind is the
+    program's own: no point that the measured depth left at or under the limit is over it, and no point that was
+    already over is deepened by more than ``guard_um`` [um] (``[plan] verify_guard_um``, the verifier's own
+    resolution); the points over before are counted as not within tolerance.
+    {"passed": bool, "reasons": [one line each]}."""
     reasons = []
     if not verify.get("program_max_depth_um", verify.get("max_depth_um", 0.0)) > 0.0:
         reasons.append("the program grinds nothing (the verified depth it removes is 0 um everywhere)")
     if verify["within_tol_reachable"] < min_within:
         reasons.append(f"{verify['within_tol_reachable']:.1%} of the reachable face within tolerance, below "
                        f"[plan] min_within = {min_within:.0%}")
-    if verify["over_points"] > 0:
+    if "over_points_new" in verify:                   # a rework: judged on what its own program adds
+        if verify["over_points_new"] > 0:
+            reasons.append(f"{verify['over_points_new']} verified points pushed over the limit by the rework (up to "
+                           f"{verify['max_new_over_um']:.1f} um over)")
+        if verify["max_deepened_over_um"] > guard_um:
+            reasons.append(f"the rework deepens points that were over the limit before it by up to "
+                           f"{verify['max_deepened_over_um']:.1f} um")
+    elif verify["over_points"] > 0:
         reasons.append(f"{verify['over_points']} verified points over the limit (up to {verify['max_over_um']:.1f} um "
                        "over)")
     if verify.get("collisions", 0) > 0:

@@ -225,7 +225,22 @@ class Verification:
                 "reachable_share": self.reachable_share, "within_tol_reachable": self.reach_stats.within_tol,
                 "within_tol_face": s.within_tol,
                 "program_max_depth_um": float(np.max(self.depth_um - (0 if self.prior_um is None else self.prior_um))),
-                "prior": self.prior_um is not None}
+                "prior": self.prior_um is not None, **self.prior_figures()}
+
+    def prior_figures(self) -> dict:
+        """With a prior (a rework): the points the prior alone puts over the limit (``over_points_before``), those
+        that only the program puts over it (``over_points_new``, the largest such excess ``max_new_over_um``),
+        and the most the program deepens a point that was over before (``max_deepened_over_um``) [um]; {}
+        without a prior."""
+        if self.prior_um is None or self.params is None:
+            return {}
+        p = self.params
+        lim = p.target_depth_um + p.max_over_um + 1e-9
+        before = self.prior_um > lim
+        new = (self.depth_um > lim) & ~before
+        return {"over_points_before": int(before.sum()), "over_points_new": int(new.sum()),
+                "max_new_over_um": float(np.max(self.depth_um[new] - lim, initial=0.0)),
+                "max_deepened_over_um": float(np.max((self.depth_um - self.prior_um)[before], initial=0.0))}
 
 
 # ------------------------------------------------------------------------------------------ the motion

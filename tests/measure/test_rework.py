@@ -73,6 +73,10 @@ def test_rework_fills_what_the_measurement_lacks_and_over_grinds_nothing_new(rew
     assert before.within_tol < 0.6
     assert verified["within_tol"] > before.within_tol + 0.25
     assert verified["over_points"] <= already_over
+    # The gate judges the program's own over-grind: the points over before, and what it adds.
+    assert verified["over_points_before"] == already_over
+    assert verified["over_points_new"] == 0 and verified["max_new_over_um"] == 0.0
+    assert verified["max_deepened_over_um"] <= cfg.plan.verify_guard_um
     assert verified["max_over_um"] <= before.max_over_um + 1e-6
     assert summary["rework_of"]["short_points"] > 0
     assert 0 < summary["grinding_s"] < 0.5 * first_grinding_s          # it grinds what is missing, not the face again
@@ -148,3 +152,39 @@ def test_prior_reads_the_nearest_measured_point_and_refuses_bad_shapes():
         Prior(pts[:, :2], np.ones(3))
     with pytest.raises(InputError, match="no point"):
         Prior(pts, np.full(3, np.nan))
+
+
+def test_a_rework_with_a_landing_transient_lands_only_where_its_holds_have_room(reworked):
+    """With a force rise at touch-down, each touch-down's hold grinds a deep spot at a standstill (tens of um at
+    the rework's force), so a rework can only touch down where the face is still far short: here the half x > 0,
+    measured at 30 % of its depth.  In the rework's program, as run (its pieces split where moves were left
+    out), every touch-down's hold with every move at its fastest feed stays under each point's limit, by the
+    feed refinement's own model: the feed can then hold the face under the limit."""
+    from hubopt.motion.refine import hold_matrix
+    from hubopt.motion.trajectory import turn_speed_caps
+    from hubopt.pipeline.measurement import rework
+    cfg, _, out, _, first, _ = reworked
+    plan = load_plan(out / "plan.json")
+    pts = first.points.points_mm
+    prior = Prior(pts, np.where(pts[:, 0] > 0, 0.3, 1.0) * first.depth_um)
+    landing = dataclasses.replace(cfg, process=dataclasses.replace(cfg.process, landing_rise_s=0.25))
+    fix = rework(dataclasses.replace(plan, prior=None), prior, landing)
+    planned = fix.planned
+    traj, p, pc = planned.plan.trajectory, planned.plan.config.process, planned.plan.config.plan
+    face = planned.face
+    assert fix.figures["grinding_s"] > 0
+    c = np.asarray(traj.contact, bool)
+    starts = np.flatnonzero(c & ~np.concatenate([[False], c[:-1]]))
+    assert len(starts) > 1
+    model = planned.refinement.model
+    surface = face.contact_surface(p.pad_thickness_mm)
+    holds = np.asarray(hold_matrix(traj, starts, model.points_mm, surface, p).sum(axis=1)).ravel()
+    assert holds.max() > 20.0                                            # the holds are deep
+    fastest = model.pose_slowness(1.0 / turn_speed_caps(traj, p, planned.plan.config.moves.max_turn_deg_s)
+                                  [model.waypoints])
+    least = np.asarray(model.A @ fastest).ravel() + holds
+    pre = prior.at(model.points_mm)
+    limit = p.target_depth_um + p.max_over_um - pc.refine_over_margin_um
+    room = pre < limit
+    assert room.sum() > 100
+    assert np.max((pre + least - limit)[room]) <= 0.5, np.max((pre + least - limit)[room])
