@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import RigidTransform, Rotation
 
 from ..model.tool import ToolShape
-from ..motion.trajectory import Timing, Trajectory, contact_runs
+from ..motion.trajectory import Timing, Trajectory, contact_runs, time_parameterise
 from ..params import ProcessParams
 from .robots import Arm, CellParams, ToolData, tool_data
 
@@ -272,6 +272,43 @@ def _confdata(joints: np.ndarray, branch: np.ndarray, arm: Arm, flange: RigidTra
     return out
 
 
+def joint_speed_ratio(joints_deg: np.ndarray, reached: np.ndarray, starts: np.ndarray, timing: Timing, arm: Arm
+                      ) -> np.ndarray:
+    """(n,) the largest ratio of a joint's speed to its limit on the move arriving at each waypoint (0 for the
+    first, for a move from or to an unreached waypoint and where the arm may reconfigure: at ``starts``, see
+    :func:`segments`), the joints (n, 6) [deg] taken linear in time over each move of ``timing``."""
+    n = len(joints_deg)
+    speed = np.zeros(n)
+    if n > 1:
+        dt = np.diff(np.asarray(timing.time_s, float))
+        cut = np.zeros(n - 1, bool)
+        cut[np.asarray(starts[1:], int) - 1] = True
+        same = reached[1:] & reached[:-1] & ~cut & (dt > 0)
+        dq = np.where(same[:, None], np.abs(np.diff(joints_deg, axis=0)) / arm.speeds, 0.0)
+        speed[1:] = dq.max(axis=1) / np.where(dt > 0, dt, 1.0)
+    return speed
+
+
+def joint_limited_air(traj: Trajectory, timing: Timing, robot: CellReach, process: ProcessParams, cell: CellParams
+                      ) -> tuple[Trajectory, Timing, CellReach, int]:
+    """The program with every move in the air (landings, lifts, hops and travel) slowed to where no joint of
+    the arm turns faster than its limit (its speed divided by the move's :func:`joint_speed_ratio`), timed
+    again; the contact moves, whose feed is the dwell plan, are left as they are.  Returns the trajectory, its
+    timing, the arm's figures with the new joint speeds and the number of moves slowed."""
+    c = np.asarray(traj.contact, bool)
+    air = np.concatenate([[False], ~(c[1:] & c[:-1])])               # the move arriving at k is in the air
+    fast = air & (robot.speed_ratio > 1.0)
+    if not fast.any():
+        return traj, timing, robot, 0
+    speed = np.array(traj.speed_mm_s, float, copy=True)
+    speed[fast] = speed[fast] / (robot.speed_ratio[fast] * (1.0 + 1e-9))
+    traj = dataclasses.replace(traj, speed_mm_s=speed)
+    timing = time_parameterise(traj, process)
+    starts = segments(c, traj.points_mm[:, 2])
+    ratio = joint_speed_ratio(robot.joints_deg, robot.reached, starts, timing, cell.arm)
+    return traj, timing, dataclasses.replace(robot, speed_ratio=ratio), int(fast.sum())
+
+
 def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: ToolShape, cell: CellParams
                ) -> CellReach:
     """The cell's arm against a trajectory (see the module).  The wheel's placement is searched first: every
@@ -325,15 +362,8 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
     rows = np.arange(n)
     sigma = np.where(reached, res.sigma_min[rows, np.maximum(branch, 0)], np.nan)
     flange = poses * ee.inv()
-    speed = np.zeros(n)
+    speed = joint_speed_ratio(joints, reached, starts, timing, arm)
     cuts = starts[1:]
-    if n > 1:
-        dt = np.diff(np.asarray(timing.time_s, float))
-        cut = np.zeros(n - 1, bool)
-        cut[cuts - 1] = True
-        same = reached[1:] & reached[:-1] & ~cut & (dt > 0)
-        dq = np.where(same[:, None], np.abs(np.diff(joints, axis=0)) / arm.speeds, 0.0)
-        speed[1:] = dq.max(axis=1) / np.where(dt > 0, dt, 1.0)
     jump = (branch[cuts] != branch[cuts - 1]) | (np.nan_to_num(np.abs(joints[cuts] - joints[cuts - 1]), nan=0.0)
                                                   .max(axis=1, initial=0.0) > 90.0)
     joint_moves = cuts[jump & reached[cuts] & reached[cuts - 1]]

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ..cell.reach import CellReach, cell_reach
+from ..cell.reach import CellReach, cell_reach, joint_limited_air
 from ..geometry.cloud import edge_cloud, face_cloud
 from ..geometry.face import Face, select_face, smooth_face
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_contact_move, zigzag
@@ -512,6 +512,13 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
         bar.close()
         motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress, prior)
     robot = timed("cell_s", cell_reach, motion.trajectory, motion.timing, config.process, config.tool, config.cell)
+    traj, timing, robot, slowed = joint_limited_air(motion.trajectory, motion.timing, robot, config.process,
+                                                    config.cell)
+    if slowed:
+        log.info("cell: %d moves in the air slowed so that no joint of the %s turns faster than its limit "
+                 "(moves %.1f s -> %.1f s)", slowed, robot.title, motion.timing.air_s, timing.air_s)
+        motion = replace(motion, trajectory=traj, timing=timing,
+                         clearance={**motion.clearance, "air_moves_slowed_for_joints": slowed})
     plan = assemble_plan(layout, config, cells, sequenced, motion, time.perf_counter() - t_all, prior)
     log.info("plan: %d sub-regions, %d passes, %d lifts, %.0f s grinding + %.0f s moves", len(sequenced.cells),
              sum(len(c.levels_mm) for c in plan.cells), sequenced.sequence.lifts, motion.timing.contact_s,

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import RigidTransform, Rotation
 
-from hubopt.cell.reach import base_poses, cell_reach, choose_branches, segments, wheel_poses
+from hubopt.cell.reach import base_poses, cell_reach, choose_branches, joint_limited_air, segments, wheel_poses
 from hubopt.cell.robots import ARMS, CellParams, tool_data
 from hubopt.errors import InputError
 from hubopt.io.export import write_rapid
@@ -119,6 +119,30 @@ def test_segments_cut_the_air_at_its_highest_point():
     contact = np.array([0, 1, 1, 0, 0, 0, 1, 1, 0], bool)
     z = np.array([50, 0, 0, 10, 30, 10, 0, 0, 50], float)
     assert segments(contact, z).tolist() == [0, 5]
+
+
+def test_air_moves_are_slowed_until_no_joint_turns_past_its_limit():
+    """A hop in the air between two pieces of a ring over which the tool turns half a turn about its axis (its
+    feed reversed) on a 2 mm move at 20 mm/s: the wrist turns faster than its limit.  Slowed, the arm's joints, solved
+    again on the new timing, stay within their limits; the contact moves keep their speeds and times."""
+    base = ring(n=120, span_deg=(0.0, 90.0))
+    contact = base.contact.copy()
+    contact[61:64] = False                                   # waypoints 61-63: the hop
+    feed = base.feed_dir.copy()
+    feed[63:] *= -1.0
+    speed = np.where(contact, 10.0, 20.0)
+    traj = dataclasses.replace(base, contact=contact, feed_dir=feed, speed_mm_s=speed)
+    tm = time_parameterise(traj, PROCESS)
+    cell = CellParams(rotation="fixed")
+    r = cell_reach(traj, tm, PROCESS, TOOL, cell)
+    assert r.max_joint_speed_ratio > 1.0
+    slowed, tm2, r2, n = joint_limited_air(traj, tm, r, PROCESS, cell)
+    assert n >= 1 and r2.max_joint_speed_ratio <= 1.0
+    again = cell_reach(slowed, tm2, PROCESS, TOOL, cell)             # the arm solved again on the new timing
+    assert again.max_joint_speed_ratio <= 1.0 + 1e-9
+    assert np.array_equal(slowed.speed_mm_s[contact], traj.speed_mm_s[contact])
+    assert tm2.contact_s == pytest.approx(tm.contact_s, rel=1e-12) and tm2.air_s > tm.air_s
+    assert joint_limited_air(slowed, tm2, again, PROCESS, cell)[3] == 0        # nothing more to slow
 
 
 def test_joint_speed_scales_with_the_feed():
