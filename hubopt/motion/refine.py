@@ -257,6 +257,43 @@ def _times(stats: dict) -> str:
     return f"{stats['return_status']}, {stats['iter_count']} iterations, wall {parts}"
 
 
+def _local_speedup(sig0: np.ndarray, v_top: np.ndarray, A_hard: sp.csr_matrix, lim: np.ndarray, model: FeedModel,
+                   executed_at) -> tuple[Trajectory, np.ndarray] | None:
+    """The feed of slowness ``sig0`` (n,) [s/mm] at the model's waypoints sped up towards the fastest ``v_top``
+    (n,) [mm/s] only at the waypoints of the moves whose poses grind a point over its hard limit (rows of
+    ``A_hard``, limits ``lim`` [um]), v^2 moved the least share lambda of the way (bisection: the depth is convex
+    in v^2 along that segment) for which the executed feed holds every limit; where even lambda = 1 does not,
+    the whole contact runs of those moves.  ``executed_at(v) -> (trajectory, executed slowness)``.  None when
+    no point is over or even the fastest feed of those runs does not hold them."""
+    def excess(sig):
+        return A_hard @ model.pose_slowness(sig) - lim
+    over = np.flatnonzero(excess(sig0) > 0)
+    if not over.size:
+        return None
+    poses = np.unique(sp.csr_matrix(A_hard[over]).indices)
+    moves = np.unique(np.asarray(model.pose_move)[poses])
+    wp = np.asarray(model.waypoints)
+    near = np.zeros(len(wp), bool)
+    near[np.searchsorted(wp, moves)] = True
+    near[np.minimum(np.searchsorted(wp, moves + 1), len(wp) - 1)] = True
+    run = np.cumsum(np.concatenate([[True], np.diff(wp) > 1]))        # contact runs of the model's waypoints
+    w0, w1 = sig0 ** -2.0, v_top ** 2
+    for mask in (near, np.isin(run, np.unique(run[near]))):
+        def at(lam):
+            return executed_at(np.sqrt(w0 + lam * mask * (w1 - w0)))
+        if excess(at(1.0)[1]).max() > 1e-6:
+            continue
+        lo, hi = 0.0, 1.0
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if excess(at(mid)[1]).max() > 1e-6:
+                lo = mid
+            else:
+                hi = mid
+        return at(hi)
+    return None
+
+
 def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
                 time_weight: float = 0.01, max_iter: int = 300, over_weight: float = 0.0,
                 over_margin_um: float = 0.0, over_rounds: int = 1, knot_every: int = 3,
@@ -280,8 +317,9 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     process's ``v_max_mm_s`` everywhere), held at the knots.  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
-    result).  Where Ipopt's result (or its last iterate) is no better than the start, the feed is left as it
-    was.
+    result).  Where Ipopt stops with hard limits still broken, the start's feed sped up only where it grinds
+    those points, the least that holds them (:func:`_local_speedup`), is taken when it breaks them less (or as
+    little, at a lower objective).  Where the result is no better than the start, the feed is left as it was.
     """
     if not (np.isfinite(time_weight) and time_weight >= 0):
         raise InputError(f"refine time_weight = {time_weight!r} um^2/s: expected a finite number >= 0")
@@ -441,13 +479,19 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     wall = time.perf_counter() - t0
     if status not in IPOPT_SOLVED:
         log.warning("feed refinement: Ipopt stopped (%s) after %d iterations", status, iters)
-    # The executed speeds (the time parameterisation of the result, which keeps the limit to Ipopt's tolerance).
-    speed = np.array(traj.speed_mm_s, float, copy=True)
-    speed[model.waypoints] = np.minimum(1.0 / sig1, v_top)     # v^2 between the knots stays under the caps
     ends = np.flatnonzero(traj.contact[:-1] & ~traj.contact[1:])
-    speed[ends + 1] = speed[ends]             # a ramp leaving a contact run (a lift or a hop) starts at its speed
-    refined = replace(traj, speed_mm_s=speed)
-    sig1 = 1.0 / time_parameterise(refined, p).speed_mm_s[model.waypoints]
+
+    def executed_at(v_wp):
+        """The trajectory with the speeds (n,) [mm/s] at the model's waypoints (held under the caps; a ramp
+        leaving a contact run, a lift or a hop, starts at its speed) and the executed slowness there [s/mm] (the
+        time parameterisation, which keeps the acceleration limit)."""
+        speed = np.array(traj.speed_mm_s, float, copy=True)
+        speed[model.waypoints] = np.minimum(v_wp, v_top)
+        speed[ends + 1] = speed[ends]
+        out = replace(traj, speed_mm_s=speed)
+        return out, 1.0 / time_parameterise(out, p).speed_mm_s[model.waypoints]
+
+    refined, sig1 = executed_at(1.0 / sig1)
     executed = ca.Function("refine_objective", [u], [objective(u, Wa, Wb, 1.0, ramped, rows)])
 
     def violation(sig):
@@ -455,6 +499,17 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         return float(np.sum(np.maximum(Ao[hard] @ model.pose_slowness(sig) - lim_o[hard], 0.0))) if hard.size else 0.0
     # Better: less excess over the hard limits, or as little and a lower objective.
     v0_, v1_ = violation(sig0), violation(sig1)
+    if v1_ > 1e-6 and v0_ > 1e-6:
+        # Ipopt left hard limits broken (it stopped early): the start's feed sped up only where it grinds the
+        # points over their limits, the least that holds them, is a candidate too.
+        local = _local_speedup(sig0, v_top, Ao[hard], lim_o[hard], model, executed_at)
+        if local is not None:
+            v_l = violation(local[1])
+            if v_l < v1_ - 1e-6 or (v_l <= v1_ + 1e-6 and float(executed(local[1] ** -2.0))
+                                    < float(executed(sig1 ** -2.0))):
+                log.info("feed refinement: Ipopt left %.2f um over the hard limits (%s); the start's feed sped "
+                         "up where it grinds them leaves %.2f um", v1_, status, v_l)
+                refined, sig1, v1_ = local[0], local[1], v_l
     if v1_ > v0_ + 1e-6 or (v1_ >= v0_ - 1e-6 and float(executed(sig1 ** -2.0)) >= float(executed(sig0 ** -2.0))):
         log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
         sig1, refined = sig0, traj
