@@ -317,9 +317,10 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     process's ``v_max_mm_s`` everywhere), held at the knots.  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
-    result).  Where Ipopt stops with hard limits still broken, the start's feed sped up only where it grinds
-    those points, the least that holds them (:func:`_local_speedup`), is taken when it breaks them less (or as
-    little, at a lower objective).  Where the result is no better than the start, the feed is left as it was.
+    result).  Where Ipopt stops early or with hard limits still broken, the start's feed sped up only where it
+    grinds the points over them, the least that holds them (:func:`_local_speedup`), is taken when it breaks
+    them less (or as little, at a lower objective).  Where the result is no better than the start, the feed is
+    left as it was.
     """
     if not (np.isfinite(time_weight) and time_weight >= 0):
         raise InputError(f"refine time_weight = {time_weight!r} um^2/s: expected a finite number >= 0")
@@ -499,8 +500,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         return float(np.sum(np.maximum(Ao[hard] @ model.pose_slowness(sig) - lim_o[hard], 0.0))) if hard.size else 0.0
     # Better: less excess over the hard limits, or as little and a lower objective.
     v0_, v1_ = violation(sig0), violation(sig1)
-    if v1_ > 1e-6 and v0_ > 1e-6:
-        # Ipopt left hard limits broken (it stopped early): the start's feed sped up only where it grinds the
+    if v0_ > 1e-6 and (v1_ > 1e-6 or status not in IPOPT_SOLVED):
+        # Ipopt stopped early, or left hard limits broken: the start's feed sped up only where it grinds the
         # points over their limits, the least that holds them, is a candidate too.
         local = _local_speedup(sig0, v_top, Ao[hard], lim_o[hard], model, executed_at)
         if local is not None:
