@@ -274,8 +274,7 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
     while True:
         live = keep[move] & keep[move + 1] & contact[move] & contact[move + 1]          # (q,) poses still ground
         slow = np.where(live, fastest, 0.0)
-        moving = sp.csr_matrix(A @ sp.diags(slow))
-        least = np.asarray(moving.sum(axis=1)).ravel()
+        least = np.asarray(A @ slow).ravel()
         starts = np.zeros(0, int)
         if p.landing_rise_s > 0:                      # the hold at every touch-down: each kept piece's first waypoint
             kept = keep & contact
@@ -298,7 +297,7 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
             break
         # At each offending point only the move that grinds most there is left out (a touch-down's hold counts
         # as its piece's first move, so leaving it out moves the touch-down on); the least depth is found again.
-        sub = moving[over]
+        sub = sp.csr_matrix(A[over] @ sp.diags(slow))
         worst_move = move[np.asarray(sub.argmax(axis=1)).ravel()]
         worst = np.asarray(sub.max(axis=1).todense()).ravel()
         if len(starts):
