@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..cell.reach import CellReach, cell_reach, joint_limited_air
+from ..errors import InputError
 from ..geometry.cloud import edge_cloud, face_cloud
 from ..geometry.face import Face, select_face, smooth_face
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_contact_move, zigzag
@@ -307,6 +308,14 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
         worst_move = np.unique(worst_move)
         keep[worst_move] = keep[worst_move + 1] = False
         rounds += 1
+    if not (keep & contact).any():
+        why = ""
+        if holds:
+            peak = max(float(h.max()) for h in holds.values())
+            why = (f"; each touch-down's hold alone grinds up to {peak:.0f} um at {p.force_n:.3g} N ([process] "
+                   f"landing_rise_s = {p.landing_rise_s:g} s), more than the face has room for where it is short")
+        raise InputError("nothing to rework with this process: every move that grinds a short point would push a "
+                         "point past wanted + over-grind - refine_over_margin_um even at the fastest feed" + why)
     dropped = int((contact & ~keep).sum())
     traj, whole = leave_out(traj, keep, moves)
     clear = face.clearance(config.tool, p)
