@@ -51,6 +51,8 @@ def _check_out(out: Path, overwrite: bool) -> None:
 
 
 _PUBLISHED: list[Path] = []
+_STAGING: list[tuple[Path, list[Path]]] = []
+"""The staging folders of the run (each with the folders made for it), removed when a signal stops it."""
 """The folders this run has published (for the message of an interruption)."""
 
 
@@ -67,6 +69,8 @@ def _staged(out: Path):
     for d in reversed(made):
         d.mkdir()
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".hubopt-tmp", dir=out.parent))
+    entry = (tmp, made)
+    _STAGING.append(entry)
     try:
         yield tmp
         with _signals_held():
@@ -79,11 +83,29 @@ def _staged(out: Path):
                 os.rename(tmp, out)
             _PUBLISHED.append(out)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        for d in made:
-            with contextlib.suppress(OSError):
-                d.rmdir()
+        _unstage(tmp, made)
         raise
+    finally:
+        _STAGING.remove(entry)
+
+
+def _unstage(tmp: Path, made: list[Path]) -> None:
+    """Remove a staging folder and the folders made for it."""
+    shutil.rmtree(tmp, ignore_errors=True)
+    for d in made:
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+def _stop_now(signum, frame):
+    """SIGINT or SIGTERM: the staging folders removed, one line, and the process ends at once with 128 + the
+    signal's number.  Raising instead would unwind through whatever runs, and inside a C extension (Ipopt in a
+    CasADi call) that prints the extension's own warning and traceback first."""
+    for tmp, made in list(_STAGING):
+        _unstage(tmp, made)
+    _interrupted(Interrupted(signum))
+    sys.stderr.flush()
+    os._exit(128 + signum)
 
 
 @contextlib.contextmanager
@@ -570,9 +592,13 @@ def main(argv: list[str] | None = None) -> int:
     # -> 12 s with one thread); set before CasADi loads.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+    previous_int = signal.getsignal(signal.SIGINT)
     _PUBLISHED.clear()
     try:
         args = build_parser().parse_args(argv)
+        if args.func is not cmd_batch:        # a batch stops its Dask workers and says what it kept
+            signal.signal(signal.SIGTERM, _stop_now)
+            signal.signal(signal.SIGINT, _stop_now)
         logging.basicConfig(level=logging.ERROR if args.quiet else logging.INFO, format="%(message)s")
         for noisy in ("trimesh", "matplotlib"):
             logging.getLogger(noisy).setLevel(logging.WARNING)
@@ -581,13 +607,38 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hubopt: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, Interrupted) as exc:
-        status = exc.status if isinstance(exc, Interrupted) else 130
-        name = "SIGINT" if status == 130 else str(exc)
-        done = f"after writing {', '.join(map(str, _PUBLISHED))}" if _PUBLISHED else "nothing was written"
-        print(f"hubopt: interrupted ({name}); {done}", file=sys.stderr)
-        return status
+        return _interrupted(exc)
+    except Exception as exc:
+        # A signal that arrives inside a C extension (a CasADi call) comes back as that call's error, with the
+        # interruption chained to it ("returned a result with an exception set").
+        inner = _chained_interruption(exc)
+        if inner is None:
+            raise
+        return _interrupted(inner)
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if previous_int is not None:
+            signal.signal(signal.SIGINT, previous_int)
+
+
+def _chained_interruption(exc: BaseException) -> BaseException | None:
+    """The KeyboardInterrupt or :class:`Interrupted` that ``exc`` was raised from or during, if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, (KeyboardInterrupt, Interrupted)):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def _interrupted(exc: BaseException) -> int:
+    """The one line of an interrupted run; its exit status (130 for SIGINT, 143 for SIGTERM)."""
+    status = exc.status if isinstance(exc, Interrupted) else 130
+    name = "SIGINT" if status == 130 else str(exc)
+    done = f"after writing {', '.join(map(str, _PUBLISHED))}" if _PUBLISHED else "nothing was written"
+    print(f"hubopt: interrupted ({name}); {done}", file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":

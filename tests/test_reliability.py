@@ -346,6 +346,31 @@ def test_interruption_ends_with_one_line_and_nothing_written(tmp_path, sig, stat
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_signal_inside_a_c_extension_is_still_an_interruption(tmp_path, monkeypatch, capsys):
+    """A SIGTERM that arrives inside a CasADi call comes back as that call's SystemError with the interruption
+    chained to it: still one line, status 143, nothing written; an error with no interruption in its chain is
+    not taken for one."""
+    import hubopt.cli as cli
+
+    def wrapped(args):
+        try:
+            cli._raise_interrupted(signal.SIGTERM, None)
+        except BaseException as exc:
+            raise SystemError("<built-in function interpolant> returned a result with an exception set") from exc
+    monkeypatch.setattr(cli, "cmd_footprint", wrapped)
+    out = tmp_path / "out"
+    assert main(["--quiet", "footprint", "--out", str(out)]) == 143
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and err[0].startswith("hubopt: interrupted (SIGTERM)")
+    assert not out.exists()
+
+    def plain(args):
+        raise SystemError("a bug")
+    monkeypatch.setattr(cli, "cmd_footprint", plain)
+    with pytest.raises(SystemError, match="a bug"):
+        main(["--quiet", "footprint", "--out", str(out)])
+
+
 # ---------------------------------------------------------------------------------------- meshes
 
 def test_non_finite_vertices_are_dropped_with_a_count(tmp_path, caplog):
