@@ -232,7 +232,7 @@ def test_any_plan_file_loads_whole_or_is_one_input_error(plan_data, tmp_path, da
         path, value = data.draw(st.sampled_from(leaves))
         junk = data.draw(_junk)
         if isinstance(value, list) and value and data.draw(st.booleans()):
-            junk = value[:-1]                                 # a short array
+            junk = copy.deepcopy(value[:-1])                  # a short array (no list shared with the document)
         try:
             _set(doc, path, junk)
         except (KeyError, IndexError, TypeError):
