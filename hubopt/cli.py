@@ -51,9 +51,9 @@ def _check_out(out: Path, overwrite: bool) -> None:
 
 
 _PUBLISHED: list[Path] = []
+"""The folders this run has published (for the message of an interruption)."""
 _STAGING: list[tuple[Path, list[Path]]] = []
 """The staging folders of the run (each with the folders made for it), removed when a signal stops it."""
-"""The folders this run has published (for the message of an interruption)."""
 
 
 @contextlib.contextmanager

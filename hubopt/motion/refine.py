@@ -281,16 +281,18 @@ def _local_speedup(sig0: np.ndarray, v_top: np.ndarray, A_hard: sp.csr_matrix, l
     for mask in (near, np.isin(run, np.unique(run[near]))):
         def at(lam):
             return executed_at(np.sqrt(w0 + lam * mask * (w1 - w0)))
-        if excess(at(1.0)[1]).max() > 1e-6:
+        best = at(1.0)
+        if excess(best[1]).max() > 1e-6:
             continue
         lo, hi = 0.0, 1.0
         for _ in range(30):
             mid = 0.5 * (lo + hi)
-            if excess(at(mid)[1]).max() > 1e-6:
+            trial = at(mid)
+            if excess(trial[1]).max() > 1e-6:
                 lo = mid
             else:
-                hi = mid
-        return at(hi)
+                hi, best = mid, trial
+        return best
     return None
 
 

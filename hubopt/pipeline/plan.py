@@ -284,8 +284,8 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
             if new:
                 H = hold_matrix(traj, np.array(new, int), pts, surface, p)
                 holds.update({k: H[:, [j]] for j, k in enumerate(new)})
-            held = sp.csr_matrix(sp.hstack([holds[k] for k in starts])) if len(starts) else None
-            if held is not None:
+            if len(starts):
+                held = sp.csr_matrix(sp.hstack([holds[k] for k in starts]))
                 least += np.asarray(held.sum(axis=1)).ravel()
         over = (least > 0) & ((pre + least > limit + 1e-9) | (pre > limit))
         if not over.any():
