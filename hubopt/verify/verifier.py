@@ -13,9 +13,12 @@ its own:
 * **the contact**: the disc's bottom face is cut into about ``elements`` equal-area elements (rings of equal
   area, staggered); each element's gap is ray cast along the disc axis against the **whole part mesh**
   (everything under the disc: a flange, a window's wall or the hub, not only the selected face), from the top
-  of the pad; h follows from its own force balance F = sum_i w max(0, h - g_i)^beta, solved by a safeguarded
-  Newton iteration at stations every ``step_mm`` along each contact move and, wherever h between two
-  neighbouring stations differs by more than ``h_tol_mm``, at the midpoints, down to 1/32 of the step.
+  of the pad; where the gap jumps between neighbouring elements next to the contact (the part's edge, a
+  window's wall, a step), those elements are cut into 8 x 8 parts with their own gaps, so that an edge across
+  the patch costs an error of a part's size, not an element's; h follows from its own force balance
+  F = sum_i w_i max(0, h - g_i)^beta, solved by a safeguarded Newton iteration at stations every ``step_mm``
+  along each contact move and, wherever h between two neighbouring stations differs by more than ``h_tol_mm``,
+  at the midpoints, down to 1/32 of the step.
 * **the removal**: at every integration step (``sub_mm`` along the move) the Preston rate K p |v| at the face
   points under the disc, with p = E (max(0, h - g) / H)^beta from the point's own gap to the disc and v the
   sliding speed of the disc over the point (spin plus feed, the feed's part neglected by the planner), times the
@@ -292,33 +295,72 @@ def disc_elements(n: int, radius_mm: float) -> np.ndarray:
     """Centres (N, 2) [mm] in the disc plane of about n equal-area elements: rings of equal area (denser
     towards the rim, where a tilted disc's patch is a thin crescent), each ring's elements staggered by half an
     element from its neighbours'."""
+    return _element_layout(n, radius_mm)[0]
+
+
+def _element_layout(n: int, radius_mm: float, split: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The centres (N, 2) [mm] of :func:`disc_elements` and the centres (N, split^2, 2) of each element cut into
+    split x split equal-area parts (split across its ring's width, equal arcs along it)."""
     rings = max(int(round(np.sqrt(n / 4.0))), 1)
     per = max(int(round(n / rings)), 1)
     i = np.arange(rings)
     r = radius_mm * np.sqrt((i + 0.5) / rings)
     th = (np.arange(per)[None, :] + 0.5 + 0.5 * (i[:, None] % 2)) * 2.0 * np.pi / per
     rr = np.repeat(r, per)
-    return np.column_stack([rr * np.cos(th.ravel()), rr * np.sin(th.ravel())])
+    centres = np.column_stack([rr * np.cos(th.ravel()), rr * np.sin(th.ravel())])
+    f = (np.arange(split) + 0.5) / split
+    sub_r = radius_mm * np.sqrt((i[:, None] + f[None, :]) / rings)                   # (rings, split)
+    sub_th = th.ravel()[:, None] + (f - 0.5)[None, :] * 2.0 * np.pi / per           # (N, split)
+    sr = np.repeat(sub_r, per, axis=0)[:, :, None]                                  # (N, split, 1)
+    st = sub_th[:, None, :]                                                         # (N, 1, split)
+    parts = np.stack([sr * np.cos(st), sr * np.sin(st)], axis=-1).reshape(len(centres), split * split, 2)
+    return centres, parts
 
 
 class _ForceBalance:
-    """h(F) of the disc at many poses on the whole part mesh."""
+    """h(F) of the disc at many poses on the whole part mesh.
 
-    def __init__(self, mesh: trimesh.Trimesh, params: ProcessParams, elements: int):
+    Each element's force is its area's stiffness times max(0, h - g)^beta at its centre's gap g.  Where the
+    gap jumps between neighbouring elements (the part's edge, a window's wall or a step under the patch: the
+    gap changes by more than ``JUMP_SLOPE`` times their distance, or one of them meets nothing) and the lower
+    of the two is within ``JUMP_MARGIN_MM`` of h, a centre's gap stands for a share of the element that is not
+    at that gap, and the error in the contact force is of the order of the element's size.  Those elements are
+    cut into ``split`` x ``split`` equal-area parts, each with its own gap, and h is solved again.
+    """
+
+    JUMP_SLOPE = 0.5
+    JUMP_MARGIN_MM = 0.05
+    NEIGHBOURS = 6
+
+    def __init__(self, mesh: trimesh.Trimesh, params: ProcessParams, elements: int, split: int = 8):
         self.mesh, self.p = mesh, params
-        self.local = disc_elements(int(elements), params.disc_radius_mm)
+        self.local, self.parts = _element_layout(int(elements), params.disc_radius_mm, int(split))
         area = np.pi * params.disc_radius_mm ** 2 / len(self.local)
         self.w = params.stiffness_mpa * area / params.pad_thickness_mm ** params.beta   # [N / mm^beta]
+        d, j = cKDTree(self.local).query(self.local, self.NEIGHBOURS + 1)
+        keep = j[:, 1:] > np.arange(len(self.local))[:, None]                           # each pair once
+        self._pairs = (np.repeat(np.arange(len(self.local)), self.NEIGHBOURS)[keep.ravel()], j[:, 1:][keep],
+                       d[:, 1:][keep])
+
+    def _cast(self, poses: _Poses, local: np.ndarray, pose: np.ndarray | None = None) -> np.ndarray:
+        """Gaps [mm] along -z_d from disc-plane points to the part (inf: nothing), from the pad's top: of the
+        points local (N, 2) at every pose (-> (k, N)), or of local (m, 2) each at its own pose (m,) (-> (m,))."""
+        ax = poses.axes if pose is None else poses.axes[pose]
+        c = poses.centre if pose is None else poses.centre[pose]
+        if pose is None:
+            el = (c[:, None, :] + local[None, :, 0, None] * ax[:, None, :, 0]
+                  + local[None, :, 1, None] * ax[:, None, :, 1])
+            down = np.repeat(-ax[:, :, 2], len(local), axis=0)
+        else:
+            el = c + local[:, 0, None] * ax[:, :, 0] + local[:, 1, None] * ax[:, :, 1]
+            down = -ax[:, :, 2]
+        back = self.p.pad_thickness_mm
+        el = el.reshape(-1, 3)
+        return _first_hit(self.mesh, el - back * down, down) - back
 
     def gaps(self, poses: _Poses) -> np.ndarray:
-        """Gaps (k, N) [mm] along -z_d from the elements to the part (inf: nothing), from the pad's top."""
-        ax = poses.axes
-        el = poses.centre[:, None, :] + self.local[None, :, 0, None] * ax[:, None, :, 0] \
-            + self.local[None, :, 1, None] * ax[:, None, :, 1]
-        down = np.repeat(-ax[:, :, 2], len(self.local), axis=0)
-        back = self.p.pad_thickness_mm
-        t = _first_hit(self.mesh, el.reshape(-1, 3) - back * down, down)
-        return (t - back).reshape(len(ax), len(self.local))
+        """Gaps (k, N) [mm] along -z_d from the elements' centres to the part (inf: nothing), from the pad's top."""
+        return self._cast(poses, self.local).reshape(len(poses.axes), len(self.local))
 
     def solve(self, poses: _Poses, chunk: int = 256, force_n: np.ndarray | None = None) -> np.ndarray:
         """h (k,) [mm] with F(h) = the force (k,) [N] (None: the set force), nan where no element meets the
@@ -327,19 +369,59 @@ class _ForceBalance:
         F = np.broadcast_to(self.p.force_n if force_n is None else np.asarray(force_n, float), out.shape)
         for s in range(0, len(out), chunk):
             sl = slice(s, s + chunk)
-            out[sl] = self._newton(self.gaps(_Poses(poses.contact[sl], poses.axes[sl], poses.centre[sl])), F[sl])
+            part = _Poses(poses.contact[sl], poses.axes[sl], poses.centre[sl])
+            g = self.gaps(part)
+            w = np.full(g.shape, self.w)
+            h = self._newton(g, w, F[sl])
+            g, w = self._split_jumps(part, g, w, h)
+            if g is not None:
+                h = self._newton(g, w, F[sl])
+            out[sl] = h
         return out
 
-    def _newton(self, g: np.ndarray, force_n: np.ndarray) -> np.ndarray:
-        """h (k,) of F(h) = force_n (k,) for gaps (k, N): safeguarded Newton steps (bisection where a step leaves
-        the bracket), on each row's elements below the bracket's top only."""
-        w, beta = self.w, self.p.beta
-        g = np.sort(np.where(np.isfinite(g), g, np.inf), axis=1)
+    def _split_jumps(self, poses: _Poses, g: np.ndarray, w: np.ndarray, h: np.ndarray):
+        """The gaps and weights (k, M) with the elements at a jump next to the contact cut into their parts
+        (see the class); (None, None) where there is none."""
+        a, b, d = self._pairs
+        ga, gb = g[:, a], g[:, b]
+        with np.errstate(invalid="ignore"):
+            jump = ~(np.abs(ga - gb) <= self.JUMP_SLOPE * d)                 # inf against finite, or steep
+        near = np.minimum(ga, gb) < (h + self.JUMP_MARGIN_MM)[:, None]      # False where h is nan
+        rows, pair = np.nonzero(jump & near)
+        if not len(rows):
+            return None, None
+        mark = np.zeros(g.shape, bool)
+        mark[rows, a[pair]] = True
+        mark[rows, b[pair]] = True
+        pose, el = np.nonzero(mark)
+        s2 = self.parts.shape[1]
+        sub = self._cast(poses, self.parts[el].reshape(-1, 2), np.repeat(pose, s2)).reshape(len(pose), s2)
+        g = np.where(mark, np.inf, g)
+        # The parts go after the row's elements, rows padded with inf (weight 0).
+        count = mark.sum(axis=1)
+        width = int(count.max()) * s2
+        gs = np.full((len(g), width), np.inf)
+        ws = np.zeros((len(g), width))
+        slot = (np.arange(len(pose)) - np.repeat(np.cumsum(count) - count, count))
+        cols = slot[:, None] * s2 + np.arange(s2)[None, :]
+        gs[pose[:, None], cols] = sub
+        ws[pose[:, None], cols] = self.w / s2
+        return np.hstack([g, gs]), np.hstack([w, ws])
+
+    def _newton(self, g: np.ndarray, w: np.ndarray, force_n: np.ndarray) -> np.ndarray:
+        """h (k,) of F(h) = sum_i w_i max(0, h - g_i)^beta = force_n (k,) for gaps g (k, M) [mm] with weights w
+        (k, M) [N / mm^beta]: safeguarded Newton steps (bisection where a step leaves the bracket), on each row's
+        elements below the bracket's top only."""
+        beta = self.p.beta
+        g = np.where(np.isfinite(g), g, np.inf)
+        order = np.argsort(g, axis=1, kind="stable")
+        g = np.take_along_axis(g, order, axis=1)
+        w = np.where(np.isfinite(g), np.take_along_axis(w, order, axis=1), 0.0)
         h = np.full(len(g), np.nan)
         rows = np.flatnonzero(np.isfinite(g[:, 0]))
         F = np.asarray(force_n, float)[rows]
-        lo = g[rows, 0] + (F / (w * g.shape[1])) ** (1.0 / beta)     # every element at the nearest gap
-        hi = g[rows, 0] + (F / w) ** (1.0 / beta)                     # one element alone carries F
+        lo = g[rows, 0] + (F / w[rows].sum(axis=1)) ** (1.0 / beta)     # every element at the nearest gap
+        hi = g[rows, 0] + (F / w[rows, 0]) ** (1.0 / beta)              # the nearest element alone carries F
         x = lo.copy()
         for _ in range(100):
             if not len(rows):
@@ -347,8 +429,9 @@ class _ForceBalance:
             cols = max(int(np.max(np.sum(g[rows] < hi[:, None], axis=1))), 1)
             pen = np.maximum(x[:, None] - g[rows, :cols], 0.0)
             pb = pen ** beta
-            f = w * pb.sum(axis=1) - F
-            df = w * beta * (pb / np.where(pen > 0, pen, np.inf)).sum(axis=1)
+            wr = w[rows, :cols]
+            f = (wr * pb).sum(axis=1) - F
+            df = beta * (wr * pb / np.where(pen > 0, pen, np.inf)).sum(axis=1)
             lo = np.where(f < 0, x, lo)
             hi = np.where(f > 0, x, hi)
             step = x - f / np.where(df > 0, df, np.nan)

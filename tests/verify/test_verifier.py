@@ -80,6 +80,29 @@ def test_plate_contact_agrees_with_the_closed_form():
     assert abs((np.ptp(xy[:, 0]) + ring) * np.cos(P.tilt_rad) - length_ref) < 2 * ring
 
 
+@pytest.mark.parametrize("edge_mm", np.linspace(-7.0, 9.0, 5).tolist())
+def test_an_edge_across_the_patch_agrees_with_the_closed_form(edge_mm):
+    """A plate that ends at y = edge_mm along the feed, its edge across the disc's patch: h within 0.3 % of the
+    closed form (the plate's integral over the chord the part covers); without cutting the elements at the
+    edge the point rule is off by up to 1.1 % there."""
+    R, tw = P.disc_radius_mm, np.tan(P.tilt_rad)
+    mesh = heightfield(lambda x, y: 0.0 * x, np.linspace(-150, 150, 61), np.linspace(-100, edge_mm, 41))
+    traj = straight_pass(-10.0, 10.0, 0.0, 10.0)
+    poses = _poses_at(traj, traj.orientations(P), np.array([10]), np.array([0.0]), R)
+
+    def covered(x):         # the chord of the disc at x_d = x that lies over the part (y_d = +-y: the same)
+        s = np.sqrt(max(R * R - x * x, 0.0))
+        return s + np.clip(edge_mm, -s, s)
+
+    def force(h):
+        c0 = R - h / tw
+        return P.stiffness_mpa / P.pad_thickness_mm ** P.beta * quad(
+            lambda x: ((x - c0) * tw) ** P.beta * covered(x), c0, R, epsabs=1e-12, limit=200)[0]
+    h_ref = brentq(lambda h: force(h) - P.force_n, 1e-3, 2 * R * tw, xtol=1e-13)
+    h = _ForceBalance(mesh, P, Resolution().elements).solve(poses)[0]
+    assert h == pytest.approx(h_ref, rel=3e-3)
+
+
 def test_plate_pass_peak_depth_agrees_with_quadrature():
     """The depth across one straight pass at 10 mm/s: its peak against the adaptive quadrature of the Preston
     rate along the feed, K p (omega rho) / v, within 0.5 %; its width against the chord of the patch."""
@@ -134,15 +157,21 @@ def test_cylinders_across_the_feed_agree_with_the_converged_planner_model(convex
     assert v.depth_um.max() == pytest.approx(ref.depth_um.max(), rel=0.01)
 
 
-@pytest.mark.parametrize("case", ["plate", "convex"])
+@pytest.mark.parametrize("case", ["plate", "convex", "edge"])
 def test_halving_the_resolution_changes_the_depth_little(case):
     """Half the element size, the station and integration steps and the h tolerance: the depth across a pass
-    with a slowed stretch changes by less than 0.5 um RMS."""
-    mesh = PLATE if case == "plate" else cylinder_mesh(150.0, True, axis="x")
+    with a slowed stretch changes by less than 0.5 um RMS, also where the part's edge runs along the pass
+    under the patch ("edge": the plate ends at y = 4.3 mm)."""
+    meshes = {"plate": PLATE, "convex": cylinder_mesh(150.0, True, axis="x"),
+              "edge": heightfield(lambda x, y: 0.0 * x, np.linspace(-150, 150, 61), np.linspace(-100, 4.3, 41))}
+    mesh = meshes[case]
     speed = np.where(np.abs(np.arange(-60.0, 60.0 + 1e-9) - 5.0) < 4.0, 6.0, 12.0)
     traj = straight_pass(-60.0, 60.0, 0.0, speed)
-    z = (lambda y: 0.0 * y) if case == "plate" else (lambda y: np.sqrt(150.0 ** 2 - y ** 2) - 150.0)
+    z = (lambda y: np.sqrt(150.0 ** 2 - y ** 2) - 150.0) if case == "convex" else (lambda y: 0.0 * y)
     pts = _across(0.0, z=z)
+    if case == "edge":
+        keep = pts.points_mm[:, 1] < 4.3
+        pts = VerifyPoints(pts.points_mm[keep], pts.area_mm2[keep], pts.edge_mm[keep], 0)
     coarse, fine = verify(traj, P, mesh, pts), verify(traj, P, mesh, pts, Resolution().finer())
     assert coarse.depth_um.max() > 10.0
     assert np.sqrt(np.mean((coarse.depth_um - fine.depth_um) ** 2)) < 0.5
