@@ -14,13 +14,18 @@ from hubopt.pipeline.plan import plan_hub, simulate_plan
 
 from .helpers import FAST, SMALL
 
+GROUPS = {"planned": "planned", "depth_map": "planned", "plan_data": "planned", "reworked": "reworked",
+          "ground": "ground", "deep_planned": "deep_planned"}
+"""The fixtures that plan a part, by the group of the tests that read them."""
+
 
 def pytest_collection_modifyitems(config, items):
-    """The tests that read the shared small-hub plan form one group: with pytest-xdist's ``--dist loadgroup``
-    (``make test``) they run on one worker, so the plan is made once."""
+    """The tests that read one planned part (the shared small hub, a module's plan) form one group: with
+    pytest-xdist's ``--dist loadgroup`` (``make test``) they run on one worker, so the part is planned once."""
     for item in items:
-        if {"planned", "depth_map", "plan_data"} & set(getattr(item, "fixturenames", ())):
-            item.add_marker(pytest.mark.xdist_group("planned"))
+        groups = sorted({GROUPS[f] for f in getattr(item, "fixturenames", ()) if f in GROUPS})
+        if groups:
+            item.add_marker(pytest.mark.xdist_group(groups[0]))
 
 
 @pytest.fixture(scope="session")

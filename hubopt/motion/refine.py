@@ -257,6 +257,11 @@ def _times(stats: dict) -> str:
     return f"{stats['return_status']}, {stats['iter_count']} iterations, wall {parts}"
 
 
+HELD_UM = 1e-3
+"""An excess over a hard limit up to this [um] counts as held: Ipopt's constraint tolerance leaves some 1e-5 um
+(a candidate that breaks the limits by less is not better for it)."""
+
+
 def _local_speedup(sig0: np.ndarray, v_top: np.ndarray, A_hard: sp.csr_matrix, lim: np.ndarray, model: FeedModel,
                    executed_at) -> tuple[Trajectory, np.ndarray] | None:
     """The feed of slowness ``sig0`` (n,) [s/mm] at the model's waypoints sped up towards the fastest ``v_top``
@@ -498,8 +503,11 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     executed = ca.Function("refine_objective", [u], [objective(u, Wa, Wb, 1.0, ramped, rows)])
 
     def violation(sig):
-        """Total excess [um] of the hard limits for slowness (n,) [s/mm] at the contact waypoints."""
-        return float(np.sum(np.maximum(Ao[hard] @ model.pose_slowness(sig) - lim_o[hard], 0.0))) if hard.size else 0.0
+        """Total excess [um] of the hard limits, beyond ``HELD_UM`` a point, for slowness (n,) [s/mm] at the
+        contact waypoints."""
+        if not hard.size:
+            return 0.0
+        return float(np.sum(np.maximum(Ao[hard] @ model.pose_slowness(sig) - lim_o[hard] - HELD_UM, 0.0)))
     # Better: less excess over the hard limits, or as little and a lower objective.
     v0_, v1_ = violation(sig0), violation(sig1)
     if v0_ > 1e-6 and (v1_ > 1e-6 or status not in IPOPT_SOLVED):
