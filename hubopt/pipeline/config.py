@@ -96,8 +96,9 @@ class PlanConfig(_TomlMixin):
                                "its own points there by the excess and solves again (0: none)", lo=0, hi=20,
                                lo_open=False, hi_open=False)
     verify_guard_um: float = spec(1.4, "um", "the rounds hold the verified depth this far under wanted + "
-                                  "over-grind: twice the RMS change of the verifier's depth when its resolution "
-                                  "is halved (0.70-0.71 um on the default hub)", lo=0.0, lo_open=False, hi=20.0)
+                                  "over-grind: at least twice the RMS change of the verifier's depth when its "
+                                  "resolution is halved (benchmarks/verify.py --converge)", lo=0.0, lo_open=False,
+                                  hi=20.0)
     sim_spacing_mm: float = spec(1.0, "mm", "spacing of the simulation's point cloud on the face", lo=0.25, hi=20.0,
                                  lo_open=False, hi_open=False)
     sim_step_mm: float = spec(0.5, "mm", "pose step of the simulated trajectory", lo=0.05, hi=20.0, lo_open=False,
