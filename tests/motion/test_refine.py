@@ -150,7 +150,8 @@ def _pass_on_plane(feed_mm_s: float):
 
 def test_tightened_limits_hold_as_hard_constraints():
     """Per-point limits below the over-grind limit (the verify-and-tighten rounds) hold exactly at those points
-    (to Ipopt's tolerance), however the mean square pulls; a wrong shape is refused."""
+    (to Ipopt's tolerance), however the mean square pulls, and the face still improves; a wrong shape is
+    refused."""
     traj, timing, pts, model = _pass_on_plane(10.0)
     _, free = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=100.0)
     limit = np.full(len(pts), P.target_depth_um + P.max_over_um)
@@ -159,6 +160,9 @@ def test_tightened_limits_hold_as_hard_constraints():
     _, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=100.0, limit_um=limit)
     assert np.all(held.depth_after_um[tight] <= limit[tight] + 0.05)
     assert held.depth_after_um[tight].max() < free.depth_after_um[tight].max() - 7.0
+    # Ipopt's solution is kept: the residual its tolerance leaves over the limits (some 1e-5 um) does not make
+    # a candidate that breaks them less, at a worse mean square, or the start, better.
+    assert held.after.rms_um < held.before.rms_um
     with pytest.raises(InputError, match="limit_um"):
         refine_feed(traj, timing, model, P, limit_um=limit[:-1])
 
