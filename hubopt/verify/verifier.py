@@ -337,10 +337,11 @@ class _ForceBalance:
         self.local, self.parts = _element_layout(int(elements), params.disc_radius_mm, int(split))
         area = np.pi * params.disc_radius_mm ** 2 / len(self.local)
         self.w = params.stiffness_mpa * area / params.pad_thickness_mm ** params.beta   # [N / mm^beta]
+        # Each element with its nearest neighbours, every pair once (a neighbour's neighbours need not hold it).
         d, j = cKDTree(self.local).query(self.local, self.NEIGHBOURS + 1)
-        keep = j[:, 1:] > np.arange(len(self.local))[:, None]                           # each pair once
-        self._pairs = (np.repeat(np.arange(len(self.local)), self.NEIGHBOURS)[keep.ravel()], j[:, 1:][keep],
-                       d[:, 1:][keep])
+        i = np.repeat(np.arange(len(self.local)), self.NEIGHBOURS)
+        pairs, first = np.unique(np.sort(np.column_stack([i, j[:, 1:].ravel()]), axis=1), axis=0, return_index=True)
+        self._pairs = (pairs[:, 0], pairs[:, 1], d[:, 1:].ravel()[first])
 
     def _cast(self, poses: _Poses, local: np.ndarray, pose: np.ndarray | None = None) -> np.ndarray:
         """Gaps [mm] along -z_d from disc-plane points to the part (inf: nothing), from the pad's top: of the
