@@ -291,16 +291,11 @@ def _poses_at(traj: Trajectory, quats: np.ndarray, move: np.ndarray, u: np.ndarr
 
 # ----------------------------------------------------------------------------------------- the contact
 
-def disc_elements(n: int, radius_mm: float) -> np.ndarray:
+def disc_elements(n: int, radius_mm: float, split: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Centres (N, 2) [mm] in the disc plane of about n equal-area elements: rings of equal area (denser
     towards the rim, where a tilted disc's patch is a thin crescent), each ring's elements staggered by half an
-    element from its neighbours'."""
-    return _element_layout(n, radius_mm)[0]
-
-
-def _element_layout(n: int, radius_mm: float, split: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """The centres (N, 2) [mm] of :func:`disc_elements` and the centres (N, split^2, 2) of each element cut into
-    split x split equal-area parts (split across its ring's width, equal arcs along it)."""
+    element from its neighbours'; and the centres (N, split^2, 2) [mm] of each element cut into split x split
+    equal-area parts (split across its ring's width, equal arcs along it)."""
     rings = max(int(round(np.sqrt(n / 4.0))), 1)
     per = max(int(round(n / rings)), 1)
     i = np.arange(rings)
@@ -334,7 +329,7 @@ class _ForceBalance:
 
     def __init__(self, mesh: trimesh.Trimesh, params: ProcessParams, elements: int, split: int = 8):
         self.mesh, self.p = mesh, params
-        self.local, self.parts = _element_layout(int(elements), params.disc_radius_mm, int(split))
+        self.local, self.parts = disc_elements(int(elements), params.disc_radius_mm, int(split))
         area = np.pi * params.disc_radius_mm ** 2 / len(self.local)
         self.w = params.stiffness_mpa * area / params.pad_thickness_mm ** params.beta   # [N / mm^beta]
         # Each element with its nearest neighbours, every pair once (a neighbour's neighbours need not hold it).
@@ -372,42 +367,44 @@ class _ForceBalance:
             sl = slice(s, s + chunk)
             part = _Poses(poses.contact[sl], poses.axes[sl], poses.centre[sl])
             g = self.gaps(part)
-            w = np.full(g.shape, self.w)
-            h = self._newton(g, w, F[sl])
-            g, w = self._split_jumps(part, g, w, h)
-            if g is not None:
-                h = self._newton(g, w, F[sl])
+            h = self._newton(g, np.full(g.shape, self.w), F[sl])
+            rows, g_cut, w_cut = self._split_jumps(part, g, h)
+            if len(rows):
+                h[rows] = self._newton(g_cut, w_cut, F[sl][rows])
             out[sl] = h
         return out
 
-    def _split_jumps(self, poses: _Poses, g: np.ndarray, w: np.ndarray, h: np.ndarray):
-        """The gaps and weights (k, M) with the elements at a jump next to the contact cut into their parts
-        (see the class); (None, None) where there is none."""
+    def _split_jumps(self, poses: _Poses, g: np.ndarray, h: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The poses (r,) with an element at a jump next to the contact (see the class), and their gaps (r, M)
+        [mm] and weights (r, M) [N / mm^beta] with those elements cut into their parts; gaps g (k, N) and h (k,)
+        of all the poses."""
         a, b, d = self._pairs
         ga, gb = g[:, a], g[:, b]
         with np.errstate(invalid="ignore"):
             jump = ~(np.abs(ga - gb) <= self.JUMP_SLOPE * d)                 # inf against finite, or steep
         near = np.minimum(ga, gb) < (h + self.JUMP_MARGIN_MM)[:, None]      # False where h is nan
-        rows, pair = np.nonzero(jump & near)
+        pose_of, pair = np.nonzero(jump & near)
+        rows = np.unique(pose_of)
         if not len(rows):
-            return None, None
+            return rows, np.zeros((0, g.shape[1])), np.zeros((0, g.shape[1]))
         mark = np.zeros(g.shape, bool)
-        mark[rows, a[pair]] = True
-        mark[rows, b[pair]] = True
+        mark[pose_of, a[pair]] = True
+        mark[pose_of, b[pair]] = True
+        mark, g = mark[rows], g[rows]
         pose, el = np.nonzero(mark)
         s2 = self.parts.shape[1]
-        sub = self._cast(poses, self.parts[el].reshape(-1, 2), np.repeat(pose, s2)).reshape(len(pose), s2)
-        g = np.where(mark, np.inf, g)
+        sub = self._cast(poses, self.parts[el].reshape(-1, 2), np.repeat(rows[pose], s2)).reshape(len(pose), s2)
         # The parts go after the row's elements, rows padded with inf (weight 0).
         count = mark.sum(axis=1)
         width = int(count.max()) * s2
-        gs = np.full((len(g), width), np.inf)
-        ws = np.zeros((len(g), width))
+        gs = np.full((len(rows), width), np.inf)
+        ws = np.zeros((len(rows), width))
         slot = (np.arange(len(pose)) - np.repeat(np.cumsum(count) - count, count))
         cols = slot[:, None] * s2 + np.arange(s2)[None, :]
         gs[pose[:, None], cols] = sub
         ws[pose[:, None], cols] = self.w / s2
-        return np.hstack([g, gs]), np.hstack([w, ws])
+        return rows, np.hstack([np.where(mark, np.inf, g), gs]), np.hstack([np.where(mark, 0.0, self.w), ws])
 
     def _newton(self, g: np.ndarray, w: np.ndarray, force_n: np.ndarray) -> np.ndarray:
         """h (k,) of F(h) = sum_i w_i max(0, h - g_i)^beta = force_n (k,) for gaps g (k, M) [mm] with weights w
