@@ -12,4 +12,4 @@ run: setup
 	.venv/bin/hubopt plan --out out --overwrite
 
 test: setup-dev
-	.venv/bin/python -m pytest -q -p no:cacheprovider -n 2 --dist loadgroup
+	.venv/bin/python -m pytest -q -p no:cacheprovider -n 2 --dist loadgroup --durations=25

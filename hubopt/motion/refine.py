@@ -267,12 +267,12 @@ def _local_speedup(sig0: np.ndarray, v_top: np.ndarray, A_hard: sp.csr_matrix, l
     """The feed of slowness ``sig0`` (n,) [s/mm] at the model's waypoints sped up towards the fastest ``v_top``
     (n,) [mm/s] only at the waypoints of the moves whose poses grind a point over its hard limit (rows of
     ``A_hard``, limits ``lim`` [um]), v^2 moved the least share lambda of the way (bisection: the depth is convex
-    in v^2 along that segment) for which the executed feed holds every limit; where even lambda = 1 does not,
-    the whole contact runs of those moves.  ``executed_at(v) -> (trajectory, executed slowness)``.  None when
-    no point is over or even the fastest feed of those runs does not hold them."""
+    in v^2 along that segment) for which the executed feed holds every limit (to ``HELD_UM``); where even
+    lambda = 1 does not, the whole contact runs of those moves.  ``executed_at(v) -> (trajectory, executed
+    slowness)``.  None when no point is over or even the fastest feed of those runs does not hold them."""
     def excess(sig):
         return A_hard @ model.pose_slowness(sig) - lim
-    over = np.flatnonzero(excess(sig0) > 0)
+    over = np.flatnonzero(excess(sig0) > HELD_UM)
     if not over.size:
         return None
     poses = np.unique(sp.csr_matrix(A_hard[over]).indices)
@@ -287,13 +287,13 @@ def _local_speedup(sig0: np.ndarray, v_top: np.ndarray, A_hard: sp.csr_matrix, l
         def at(lam):
             return executed_at(np.sqrt(w0 + lam * mask * (w1 - w0)))
         best = at(1.0)
-        if excess(best[1]).max() > 1e-6:
+        if excess(best[1]).max() > HELD_UM:
             continue
         lo, hi = 0.0, 1.0
         for _ in range(30):
             mid = 0.5 * (lo + hi)
             trial = at(mid)
-            if excess(trial[1]).max() > 1e-6:
+            if excess(trial[1]).max() > HELD_UM:
                 lo = mid
             else:
                 hi, best = mid, trial
