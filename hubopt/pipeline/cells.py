@@ -232,8 +232,9 @@ def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_ra
                            (cfg.gap_min_mm, cfg.gap_max_mm), base)
     Q = np.tile(choice.dwell_per_mm[:, None], (1, len(run.t)))
     levels = choice.levels_mm
-    status = (f"{choice.tried} level sets tried; cross-section {100 * choice.within_tol:.1f} % within tolerance, "
-              f"RMS {choice.rms_um:.1f} um")
+    status = (f"{choice.tried} level sets tried; the model of one cross-section (at the middle station, the base "
+              f"averaged along the ring): {100 * choice.within_tol:.1f} % within tolerance, RMS {choice.rms_um:.1f} um "
+              f"(the feed refinement and the verifier judge the face)")
     log.info("level search: levels %s mm, feeds %s mm/s; %s", np.round(levels, 1).tolist(),
              np.round(1.0 / choice.dwell_per_mm, 1).tolist(), status)
     return plan_from_levels(model, levels, Q, "level_search", time.perf_counter() - t0, status)

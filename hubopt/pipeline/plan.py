@@ -5,7 +5,8 @@ stages, each with one typed result:
 2. :func:`~hubopt.pipeline.cells.plan_cells` -> :class:`~hubopt.pipeline.cells.CellPlans`: every
    sub-region's pass levels and dwell;
 3. :func:`sequence_cells` -> :class:`Sequenced`: the sub-regions' order and path types;
-4. :func:`trajectory_of` -> :class:`Motion`: the waypoints and their timing;
+4. :func:`trajectory_of` -> :class:`Motion`: the waypoints and their timing; :func:`trim_motion`: less the moves
+   that would grind a point past the limit even at the fastest feed (and, in a rework, those with nothing short);
 5. :func:`refine_motion` -> :class:`Motion`: the feed planned again over the whole face;
    :func:`tighten_motion`: verified and refined again where the verifier finds excess (bounded rounds);
 6. :func:`~hubopt.cell.reach.cell_reach` -> :class:`~hubopt.cell.reach.CellReach`: the cell's arm against the
@@ -33,7 +34,7 @@ from ..geometry.surface import Surface, load_surface
 from ..measure.prior import Prior
 from ..model.feasibility import check_force
 from ..model.figures import BELOW_TOL_UM, depth_stats
-from ..motion.refine import FeedRefinement, feed_model, hold_matrix, process_terms, refine_feed
+from ..motion.refine import FeedModel, FeedRefinement, feed_model, hold_matrix, process_terms, refine_feed
 from ..motion.trajectory import (
     Timing,
     Trajectory,
@@ -46,6 +47,7 @@ from ..motion.trajectory import (
     turn_limited,
     turn_speed_caps,
 )
+from ..params import MoveParams, ProcessParams
 from ..planning.sequencing import MoveModel, Sequence, sequence
 from ..verify.simulate import simulate
 from ..verify.verifier import Verification, part_mesh, verify, verify_points
@@ -201,12 +203,14 @@ def sequence_cells(passes: dict[int, list[Pass]], layout: Layout, config: Config
 @dataclass(frozen=True)
 class Motion:
     """The executed trajectory and its timing; the feed refinement's result when it ran; clearance: what
-    :func:`~hubopt.motion.trajectory.clear_trajectory` changed (counts)."""
+    :func:`~hubopt.motion.trajectory.clear_trajectory` changed (counts); removal: see below."""
 
     trajectory: Trajectory = field(repr=False)
     timing: Timing = field(repr=False)
     refinement: FeedRefinement | None = field(default=None, repr=False)
     clearance: dict = field(default_factory=dict)
+    removal: FeedModel | None = field(default=None, repr=False)
+    """The feed refinement's removal model of this trajectory (:func:`face_removal`), when already built."""
 
 
 def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motion:
@@ -233,15 +237,16 @@ _TRIM_ROUNDS = 500
 """The most rounds in which :func:`trim_motion` leaves out the worst move at each point still past the limit."""
 
 
-def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) -> Motion:
-    """A rework's trajectory ground only where something is missing, and nowhere past the limit even at the
-    fastest feed.  At the feed refinement's points (its grid, the face's edges and the dense cloud it holds under
+def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None) -> Motion:
+    """The trajectory ground nowhere past the limit even at the fastest feed, and a rework's only where something
+    is missing.  At the feed refinement's points (its grid, the face's edges and the dense cloud it holds under
     the limit), with the feed model's footprints of every move:
 
-    * a point is short when ``prior`` leaves it short of wanted by more than the tolerance below
-      (``BELOW_TOL_UM``); a contact move is a candidate when its poses grind a short point;
-    * with the candidates' waypoints kept, the least depth at each point is what the kept moves grind at
-      ``v_max_mm_s``; where prior + least exceeds wanted + over-grind - ``refine_over_margin_um`` (or where a
+    * a plan's candidates are all its contact moves; in a rework a point is short when ``prior`` leaves it short
+      of wanted by more than the tolerance below (``BELOW_TOL_UM``), and a contact move is a candidate when its
+      poses grind a short point;
+    * with the candidates' waypoints kept, the least depth at each point is what the kept moves grind at the
+      fastest feed the tool can run (:func:`fastest_feed`); where prior + least exceeds wanted + over-grind - ``refine_over_margin_um`` (or where a
       point the prior already puts past it is touched at all), both waypoints of the kept move that grinds most
       there are left out, and the least depth is found again, until no point exceeds (over-grinding is never
       traded for depth; the feed can then hold every point under its limit).  With a landing transient,
@@ -249,28 +254,34 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
       :func:`~hubopt.motion.refine.hold_matrix`, the feed refinement's own), so a touch-down moves on to where
       its spot has room.
 
-    The waypoints not kept are left out, each run split there by a lift
+    A pad that rests on an edge, a ridge or a wall beside the face presses so hard there that no feed holds
+    the point under the limit; such a move is left out (the area is not ground, and the verifier counts it
+    short), not traded for over-grinding.  The waypoints not kept are left out, each run split there by a lift
     (:func:`~hubopt.motion.trajectory.leave_out`); the air moves are routed clear again and the whole timed
-    again."""
+    again.  A plan with nothing to leave out is returned as it is."""
     p, cfg, moves = config.process, config.plan, config.moves
-    face, lifter, traj = layout.face, layout.lifter, motion.trajectory
-    pts = np.vstack([face_cloud(face.region, lifter, cfg.refine_spacing_mm).points_mm,
-                     edge_cloud(face.region, lifter, cfg.refine_spacing_mm / 2).points_mm,
-                     face_cloud(face.region, lifter, cfg.sim_spacing_mm).points_mm])
-    pre = prior.at(pts)
+    face, traj = layout.face, motion.trajectory
+    removal = face_removal(traj, layout, config)
+    pts = removal.points_mm
+    rework = prior is not None
+    what = "rework" if rework else "plan"
+    pre = prior.at(pts) if rework else np.zeros(len(pts))
     short = pre < p.target_depth_um - BELOW_TOL_UM
     limit = p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um
-    removal = feed_model(traj, face.contact_surface(p.pad_thickness_mm), pts, p, cfg.refine_step_mm)
     A = sp.csc_matrix(removal.A)
     move = np.asarray(removal.pose_move, int)
     contact = np.asarray(traj.contact, bool)
-    keep = np.zeros(len(traj), bool)
-    grinds_short = move[np.asarray(A[short].getnnz(axis=0)) > 0]
-    keep[grinds_short] = keep[grinds_short + 1] = True
+    if rework:
+        keep = np.zeros(len(traj), bool)
+        grinds_short = move[np.asarray(A[short].getnnz(axis=0)) > 0]
+        keep[grinds_short] = keep[grinds_short + 1] = True
+    else:
+        keep = contact.copy()
     surface = face.contact_surface(p.pad_thickness_mm)
     holds: dict[int, sp.csc_matrix] = {}              # a touch-down's hold depth at pts, by its waypoint
-    # each pose's slowness at the fastest feed its move allows (v_max, less on a tight curve)
-    fastest = removal.pose_slowness(1.0 / turn_speed_caps(traj, p, moves.max_turn_deg_s)[removal.waypoints])
+    # each pose's slowness at the fastest feed the arm can run (v_max, less on a tight curve and where it must
+    # slow down for one under the acceleration limit)
+    fastest = removal.pose_slowness(1.0 / fastest_feed(traj, p, moves)[removal.waypoints])
     rounds = 0
     while True:
         live = keep[move] & keep[move + 1] & contact[move] & contact[move + 1]          # (q,) poses still ground
@@ -291,9 +302,9 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
         if not over.any():
             break
         if rounds >= _TRIM_ROUNDS:
-            log.warning("rework: after %d rounds of leaving out moves, %d points are still ground past wanted + "
+            log.warning("%s: after %d rounds of leaving out moves, %d points are still ground past wanted + "
                         "over-grind - refine_over_margin_um at the fastest feed (by up to %.1f um); the feed "
-                        "refinement gives them up and the verifier counts them", rounds, int(over.sum()),
+                        "refinement gives them up and the verifier counts them", what, rounds, int(over.sum()),
                         float(np.max(np.where(over, pre + least - limit, 0.0))))
             break
         # At each offending point only the move that grinds most there is left out (a touch-down's hold counts
@@ -308,6 +319,13 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
         worst_move = np.unique(worst_move)
         keep[worst_move] = keep[worst_move + 1] = False
         rounds += 1
+    dropped = int((contact & ~keep).sum())
+    if not rework and not dropped:
+        return replace(motion, removal=removal)
+    if not rework and not (keep & contact).any():
+        raise InputError(f"no move of the plan grinds the face without pushing a point past wanted + over-grind - "
+                         f"refine_over_margin_um ({limit:g} um) even at the fastest feed ({p.v_max_mm_s:g} mm/s): "
+                         f"lower [process] force_n ({p.force_n:g} N) or raise v_max_mm_s")
     if not (keep & contact).any():
         why = ""
         if holds:
@@ -316,17 +334,43 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior) ->
                    f"landing_rise_s = {p.landing_rise_s:g} s), more than the face has room for where it is short")
         raise InputError("nothing to rework with this process: every move that grinds a short point would push a "
                          "point past wanted + over-grind - refine_over_margin_um even at the fastest feed" + why)
-    dropped = int((contact & ~keep).sum())
     traj, whole = leave_out(traj, keep, moves)
     clear = face.clearance(config.tool, p)
     safe_z = float(face.part_mesh.bounds[1, 2]) + moves.lift_mm
     traj, raised = safe_air_moves(traj, clear, p, moves, safe_z)
-    log.info("rework: %d of %d contact waypoints left out (nothing short under them, or past the limit at %g mm/s; "
-             "%d rounds; %d runs whole), %d air stretches routed over the part", dropped, int(contact.sum()),
-             p.v_max_mm_s, rounds, whole, raised)
+    if rework:
+        log.info("rework: %d of %d contact waypoints left out (nothing short under them, or past the limit at %g "
+                 "mm/s; %d rounds; %d runs whole), %d air stretches routed over the part", dropped,
+                 int(contact.sum()), p.v_max_mm_s, rounds, whole, raised)
+    else:
+        log.warning("plan: %d of %d contact waypoints left out: there the pad grinds a point past wanted + "
+                    "over-grind - refine_over_margin_um even at %g mm/s (%d rounds; %d runs whole); that area is "
+                    "not ground", dropped, int(contact.sum()), p.v_max_mm_s, rounds, whole)
     counts = dict(motion.clearance)
-    counts.update({"rework_waypoints_left_out": dropped, "rework_runs_left_out": whole})
+    counts.update({f"{what}_waypoints_left_out": dropped, f"{what}_runs_left_out": whole})
     return Motion(traj, time_parameterise(traj, p), clearance=counts)
+
+
+def fastest_feed(traj: Trajectory, params: ProcessParams, moves: MoveParams) -> np.ndarray:
+    """(n,) the fastest feed [mm/s] the tool can run at each waypoint: in contact V_max, less on a tight curve
+    (``moves.max_turn_deg_s``) and, under the acceleration limit, before and after one (the largest profile
+    under those caps, :func:`~hubopt.motion.trajectory.time_parameterise`); in the air the planned speed."""
+    caps = turn_speed_caps(traj, params, moves.max_turn_deg_s)
+    fast = replace(traj, speed_mm_s=np.where(traj.contact, caps, traj.speed_mm_s))
+    return np.maximum(time_parameterise(fast, params).speed_mm_s, params.v_min_mm_s)
+
+
+def face_removal(traj: Trajectory, layout: Layout, config: Config) -> FeedModel:
+    """The feed refinement's removal model of ``traj`` (:func:`~hubopt.motion.refine.feed_model`): at the face
+    points every ``refine_spacing_mm``, and held under the limit only, at points every half that along the
+    face's edges and on the cloud every ``sim_spacing_mm``."""
+    p, cfg = config.process, config.plan
+    face, lifter = layout.face, layout.lifter
+    cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
+    edge = edge_cloud(face.region, lifter, cfg.refine_spacing_mm / 2)
+    dense = face_cloud(face.region, lifter, cfg.sim_spacing_mm)
+    return feed_model(traj, face.contact_surface(p.pad_thickness_mm), cloud.points_mm, p, cfg.refine_step_mm,
+                      held_mm=np.vstack([edge.points_mm, dense.points_mm]))
 
 
 def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None) -> Motion:
@@ -337,13 +381,8 @@ def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior |
     face already has (a rework): the wanted depth and the limit at each point are what it leaves
     (:func:`prior_terms`)."""
     p, cfg = config.process, config.plan
-    face, lifter = layout.face, layout.lifter
-    cloud = face_cloud(face.region, lifter, cfg.refine_spacing_mm)
-    edge = edge_cloud(face.region, lifter, cfg.refine_spacing_mm / 2)
-    dense = face_cloud(face.region, lifter, cfg.sim_spacing_mm)
-    surface = face.contact_surface(p.pad_thickness_mm)
-    removal = feed_model(motion.trajectory, surface, cloud.points_mm, p, cfg.refine_step_mm,
-                         held_mm=np.vstack([edge.points_mm, dense.points_mm]))
+    surface = layout.face.contact_surface(p.pad_thickness_mm)
+    removal = motion.removal if motion.removal is not None else face_removal(motion.trajectory, layout, config)
     fixed = None
     if p.wear_per_s > 0 or p.landing_rise_s > 0:
         # The K each pose will have (at the wear clock of the spacing stage's feed) and the touch-downs' holds.
@@ -424,7 +463,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     bound = p.target_depth_um + p.max_over_um - cfg.verify_guard_um
     fixed = 0.0 if motion.refinement.fixed_um is None else motion.refinement.fixed_um
     caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[model.waypoints]
-    least = model.depth(1.0 / caps) + fixed                              # at the fastest feed
+    least = model.depth(1.0 / fastest_feed(motion.trajectory, p, config.moves)[model.waypoints]) + fixed
     rounds = []
     for r in range(cfg.tighten_rounds):
         v = verify_trajectory(motion.trajectory, layout.face, config, cfg.seed + 1 + r, progress,
@@ -510,8 +549,7 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     cells = timed("spacing_s", plan_cells, layout.segmentation, layout.face, layout.lifter, config, progress, prior)
     sequenced = timed("sequencing_and_trajectory_s", sequence_cells, cells.passes, layout, config)
     motion = timed("sequencing_and_trajectory_s", trajectory_of, sequenced, layout, config)
-    if prior is not None:
-        motion = timed("sequencing_and_trajectory_s", trim_motion, motion, layout, config, prior)
+    motion = timed("sequencing_and_trajectory_s", trim_motion, motion, layout, config, prior)
     rounds: tuple[dict, ...] = ()
     if config.plan.refine == "face":
         bar = progress_bar(progress, 1, "feed refinement")

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from hubopt.geometry.cloud import face_cloud
 from hubopt.geometry.hubgen import HubSpec, build_hub
 from hubopt.geometry.passes import SurfaceLifter
 from hubopt.geometry.surface import surface_from_mesh
@@ -24,13 +25,14 @@ from hubopt.model.contact import (
     tool_frames,
 )
 from hubopt.model.tool import Clearance, ToolShape
-from hubopt.motion.trajectory import clear_trajectory
+from hubopt.motion.refine import feed_model
+from hubopt.motion.trajectory import Trajectory, clear_trajectory, time_parameterise, turn_speed_caps
 from hubopt.params import MoveParams, ProcessParams
-from hubopt.pipeline.plan import plan_hub
+from hubopt.pipeline.plan import Motion, fastest_feed, layout_face, plan_hub, trim_motion
 from hubopt.pipeline.summary import quality_gate
 from hubopt.pipeline.verification import verify_planned
 
-from ..helpers import FAST, SMALL, straight_pass
+from ..helpers import FAST, SMALL, plate, straight_pass
 
 WALL_X = (60.0, 80.0)
 
@@ -224,3 +226,79 @@ def test_air_moves_that_strike_are_routed_back_along_the_tool_axis_and_over_the_
     np.testing.assert_allclose(out.points_mm[air[0]], a.points_mm[-1] + moves.lift_mm * d_axes[0][:, 2])
     assert out.points_mm[air, 2].max() == pytest.approx(safe_z)
     assert len(air) == 4                                   # off, over, over, on: the wall crossed above its top
+
+
+def _rings_trajectory(radius_mm: float, times: int, ds_mm: float = 1.0) -> Trajectory:
+    """``times`` closed passes, one over the other, on the circle of ``radius_mm`` in the plane z = 0, fed
+    counter-clockwise, each from the air (20 mm above its start) and back to it."""
+    n = int(round(2 * np.pi * radius_mm / ds_mm))
+    a = 2 * np.pi * np.arange(n + 1) / n
+    ring = np.column_stack([radius_mm * np.cos(a), radius_mm * np.sin(a), np.zeros(n + 1)])
+    along = np.column_stack([-np.sin(a), np.cos(a), np.zeros(n + 1)])
+    air = ring[:1] + [0.0, 0.0, 20.0]
+    pts = np.vstack([air] + [np.vstack([ring, air]) for _ in range(times)])
+    c = np.concatenate([[False]] + [np.r_[np.ones(n + 1, bool), False] for _ in range(times)])
+    dirs = np.vstack([along[:1]] + [np.vstack([along, along[:1]]) for _ in range(times)])
+    up = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    return Trajectory(pts, up, dirs, np.full(len(pts), 50.0), c, np.where(c, 0, -1))
+
+
+def test_moves_that_over_grind_at_the_fastest_feed_are_left_out():
+    """A pad that would grind a point past the limit at any feed is lifted there, not traded for over-grind: 16
+    passes over one circle of an annular plate grind its line past wanted + over-grind - margin even at V_max;
+    the trim leaves out moves until the fastest feed holds every point (also on points it never saw), keeps as
+    much as that allows, and leaves a plan with nothing past the limit as it is."""
+    config = FAST
+    p, cfg = config.process, config.plan
+    layout = layout_face(None, config, surface=surface_from_mesh(plate(top_only=True), "plate"))
+    surface = layout.face.contact_surface(p.pad_thickness_mm)
+    limit = p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um
+    # the depth of all moves at V_max, on a grid offset from every cloud the trim holds
+    probe = face_cloud(layout.face.region.buffer(-0.5), layout.lifter, 1.3).points_mm + [0.4, 0.3, 0.0]
+    probe[:, 2] = 0.0
+
+    def at_v_max(traj):
+        m = feed_model(traj, surface, probe, p, cfg.refine_step_mm)
+        return m.depth(np.full(len(m.waypoints), 1.0 / p.v_max_mm_s))
+
+    one = Motion(_rings_trajectory(70.0, 1), time_parameterise(_rings_trajectory(70.0, 1), p))
+    d1 = at_v_max(one.trajectory).max()
+    assert 16 * d1 > limit > 2 * d1                       # 16 passes over-grind; fewer fit
+    same = trim_motion(one, layout, config)               # nothing past the limit: the plan as it is
+    assert same.trajectory is one.trajectory and same.removal is not None
+    many = _rings_trajectory(70.0, 16)
+    out = trim_motion(Motion(many, time_parameterise(many, p)), layout, config)
+    kept = int(out.trajectory.contact.sum())
+    assert 0 < kept < int(many.contact.sum())
+    d = at_v_max(out.trajectory)
+    assert d.max() <= limit + 0.05 * d1                   # a probe between the trim's points may see a little more
+    # only what must go: at the fastest feed the line keeps more than the limit less two passes' peak
+    line = np.abs(np.hypot(probe[:, 0], probe[:, 1]) - 70.0) < 1.0
+    assert np.median(d[line]) > limit - 2 * d1
+    assert out.clearance["plan_waypoints_left_out"] == int(many.contact.sum()) - kept
+
+
+def test_the_fastest_feed_slows_for_a_tight_turn_within_the_acceleration_limit():
+    """On a straight pass the fastest feed is V_max; before a right-angle corner of radius 2 mm it falls to the
+    turn's cap and comes back no faster than the acceleration limit allows (v^2 <= v_c^2 + 2 A d), reaching
+    V_max again on legs long enough for it."""
+    p, moves = ProcessParams(), MoveParams()
+    line = straight_pass(-100.0, 100.0, 0.0, 10.0)
+    np.testing.assert_allclose(fastest_feed(line, p, moves), p.v_max_mm_s)
+    a = np.linspace(0.0, np.pi / 2, 8)
+    corner = np.column_stack([2.0 * np.sin(a), 2.0 - 2.0 * np.cos(a), np.zeros(8)])      # from (0, 0) to (2, 2)
+    legs = 2.0 * p.v_max_mm_s ** 2 / (2 * p.a_max_mm_s2)          # twice the way from rest to V_max [mm]
+    m = int(legs)
+    pts = np.vstack([np.column_stack([np.arange(-m, 0.0, 1.0), np.zeros(m), np.zeros(m)]), corner,
+                     np.column_stack([np.full(m, 2.0), np.arange(3.0, m + 3.0, 1.0), np.zeros(m)])])
+    n = len(pts)
+    d = np.gradient(pts, axis=0)
+    traj = Trajectory(pts, np.tile([0.0, 0.0, 1.0], (n, 1)), d / np.linalg.norm(d, axis=1, keepdims=True),
+                      np.full(n, 10.0), np.ones(n, bool), np.zeros(n, int))
+    v = fastest_feed(traj, p, moves)
+    caps = turn_speed_caps(traj, p, moves.max_turn_deg_s)
+    assert np.all(v <= caps + 1e-9) and v.min() < 0.5 * p.v_max_mm_s
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    k = int(np.argmin(v))
+    assert np.all(v ** 2 <= v[k] ** 2 + 2 * p.a_max_mm_s2 * np.abs(s - s[k]) + 1e-6)
+    assert v[0] == pytest.approx(p.v_max_mm_s) and v[-1] == pytest.approx(p.v_max_mm_s)
