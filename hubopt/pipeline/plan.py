@@ -246,13 +246,13 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
       of wanted by more than the tolerance below (``BELOW_TOL_UM``), and a contact move is a candidate when its
       poses grind a short point;
     * with the candidates' waypoints kept, the least depth at each point is what the kept moves grind at the
-      fastest feed the tool can run (:func:`fastest_feed`); where prior + least exceeds wanted + over-grind - ``refine_over_margin_um`` (or where a
-      point the prior already puts past it is touched at all), both waypoints of the kept move that grinds most
-      there are left out, and the least depth is found again, until no point exceeds (over-grinding is never
-      traded for depth; the feed can then hold every point under its limit).  With a landing transient,
-      the least depth includes every kept piece's touch-down hold (at its first waypoint, by
-      :func:`~hubopt.motion.refine.hold_matrix`, the feed refinement's own), so a touch-down moves on to where
-      its spot has room.
+      fastest feed the tool can run (:func:`fastest_feed`); where prior + least exceeds wanted + over-grind -
+      ``refine_over_margin_um`` (or where a point the prior already puts past it is touched at all), both
+      waypoints of the kept move that grinds most there are left out, and the least depth is found again, until
+      no point exceeds (over-grinding is never traded for depth; the feed can then hold every point under its
+      limit).  With a landing transient, the least depth includes every kept piece's touch-down hold (at its
+      first waypoint, by :func:`~hubopt.motion.refine.hold_matrix`, the feed refinement's own), so a touch-down
+      moves on to where its spot has room.
 
     A pad that rests on an edge, a ridge or a wall beside the face presses so hard there that no feed holds
     the point under the limit; such a move is left out (the area is not ground, and the verifier counts it
