@@ -324,7 +324,8 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
         return replace(motion, removal=removal)
     if not rework and not (keep & contact).any():
         raise InputError(f"no move of the plan grinds the face without pushing a point past wanted + over-grind - "
-                         f"refine_over_margin_um ({limit:g} um) even at the fastest feed ({p.v_max_mm_s:g} mm/s): "
+                         f"refine_over_margin_um ({limit:g} um) even at the fastest feed (at most {p.v_max_mm_s:g} "
+                         f"mm/s): "
                          f"lower [process] force_n ({p.force_n:g} N) or raise v_max_mm_s")
     if not (keep & contact).any():
         why = ""
@@ -344,8 +345,9 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
                  int(contact.sum()), p.v_max_mm_s, rounds, whole, raised)
     else:
         log.warning("plan: %d of %d contact waypoints left out: there the pad grinds a point past wanted + "
-                    "over-grind - refine_over_margin_um even at %g mm/s (%d rounds; %d runs whole); that area is "
-                    "not ground", dropped, int(contact.sum()), p.v_max_mm_s, rounds, whole)
+                    "over-grind - refine_over_margin_um even at the fastest feed the tool can run there (at most "
+                    "%g mm/s; %d rounds; %d runs whole); that area is not ground", dropped, int(contact.sum()),
+                    p.v_max_mm_s, rounds, whole)
     counts = dict(motion.clearance)
     counts.update({f"{what}_waypoints_left_out": dropped, f"{what}_runs_left_out": whole})
     return Motion(traj, time_parameterise(traj, p), clearance=counts)
