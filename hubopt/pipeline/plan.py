@@ -322,12 +322,11 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
     dropped = int((contact & ~keep).sum())
     if not rework and not dropped:
         return replace(motion, removal=removal)
-    if not rework and not (keep & contact).any():
-        raise InputError(f"no move of the plan grinds the face without pushing a point past wanted + over-grind - "
-                         f"refine_over_margin_um ({limit:g} um) even at the fastest feed (at most {p.v_max_mm_s:g} "
-                         f"mm/s): "
-                         f"lower [process] force_n ({p.force_n:g} N) or raise v_max_mm_s")
     if not (keep & contact).any():
+        if not rework:
+            raise InputError(f"no move of the plan grinds the face without pushing a point past wanted + over-grind "
+                             f"- refine_over_margin_um ({limit:g} um) even at the fastest feed (at most "
+                             f"{p.v_max_mm_s:g} mm/s): lower [process] force_n ({p.force_n:g} N) or raise v_max_mm_s")
         why = ""
         if holds:
             peak = max(float(h.max()) for h in holds.values())

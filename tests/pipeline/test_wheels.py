@@ -261,7 +261,8 @@ def test_moves_that_over_grind_at_the_fastest_feed_are_left_out():
         m = feed_model(traj, surface, probe, p, cfg.refine_step_mm)
         return m.depth(np.full(len(m.waypoints), 1.0 / p.v_max_mm_s))
 
-    one = Motion(_rings_trajectory(70.0, 1), time_parameterise(_rings_trajectory(70.0, 1), p))
+    ring = _rings_trajectory(70.0, 1)
+    one = Motion(ring, time_parameterise(ring, p))
     d1 = at_v_max(one.trajectory).max()
     assert 16 * d1 > limit > 2 * d1                       # 16 passes over-grind; fewer fit
     same = trim_motion(one, layout, config)               # nothing past the limit: the plan as it is
