@@ -32,7 +32,9 @@ square and no statistic), and a second solve, from the first one's optimum, adds
 mean squared excess over wanted + over-grind - ``over_margin_um`` at the points (area and held) that the first
 solve left within OVER_BAND_UM of that limit or above it.  One function builds the objective, of the NLP's
 variables and of the squared speeds at the contact waypoints: the executed speeds (after the time
-parameterisation) are compared with the start by the same objective.
+parameterisation) are compared with the start by the same objective.  Ipopt is given the exact Hessian of the
+Lagrangian built from this structure (:func:`_hessian_of_lagrangian`: sparse products through ds/dw), which
+automatic differentiation would get by sweeping the quadratic form once per colour of its pattern.
 """
 from __future__ import annotations
 
@@ -257,6 +259,61 @@ def _times(stats: dict) -> str:
     return f"{stats['return_status']}, {stats['iter_count']} iterations, wall {parts}"
 
 
+def _hessian_of_lagrangian(Ma: sp.spmatrix, Mb: sp.spmatrix, scale: float, H2: sp.spmatrix, grad_s,
+                           over: tuple[sp.spmatrix, np.ndarray, float] | None, ramp: tuple[np.ndarray, np.ndarray],
+                           linear_rows: int, hard: sp.spmatrix | None) -> ca.Function:
+    """The exact Hessian of the refinement NLP's Lagrangian, built from its structure: Ipopt's ``hess_lag``.
+
+    The objective is a function of the poses' mean slowness s (q,) = 2 / sqrt(scale) / (sqrt(Ma w) +
+    sqrt(Mb w)) (Ma, Mb (q, k) sparse, w (k,) the scaled squared speeds at the knots), quadratic in s
+    (its Hessian in s ``H2`` (q, q), its gradient ``grad_s(s)``) but for the over-grind term, ``over`` =
+    (rows (r, q), limits (r,) [um], weight): weight * sum max(0, rows s - limits)^2, plus the ramps' time
+    ``ramp`` = (knot indices, weights): sum weight * (scale w)^-1/2.  The constraints are ``linear_rows`` rows
+    linear in w, then (``hard``, (h, q)) hard s - limits.  So the Hessian is J' (H2 + the over-grind term's
+    2 rows' D rows) J + the curvature of s weighted by c = lam_f grad_s + hard' lam_g (banded over the knots)
+    + the ramps' diagonal, with J = ds/dw: sparse products, where automatic differentiation would sweep the
+    dense H2 once per colour of the Hessian's pattern (a few hundred times).  Returns a Function (w, p,
+    lam_f, lam_g) -> upper triangle of the Hessian."""
+    k = Ma.shape[1]
+    nh = 0 if hard is None else hard.shape[0]
+    w, p = ca.MX.sym("w", k), ca.MX.sym("p", 0)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", linear_rows + nh)
+    MaD, MbD = to_casadi_sparse(Ma), to_casadi_sparse(Mb)
+    a, b = ca.mtimes(MaD, w), ca.mtimes(MbD, w)
+    ua, ub = ca.sqrt(a), ca.sqrt(b)
+    C = 2.0 / np.sqrt(scale)
+    q = ua + ub
+    s = C / q
+    sa, sb = -C / (2 * q ** 2 * ua), -C / (2 * q ** 2 * ub)
+    saa = C / (2 * q ** 3 * a) + C / (4 * q ** 2 * a * ua)
+    sbb = C / (2 * q ** 3 * b) + C / (4 * q ** 2 * b * ub)
+    sab = C / (2 * q ** 3 * ua * ub)
+    J = ca.mtimes(ca.diag(sa), MaD) + ca.mtimes(ca.diag(sb), MbD)
+    gs = grad_s(s)
+    curv = ca.mtimes(to_casadi_sparse(H2), J)
+    out = ca.mtimes(J.T, curv)
+    if over is not None:
+        rows, lim, weight = over
+        R = to_casadi_sparse(rows)
+        e = ca.mtimes(R, s) - ca.DM(lim)
+        gs = gs + 2 * weight * ca.mtimes(R.T, ca.fmax(e, 0.0))
+        B = ca.mtimes(R, J)
+        out = out + 2 * weight * ca.mtimes(B.T, ca.mtimes(ca.diag(e > 0), B))
+    c = lam_f * gs
+    if nh:
+        c = c + ca.mtimes(to_casadi_sparse(hard).T, lam_g[linear_rows:])
+    out = lam_f * out + ca.mtimes(MaD.T, ca.mtimes(ca.diag(c * saa), MaD)) \
+        + ca.mtimes(MbD.T, ca.mtimes(ca.diag(c * sbb), MbD)) \
+        + ca.mtimes(MaD.T, ca.mtimes(ca.diag(c * sab), MbD)) + ca.mtimes(MbD.T, ca.mtimes(ca.diag(c * sab), MaD))
+    at, weight = ramp
+    if len(at):
+        S = to_casadi_sparse(sp.csr_matrix((np.ones(len(at)), (np.arange(len(at)), at)), shape=(len(at), k)))
+        curve = 0.75 * lam_f * ca.DM(weight) * scale ** -0.5 * ca.mtimes(S, w) ** -2.5
+        out = out + ca.mtimes(S.T, ca.mtimes(ca.diag(curve), S))
+    return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(out)],
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+
+
 HELD_UM = 1e-3
 """An excess over a hard limit up to this [um] counts as held: Ipopt's constraint tolerance leaves some 1e-5 um
 (a candidate that breaks the limits by less is not better for it)."""
@@ -398,7 +455,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     # NLP: v^2 = w_ref K w) and the squared speeds u at the contact waypoints (to compare the executed speeds).
     # The mean square (A s - aim)^2 / k is a quadratic form in the poses' slowness s, A^T A / k sparse over the
     # poses (cheaper than the depths as variables, same optimum).
-    H = to_casadi_sparse(sp.csc_matrix(Ar.T @ Ar) / k)
+    H_s = sp.csc_matrix(Ar.T @ Ar) / k
+    H = to_casadi_sparse(H_s)
     b = ca.DM(np.asarray(Ar.T @ aim_v[reached]).ravel() / k)
     aim2 = float(np.sum(aim_v[reached] ** 2) / k)
     ramp = np.asarray(model.ramp_mm, float)
@@ -457,7 +515,13 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
             lbg = np.concatenate([np.full(g.shape[0], -1.0), np.full(hard.size, -np.inf)])
             ubg = np.concatenate([np.full(g.shape[0], 1.0), np.zeros(hard.size)])
             o = {**opts, "ipopt.jac_d_constant": "no"}
-        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, o)
+        over = (sp.csr_matrix(Ao[rows_]), lim_o[rows_], over_weight / k) if rows_.size and over_weight > 0 else None
+        hess = _hessian_of_lagrangian(
+            model.Wa @ K, model.Wb @ K, w_ref, 2 * H_s,
+            lambda s: 2 * ca.mtimes(H, s) - 2 * b + time_weight * ca.DM(model.pose_mm), over,
+            (knot_of[ramped], time_weight * ramp[ramped]), g.shape[0],
+            sp.csr_matrix(Ao[hard]) if hard.size else None)
+        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, {**o, "hess_lag": hess})
         sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=lbg, ubg=ubg)
         st = solver.stats()
         log.debug("feed refinement: %s %s", name, _times(st))

@@ -6,6 +6,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import lsq_linear
 
 from hubopt.errors import InputError
@@ -259,3 +261,57 @@ def test_wear_and_touch_down_terms_against_the_verifier():
         d = verify(refined, p, mesh, pts, res).depth_um[inside]
         errors.append(float(np.sqrt(np.mean((d - p.target_depth_um) ** 2))))
     assert errors[1] < 0.5 * errors[0], errors
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), with_over=st.booleans(), with_hard=st.booleans())
+def test_the_structured_hessian_is_the_automatic_one(seed, with_over, with_hard):
+    """The refinement hands Ipopt its Lagrangian's Hessian built from the NLP's structure; at random points and
+    multipliers it must equal CasADi's own second derivative of the same objective and constraints (with the
+    over-grind term's kink, the hard rows, and ramps that share a knot)."""
+    import casadi as ca
+    import scipy.sparse as sp
+
+    from hubopt.model.removal import to_casadi_sparse
+    from hubopt.motion.refine import _hessian_of_lagrangian
+    rng = np.random.default_rng(seed)
+    k, q, m = 14, 40, 25
+    left = rng.integers(0, k - 1, q)
+    t_a, t_b = rng.uniform(0, 1, q), rng.uniform(0, 1, q)
+    Ma = sp.csr_matrix((np.concatenate([1 - t_a, t_a]), (np.tile(np.arange(q), 2), np.concatenate([left, left + 1]))),
+                       shape=(q, k))
+    Mb = sp.csr_matrix((np.concatenate([1 - t_b, t_b]), (np.tile(np.arange(q), 2), np.concatenate([left, left + 1]))),
+                       shape=(q, k))
+    A = sp.random(m, q, density=0.3, random_state=rng, format="csr") * 50.0
+    scale, tw = rng.uniform(50, 500), rng.uniform(0, 0.1)
+    H_s, b = sp.csc_matrix(A.T @ A) / m, rng.uniform(0, 5, q)
+    pose_mm = rng.uniform(0.1, 1.0, q)
+    at, ramp_w = rng.integers(0, k, 5), rng.uniform(0, 3, 5)
+    w = ca.MX.sym("w", k)
+    MaD, MbD = to_casadi_sparse(Ma), to_casadi_sparse(Mb)
+    s = 2.0 / np.sqrt(scale) / (ca.sqrt(ca.mtimes(MaD, w)) + ca.sqrt(ca.mtimes(MbD, w)))
+    H, bD = to_casadi_sparse(H_s), ca.DM(b)
+    f = ca.bilin(H, s, s) - 2 * ca.dot(bD, s) + tw * ca.dot(ca.DM(pose_mm), s) \
+        + sum(float(r) * (w[int(j)] * scale) ** -0.5 for j, r in zip(at, ramp_w))
+    w0 = rng.uniform(0.2, 3.0, k)
+    s0 = ca.Function("s", [w], [s])(w0)
+    over = None
+    if with_over:
+        rows = sp.csr_matrix(A[rng.choice(m, 10, replace=False)])
+        lim = np.asarray(rows @ np.asarray(s0).ravel()).ravel() + rng.normal(0, 1.0, 10)  # some over, some under
+        weight = rng.uniform(0.1, 5.0)
+        f = f + weight * ca.sumsqr(ca.fmax(ca.mtimes(to_casadi_sparse(rows), s) - ca.DM(lim), 0.0))
+        over = (rows, lim, weight)
+    g = w[1:] - w[:-1]
+    hard = sp.csr_matrix(A[rng.choice(m, 6, replace=False)]) if with_hard else None
+    if with_hard:
+        g = ca.vertcat(g, ca.mtimes(to_casadi_sparse(hard), s))
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+    auto = ca.Function("auto", [w, lam_f, lam_g], [ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), w)[0])])
+    mine = _hessian_of_lagrangian(Ma, Mb, scale, 2 * H_s, lambda s_: 2 * ca.mtimes(H, s_) - 2 * bD
+                                  + tw * ca.DM(pose_mm), over, (at, ramp_w), k - 1, hard)
+    lf, lg = rng.uniform(0.5, 2.0), rng.normal(0, 1.0, g.shape[0])
+    expect = np.asarray(ca.densify(auto(w0, lf, lg)))
+    got = np.asarray(ca.densify(mine(w0, ca.DM(0, 1), lf, lg)))
+    assert np.abs(expect).max() > 0
+    np.testing.assert_allclose(got, expect, rtol=1e-9, atol=1e-9 * np.abs(expect).max())
