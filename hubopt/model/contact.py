@@ -447,33 +447,34 @@ def solve_contact(frames: ToolFrames, surface: GapSurface, params: ProcessParams
 
 
 def approach_many(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams,
-                  grid: DiscGrid = DiscGrid(20, 90), force_n: float | None = None, batch: int = 256) -> np.ndarray:
-    """h(F) (k,) [mm] for many poses: the disc elements of ``batch`` poses are ray cast at once.
+                  grid: DiscGrid = DiscGrid(20, 90), force_n: float | np.ndarray | None = None,
+                  batch: int = 256) -> np.ndarray:
+    """h(F) (k,) [mm] for many poses: the disc elements of ``batch`` poses are ray cast at once.  With several
+    forces ``force_n`` (f,) [N], h (k, f): each pose's gaps are cast once for all of them.
 
     The default grid (1,800 elements) puts h within 0.5 % of the 21,600-element default on the hub face.
     Where no element of ``grid`` finds the surface (a pose whose patch hangs almost wholly over a hole, the
     sliver in contact thinner than the grid), the pose is solved again on the default fine grid; where even
     that finds nothing, h is nan (the tool touches nothing there).
     """
-    F = params.force_n if force_n is None else force_n
+    F = np.atleast_1d(np.asarray(params.force_n if force_n is None else force_n, float))
     rho, th, area = grid.elements(params.disc_radius_mm)
     local = np.column_stack([rho * np.cos(th), rho * np.sin(th), np.zeros_like(rho)])
     W = element_weights(area, params)
-    out = np.empty(len(frames))
+    out = np.empty((len(frames), len(F)))
     for s in range(0, len(frames), batch):
         fr = frames[s:s + batch]
         pts = np.concatenate([f.disc_centre + local @ f.d_axes.T for f in fr])
         dirs = np.repeat(np.array([-f.axis for f in fr]), len(rho), axis=0)
         gaps = surface.distances(pts, dirs).reshape(len(fr), len(rho))
         for k, g in enumerate(gaps):
-            if np.isfinite(g).any():
-                out[s + k] = solve_h(F, g, W, params.beta)
-                continue
-            fine = DiscGrid()
-            g = element_gaps(fr[k], surface, params, fine)
-            out[s + k] = (solve_h(F, g, element_weights(fine.elements(params.disc_radius_mm)[2], params), params.beta)
-                          if np.isfinite(g).any() else np.nan)
-    return out
+            w = W
+            if not np.isfinite(g).any():
+                fine = DiscGrid()
+                g = element_gaps(fr[k], surface, params, fine)
+                w = element_weights(fine.elements(params.disc_radius_mm)[2], params)
+            out[s + k] = ([solve_h(f, g, w, params.beta) for f in F] if np.isfinite(g).any() else np.nan)
+    return out if np.ndim(force_n) else out[:, 0]
 
 
 def approach_along(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams,

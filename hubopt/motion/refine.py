@@ -48,7 +48,7 @@ import scipy.sparse as sp
 
 from ..errors import IPOPT_SOLVED, InputError
 from ..model import dynamics as dyn
-from ..model.contact import DiscGrid, GapSurface, approach_along, tool_frames
+from ..model.contact import DiscGrid, GapSurface, approach_along, approach_many, tool_frames
 from ..model.figures import DepthStats, depth_stats
 from ..model.removal import removal_matrix, to_casadi_sparse
 from ..params import ProcessParams
@@ -157,16 +157,18 @@ def hold_matrix(traj: Trajectory, waypoints: np.ndarray, points_mm: np.ndarray, 
         return out
     frames = [tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], p) for k in waypoints]
     shares, weights = dyn.hold_quadrature()
-    for share, w in zip(shares, weights):
-        pj = replace(p, force_n=float(share * p.force_n))
-        h = approach_along(frames, surface, pj, grid, what="touch-downs")
-        ok = np.flatnonzero(np.isfinite(h))
-        if not ok.size:
-            continue
-        rate = removal_matrix([frames[i] for i in ok], h[ok], points_mm, pj, substeps=1)       # (ok, m) [um/s]
-        pick = sp.csr_matrix((np.ones(ok.size), (np.arange(ok.size), ok)), shape=(ok.size, len(waypoints)))
-        out = out + (p.landing_rise_s * w) * sp.csc_matrix(rate.T @ pick)
-    return sp.csc_matrix(out)
+    # The gaps do not depend on the force: each touch-down's are cast once, h solved at every share of F.
+    h = approach_many(frames, surface, p, grid, force_n=np.asarray(shares, float) * p.force_n)     # (k, shares)
+    miss = int(np.isnan(h[:, -1]).sum())
+    if miss:
+        log.warning("touch-downs: %d of %d touch nothing; they remove nothing", miss, len(frames))
+    at, share = np.nonzero(np.isfinite(h))                        # (touch-down, share) pairs in contact
+    if not at.size:
+        return out
+    rate = removal_matrix([frames[i] for i in at], h[at, share], points_mm, p, substeps=1)     # (pairs, m) [um/s]
+    pick = sp.csr_matrix((p.landing_rise_s * np.asarray(weights, float)[share], (np.arange(at.size), at)),
+                         shape=(at.size, len(waypoints)))
+    return sp.csc_matrix(rate.T @ pick)
 
 
 def process_terms(traj: Trajectory, timing: Timing, model: FeedModel, surface: GapSurface, params: ProcessParams,
