@@ -177,12 +177,13 @@ def plot_reach(points_mm: np.ndarray, reachable: np.ndarray, title: str = "", ax
     if ax is None:
         fig, ax = plt.subplots(figsize=(8, 7))
     r = np.asarray(reachable, bool)
+    grey = r
     if along_passes is not None:
         other = r & ~np.asarray(along_passes, bool)
-        r = r & ~other
+        grey = r & ~other
         ax.scatter(points_mm[other, 0], points_mm[other, 1], s=1.0, color="orange",
                    label="reachable, but not feeding along the passes", rasterized=True)
-    ax.scatter(points_mm[r, 0], points_mm[r, 1], s=0.5, color="0.75", label="reachable", rasterized=True)
+    ax.scatter(points_mm[grey, 0], points_mm[grey, 1], s=0.5, color="0.75", label="reachable", rasterized=True)
     ax.scatter(points_mm[~r, 0], points_mm[~r, 1], s=1.5, color="r", label="unreachable with this tool",
                rasterized=True)
     ax.set_aspect("equal")

@@ -50,3 +50,21 @@ def test_a_segmentation_plot_without_passes_shows_the_face(half_face):
     assert x0 <= minx and x1 >= maxx and y0 <= miny and y1 >= maxy
     box = fig.get_tightbbox(fig.canvas.get_renderer())
     assert box.width < 2 * fig.get_figwidth() and box.height < 2 * fig.get_figheight()
+
+
+def test_the_reach_map_draws_each_point_once_in_its_class():
+    """Every face point is drawn once: grey where a pose feeding along the passes reaches it, orange where only a
+    pose feeding another way does, red where no clear pose does (a point reachable another way is not red)."""
+    import matplotlib.pyplot as plt
+
+    from hubopt.io.plot import plot_reach
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-100, 100, (400, 3))
+    reachable = rng.random(400) < 0.7
+    along = reachable & (rng.random(400) < 0.6)
+    fig = plot_reach(pts, reachable, along_passes=along)
+    drawn = {c.get_label(): len(c.get_offsets()) for c in fig.axes[0].collections}
+    plt.close(fig)
+    assert drawn == {"reachable, but not feeding along the passes": int((reachable & ~along).sum()),
+                     "reachable": int(along.sum()), "unreachable with this tool": int((~reachable).sum())}
+    assert sum(drawn.values()) == len(pts)
