@@ -108,6 +108,16 @@ def greedy_vs_global(d: dict) -> list[str]:
     return out
 
 
+def refine(d: dict) -> list[str]:
+    out = ["The feed refinement's NLP solved with the Hessian built from its structure and with CasADi's automatic "
+           "one, the same start, in one run (best of the repeats):", ""]
+    return out + _table(["model", "waypoints", "poses", "structured [s]", "automatic [s]", "ratio", "iterations",
+                         "largest feed difference [mm/s]"],
+                        [[r["model"], _f(r["waypoints"]), _f(r["poses"]), _f(r["structured_s"], 2),
+                          _f(r["automatic_s"], 2), _f(r["speedup"], 2) + "x", " / ".join(map(str, r["iterations"])),
+                          f"{r['max_feed_difference_mm_s']:.1e}"] for r in d["rows"]])
+
+
 def full_plan(d: dict) -> list[str]:
     modes = [m for m in ("greedy", "global") if m in d]
     out = ["The whole plan of the default hub (`models/hub5.ply`), each mode in its own process; the depth figures "
@@ -258,6 +268,7 @@ SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("segmentation", "Segmentation", "benchmarks/segmentation.py", segmentation),
     ("dwell", "Dwell time along one path", "benchmarks/dwell.py", dwell),
     ("contact", "Contact model", "benchmarks/contact.py", contact),
+    ("refine", "Feed refinement", "benchmarks/refine.py", refine),
     ("verify", "Verification", "benchmarks/verify.py", verify),
     ("wheels", "Real wheels", "benchmarks/wheels.py", wheels),
     ("cell", "The robot cell", "benchmarks/cell.py", cell),

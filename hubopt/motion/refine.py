@@ -364,8 +364,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
                 time_weight: float = 0.01, max_iter: int = 300, over_weight: float = 0.0,
                 over_margin_um: float = 0.0, over_rounds: int = 1, knot_every: int = 3,
                 limit_um: np.ndarray | None = None, target_um: np.ndarray | None = None,
-                fixed_um: np.ndarray | None = None, v_max_mm_s: np.ndarray | None = None
-                ) -> tuple[Trajectory, FeedRefinement]:
+                fixed_um: np.ndarray | None = None, v_max_mm_s: np.ndarray | None = None,
+                hessian: str = "structured") -> tuple[Trajectory, FeedRefinement]:
     """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
     the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
 
@@ -380,7 +380,9 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     depth removed at the points whatever the feed (the touch-downs' holds, :func:`process_terms`), counted in the
     depth, the mean square and the limits; v_max_mm_s (n,) [mm/s]: the fastest feed at each of the model's
     waypoints (a tight curve's turn limit, :func:`~hubopt.motion.trajectory.turn_speed_caps`; None: the
-    process's ``v_max_mm_s`` everywhere), held at the knots.  Returns the
+    process's ``v_max_mm_s`` everywhere), held at the knots; hessian: "structured" (Ipopt gets
+    :func:`_hessian_of_lagrangian`) or "automatic" (CasADi's own, the same matrix; ``benchmarks/refine.py``
+    compares their times).  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt stops early or with hard limits still broken, the start's feed sped up only where it
@@ -390,6 +392,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     """
     if not (np.isfinite(time_weight) and time_weight >= 0):
         raise InputError(f"refine time_weight = {time_weight!r} um^2/s: expected a finite number >= 0")
+    if hessian not in ("structured", "automatic"):
+        raise InputError(f"refine hessian = {hessian!r}: expected 'structured' or 'automatic'")
     if not (np.isfinite(over_weight) and over_weight >= 0):
         raise InputError(f"refine over_weight = {over_weight!r}: expected a finite number >= 0")
     if not (np.isfinite(over_margin_um) and 0 <= over_margin_um <= params.max_over_um):
@@ -517,13 +521,14 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
             lbg = np.concatenate([np.full(g.shape[0], -1.0), np.full(hard.size, -np.inf)])
             ubg = np.concatenate([np.full(g.shape[0], 1.0), np.zeros(hard.size)])
             o = {**opts, "ipopt.jac_d_constant": "no"}
-        over = (sp.csr_matrix(Ao[rows_]), lim_o[rows_], over_weight / k) if rows_.size and over_weight > 0 else None
-        hess = _hessian_of_lagrangian(
-            model.Wa @ K, model.Wb @ K, w_ref, 2 * H_s,
-            lambda s: 2 * ca.mtimes(H, s) - 2 * b + time_weight * ca.DM(model.pose_mm), over,
-            (knot_of[ramped], time_weight * ramp[ramped]), g.shape[0],
-            sp.csr_matrix(Ao[hard]) if hard.size else None)
-        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, {**o, "hess_lag": hess})
+        if hessian == "structured":
+            over = (sp.csr_matrix(Ao[rows_]), lim_o[rows_], over_weight / k) if rows_.size and over_weight else None
+            o = {**o, "hess_lag": _hessian_of_lagrangian(
+                model.Wa @ K, model.Wb @ K, w_ref, 2 * H_s,
+                lambda s: 2 * ca.mtimes(H, s) - 2 * b + time_weight * ca.DM(model.pose_mm), over,
+                (knot_of[ramped], time_weight * ramp[ramped]), g.shape[0],
+                sp.csr_matrix(Ao[hard]) if hard.size else None)}
+        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, o)
         sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=lbg, ubg=ubg)
         st = solver.stats()
         log.debug("feed refinement: %s %s", name, _times(st))
