@@ -385,10 +385,10 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     compares their times).  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
-    result).  Where Ipopt stops early or with hard limits still broken, the start's feed sped up only where it
-    grinds the points over them, the least that holds them (:func:`_local_speedup`), is taken when it breaks
-    them less (or as little, at a lower objective).  Where the result is no better than the start, the feed is
-    left as it was.
+    result).  Where Ipopt stops early or with hard limits still broken, Ipopt's feed and the start's, each sped
+    up only where it grinds the points over them, the least that holds them (:func:`_local_speedup`), are
+    candidates, taken when they break them less (or as little, at a lower objective).  Where the result is no
+    better than the start, the feed is left as it was.
     """
     if not (np.isfinite(time_weight) and time_weight >= 0):
         raise InputError(f"refine time_weight = {time_weight!r} um^2/s: expected a finite number >= 0")
@@ -581,17 +581,22 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         return float(np.sum(np.maximum(Ao[hard] @ model.pose_slowness(sig) - lim_o[hard] - HELD_UM, 0.0)))
     # Better: less excess over the hard limits, or as little and a lower objective.
     v0_, v1_ = violation(sig0), violation(sig1)
+    # Where Ipopt left hard limits broken (or stopped early), a feed sped up only where it grinds the points over
+    # their limits, the least that holds them, is a candidate: Ipopt's own feed so mended, and the start's.
+    starts = [("Ipopt's feed", sig1)] if v1_ > 1e-6 else []
     if v0_ > 1e-6 and (v1_ > 1e-6 or status not in IPOPT_SOLVED):
-        # Ipopt stopped early, or left hard limits broken: the start's feed sped up only where it grinds the
-        # points over their limits, the least that holds them, is a candidate too.
-        local = _local_speedup(sig0, v_top, Ao[hard], lim_o[hard], model, executed_at)
-        if local is not None:
-            v_l = violation(local[1])
-            if v_l < v1_ - 1e-6 or (v_l <= v1_ + 1e-6 and float(executed(local[1] ** -2.0))
-                                    < float(executed(sig1 ** -2.0))):
-                log.info("feed refinement: Ipopt left %.2f um over the hard limits (%s); the start's feed sped "
-                         "up where it grinds them leaves %.2f um", v1_, status, v_l)
-                refined, sig1, v1_ = local[0], local[1], v_l
+        starts.append(("the start's feed", sig0))
+    left = v1_
+    for name, origin in starts:
+        local = _local_speedup(origin, v_top, Ao[hard], lim_o[hard], model, executed_at)
+        if local is None:
+            continue
+        v_l = violation(local[1])
+        if v_l < v1_ - 1e-6 or (v_l <= v1_ + 1e-6 and float(executed(local[1] ** -2.0))
+                                < float(executed(sig1 ** -2.0))):
+            log.info("feed refinement: Ipopt left %.2f um over the hard limits (%s); %s sped up where it grinds "
+                     "them leaves %.2f um", left, status, name, v_l)
+            refined, sig1, v1_ = local[0], local[1], v_l
     if v1_ > v0_ + 1e-6 or (v1_ >= v0_ - 1e-6 and float(executed(sig1 ** -2.0)) >= float(executed(sig0 ** -2.0))):
         log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
         sig1, refined = sig0, traj

@@ -170,15 +170,15 @@ def test_tightened_limits_hold_as_hard_constraints():
 
 
 def test_a_refinement_cut_short_still_holds_its_hard_limits():
-    """Ipopt stopped after one iteration, with tightened limits 8 um below the start's depth over a patch: the
-    result holds them all the same (the start's feed sped up only around the patch, the least that holds it),
-    and the feed far from the patch is the start's."""
+    """Ipopt allowed no iteration, with tightened limits 8 um below the start's depth over a patch: the result
+    holds them all the same (the start's feed sped up only around the patch, the least that holds it), and the
+    feed far from the patch is the start's."""
     traj, timing, pts, model = _pass_on_plane(10.0)
     start = model.depth(1.0 / timing.speed_mm_s[model.waypoints])
     limit = np.full(len(pts), P.target_depth_um + P.max_over_um)
     tight = np.flatnonzero((np.abs(pts[:, 0]) < 10.0) & (np.abs(pts[:, 1]) < 6.0))
     limit[tight] = start[tight] - 8.0
-    refined, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, limit_um=limit, max_iter=1)
+    refined, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, limit_um=limit, max_iter=0)
     assert held.status == "Maximum_Iterations_Exceeded"
     assert np.all(held.depth_after_um[tight] <= limit[tight] + 1e-3)
     assert held.depth_after_um[tight].max() > limit[tight].max() - 1.0           # the least that holds them
@@ -187,6 +187,24 @@ def test_a_refinement_cut_short_still_holds_its_hard_limits():
     assert far.any() and np.allclose(refined.speed_mm_s[far & traj.contact], traj.speed_mm_s[far & traj.contact])
     assert refined.speed_mm_s[np.abs(x) < 5.0].min() > 10.0                       # sped up over the patch
 
+
+
+def test_a_refinement_cut_short_keeps_what_ipopt_gained():
+    """Cut short with the hard limits still broken, Ipopt's feed mended the same way (sped up only where it
+    grinds the points over them) is a candidate beside the start's: after 13 iterations the result holds the
+    limits and is closer to the aim than the start's feed mended (which is what 0 iterations give)."""
+    traj, timing, pts, model = _pass_on_plane(10.0)
+    start = model.depth(1.0 / timing.speed_mm_s[model.waypoints])
+    limit = np.full(len(pts), P.target_depth_um + P.max_over_um)
+    tight = np.flatnonzero((np.abs(pts[:, 0]) < 10.0) & (np.abs(pts[:, 1]) < 6.0))
+    limit[tight] = start[tight] - 8.0
+    rms = {}
+    for iters in (0, 13):
+        _, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, limit_um=limit, max_iter=iters)
+        assert held.status == "Maximum_Iterations_Exceeded"
+        assert np.all(held.depth_after_um[tight] <= limit[tight] + 1e-3)
+        rms[iters] = held.after.rms_um
+    assert rms[13] < rms[0] - 0.1
 
 def test_per_waypoint_feed_caps_hold_and_the_depth_follows_them():
     """A cap on the feed over a stretch of a straight pass (as a tight curve's turn limit gives): the refined
