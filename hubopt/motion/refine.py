@@ -261,9 +261,9 @@ def _times(stats: dict) -> str:
     return f"{stats['return_status']}, {stats['iter_count']} iterations, wall {parts}"
 
 
-def _hessian_of_lagrangian(Ma: sp.spmatrix, Mb: sp.spmatrix, scale: float, H2: sp.spmatrix, grad_s,
-                           over: tuple[sp.spmatrix, np.ndarray, float] | None, ramp: tuple[np.ndarray, np.ndarray],
-                           linear_rows: int, hard: sp.spmatrix | None) -> ca.Function:
+def _hessian_of_lagrangian(Ma: ca.DM, Mb: ca.DM, scale: float, H2: ca.DM, grad_s,
+                           over: tuple[ca.DM, np.ndarray, float] | None, ramp: tuple[np.ndarray, np.ndarray],
+                           linear_rows: int, hard: ca.DM | None) -> ca.Function:
     """The exact Hessian of the refinement NLP's Lagrangian, built from its structure: Ipopt's ``hess_lag``.
 
     The objective is a function of the poses' mean slowness s (q,) = 2 / sqrt(scale) / (sqrt(Ma w) +
@@ -274,14 +274,14 @@ def _hessian_of_lagrangian(Ma: sp.spmatrix, Mb: sp.spmatrix, scale: float, H2: s
     linear in w, then (``hard``, (h, q)) hard s - limits.  So the Hessian is J' (H2 + the over-grind term's
     2 rows' D rows) J + the curvature of s weighted by c = lam_f grad_s + hard' lam_g (banded over the knots)
     + the ramps' diagonal, with J = ds/dw: sparse products, where automatic differentiation would sweep the
-    dense H2 once per colour of the Hessian's pattern (a few hundred times).  Returns a Function (w, p,
-    lam_f, lam_g) -> upper triangle of the Hessian."""
+    dense H2 once per colour of the Hessian's pattern (a few hundred times).  The matrices are structurally
+    sparse casadi.DM (:func:`~hubopt.model.removal.to_casadi_sparse`), as the NLP itself holds them.  Returns a
+    Function (w, p, lam_f, lam_g) -> upper triangle of the Hessian."""
     k = Ma.shape[1]
     nh = 0 if hard is None else hard.shape[0]
     w, p = ca.MX.sym("w", k), ca.MX.sym("p", 0)
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", linear_rows + nh)
-    MaD, MbD = to_casadi_sparse(Ma), to_casadi_sparse(Mb)
-    a, b = ca.mtimes(MaD, w), ca.mtimes(MbD, w)
+    a, b = ca.mtimes(Ma, w), ca.mtimes(Mb, w)
     ua, ub = ca.sqrt(a), ca.sqrt(b)
     C = 2.0 / np.sqrt(scale)
     q = ua + ub
@@ -290,23 +290,22 @@ def _hessian_of_lagrangian(Ma: sp.spmatrix, Mb: sp.spmatrix, scale: float, H2: s
     saa = C / (2 * q ** 3 * a) + C / (4 * q ** 2 * a * ua)
     sbb = C / (2 * q ** 3 * b) + C / (4 * q ** 2 * b * ub)
     sab = C / (2 * q ** 3 * ua * ub)
-    J = ca.mtimes(ca.diag(sa), MaD) + ca.mtimes(ca.diag(sb), MbD)
+    J = ca.mtimes(ca.diag(sa), Ma) + ca.mtimes(ca.diag(sb), Mb)
     gs = grad_s(s)
-    curv = ca.mtimes(to_casadi_sparse(H2), J)
+    curv = ca.mtimes(H2, J)
     out = ca.mtimes(J.T, curv)
     if over is not None:
         rows, lim, weight = over
-        R = to_casadi_sparse(rows)
-        e = ca.mtimes(R, s) - ca.DM(lim)
-        gs = gs + 2 * weight * ca.mtimes(R.T, ca.fmax(e, 0.0))
-        B = ca.mtimes(R, J)
+        e = ca.mtimes(rows, s) - ca.DM(lim)
+        gs = gs + 2 * weight * ca.mtimes(rows.T, ca.fmax(e, 0.0))
+        B = ca.mtimes(rows, J)
         out = out + 2 * weight * ca.mtimes(B.T, ca.mtimes(ca.diag(e > 0), B))
     c = lam_f * gs
     if nh:
-        c = c + ca.mtimes(to_casadi_sparse(hard).T, lam_g[linear_rows:])
-    out = lam_f * out + ca.mtimes(MaD.T, ca.mtimes(ca.diag(c * saa), MaD)) \
-        + ca.mtimes(MbD.T, ca.mtimes(ca.diag(c * sbb), MbD)) \
-        + ca.mtimes(MaD.T, ca.mtimes(ca.diag(c * sab), MbD)) + ca.mtimes(MbD.T, ca.mtimes(ca.diag(c * sab), MaD))
+        c = c + ca.mtimes(hard.T, lam_g[linear_rows:])
+    out = lam_f * out + ca.mtimes(Ma.T, ca.mtimes(ca.diag(c * saa), Ma)) \
+        + ca.mtimes(Mb.T, ca.mtimes(ca.diag(c * sbb), Mb)) \
+        + ca.mtimes(Ma.T, ca.mtimes(ca.diag(c * sab), Mb)) + ca.mtimes(Mb.T, ca.mtimes(ca.diag(c * sab), Ma))
     at, weight = ramp
     if len(at):
         S = to_casadi_sparse(sp.csr_matrix((np.ones(len(at)), (np.arange(len(at)), at)), shape=(len(at), k)))
@@ -461,8 +460,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     # NLP: v^2 = w_ref K w) and the squared speeds u at the contact waypoints (to compare the executed speeds).
     # The mean square (A s - aim)^2 / k is a quadratic form in the poses' slowness s, A^T A / k sparse over the
     # poses (cheaper than the depths as variables, same optimum).
-    H_s = sp.csc_matrix(Ar.T @ Ar) / k
-    H = to_casadi_sparse(H_s)
+    H = to_casadi_sparse(sp.csc_matrix(Ar.T @ Ar) / k)
     b = ca.DM(np.asarray(Ar.T @ aim_v[reached]).ravel() / k)
     aim2 = float(np.sum(aim_v[reached] ** 2) / k)
     ramp = np.asarray(model.ramp_mm, float)
@@ -510,24 +508,24 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     # The tightened points' limits are hard constraints (convex: the depth is convex in w): the penalty alone
     # trades them against the mean square.
     hard = np.flatnonzero(lim_o < lim_base)
+    A_hard = to_casadi_sparse(sp.csr_matrix(Ao[hard])) if hard.size else None
 
     def solve(name, rows_, x0):
         f = objective(w, WaK, WbK, w_ref, knot_of[ramped], rows_)
         gg, lbg, ubg, o = g, -1.0, 1.0, opts
         if hard.size:
-            cut = ca.mtimes(to_casadi_sparse(sp.csr_matrix(Ao[hard])), pose_slowness(w, WaK, WbK, w_ref)) - \
+            cut = ca.mtimes(A_hard, pose_slowness(w, WaK, WbK, w_ref)) - \
                 ca.DM(lim_o[hard])
             gg = ca.vertcat(g, cut)
             lbg = np.concatenate([np.full(g.shape[0], -1.0), np.full(hard.size, -np.inf)])
             ubg = np.concatenate([np.full(g.shape[0], 1.0), np.zeros(hard.size)])
             o = {**opts, "ipopt.jac_d_constant": "no"}
         if hessian == "structured":
-            over = (sp.csr_matrix(Ao[rows_]), lim_o[rows_], over_weight / k) if rows_.size and over_weight else None
+            over = ((to_casadi_sparse(sp.csr_matrix(Ao[rows_])), lim_o[rows_], over_weight / k)
+                    if rows_.size and over_weight else None)
             o = {**o, "hess_lag": _hessian_of_lagrangian(
-                model.Wa @ K, model.Wb @ K, w_ref, 2 * H_s,
-                lambda s: 2 * ca.mtimes(H, s) - 2 * b + time_weight * ca.DM(model.pose_mm), over,
-                (knot_of[ramped], time_weight * ramp[ramped]), g.shape[0],
-                sp.csr_matrix(Ao[hard]) if hard.size else None)}
+                WaK, WbK, w_ref, 2 * H, lambda s: 2 * ca.mtimes(H, s) - 2 * b + time_weight * ca.DM(model.pose_mm),
+                over, (knot_of[ramped], time_weight * ramp[ramped]), g.shape[0], A_hard)}
         solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, o)
         sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=lbg, ubg=ubg)
         st = solver.stats()

@@ -326,8 +326,10 @@ def test_the_structured_hessian_is_the_automatic_one(seed, with_over, with_hard)
         g = ca.vertcat(g, ca.mtimes(to_casadi_sparse(hard), s))
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
     auto = ca.Function("auto", [w, lam_f, lam_g], [ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), w)[0])])
-    mine = _hessian_of_lagrangian(Ma, Mb, scale, 2 * H_s, lambda s_: 2 * ca.mtimes(H, s_) - 2 * bD
-                                  + tw * ca.DM(pose_mm), over, (at, ramp_w), k - 1, hard)
+    over_D = None if over is None else (to_casadi_sparse(over[0]), over[1], over[2])
+    mine = _hessian_of_lagrangian(MaD, MbD, scale, 2 * H, lambda s_: 2 * ca.mtimes(H, s_) - 2 * bD
+                                  + tw * ca.DM(pose_mm), over_D, (at, ramp_w), k - 1,
+                                  None if hard is None else to_casadi_sparse(hard))
     lf, lg = rng.uniform(0.5, 2.0), rng.normal(0, 1.0, g.shape[0])
     expect = np.asarray(ca.densify(auto(w0, lf, lg)))
     got = np.asarray(ca.densify(mine(w0, ca.DM(0, 1), lf, lg)))
