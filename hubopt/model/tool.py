@@ -55,12 +55,16 @@ class Clearance:
         self.h_mm = float(approach_many([fr], Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), params)[0])
         base = H - min(self.h_mm, H)                # the pad's top above the disc frame's origin
         plate_len = tool.plate_thickness_mm + c
-        self._solids = [
-            (fcl.CollisionObject(fcl.Cylinder(tool.plate_radius_mm + c, plate_len), fcl.Transform()),
-             base - c + plate_len / 2),
-            (fcl.CollisionObject(fcl.Cylinder(tool.housing_radius_mm + c, tool.housing_length_mm), fcl.Transform()),
-             base + tool.plate_thickness_mm + tool.housing_length_mm / 2)]
+        # (radius, length, offset of the centre along z_d from the disc centre) of the plate and the housing
+        dims = [(tool.plate_radius_mm + c, plate_len, base - c + plate_len / 2),
+                (tool.housing_radius_mm + c, tool.housing_length_mm,
+                 base + tool.plate_thickness_mm + tool.housing_length_mm / 2)]
+        self._solids = [(fcl.CollisionObject(fcl.Cylinder(r, ln), fcl.Transform()), off) for r, ln, off in dims]
         self._req = fcl.CollisionRequest()
+        R = params.disc_radius_mm
+        self.reach_mm = max(float(np.hypot(R + r, abs(off) + ln / 2)) for r, ln, off in dims)
+        """The farthest [mm] any point of the plate or the housing (grown by the clearance) lies from the TCP:
+        with the TCP more than this above the part's top, no pose of the tool meets the part."""
 
     def collides_frames(self, d_axes: np.ndarray, centres: np.ndarray) -> np.ndarray:
         """(k,) bool: the plate or the housing meets the part, for disc frames d_axes (k, 3, 3) (columns x_d,

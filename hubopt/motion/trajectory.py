@@ -294,64 +294,218 @@ def move_poses(traj: Trajectory, first: int, last: int, params: ProcessParams, s
     to ``last``: position linear, orientation slerped between the waypoints' (as the robot moves)."""
     P = traj.points_mm[first:last + 1]
     _, d_axes, _ = tool_axes(P, traj.normals[first:last + 1], traj.feed_dir[first:last + 1], params)
+    return frames_along(P, d_axes, params.disc_radius_mm, step_mm)
+
+
+def frames_along(points_mm: np.ndarray, d_axes: np.ndarray, radius_mm: float, step_mm: float = 2.0
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Disc frames (k, 3, 3) and centres (k, 3) [mm] every ``step_mm`` along the polyline of TCP points
+    ``points_mm`` (m, 3) with the disc frames ``d_axes`` (m, 3, 3) at its vertices: position linear, orientation
+    slerped (the centre lies ``radius_mm`` from the TCP along -x_d)."""
+    P = points_mm
     L = np.linalg.norm(np.diff(P, axis=0), axis=1)
     m = np.maximum(np.ceil(L / step_mm).astype(int), 1)
     move = np.concatenate([np.repeat(np.arange(len(L)), m), [max(len(P) - 2, 0)]])
     u = np.concatenate([(np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m)) / np.repeat(m, m), [1.0]])
     if len(P) == 1:
-        return d_axes, P - params.disc_radius_mm * d_axes[:, :, 0]
+        return d_axes, P - radius_mm * d_axes[:, :, 0]
     r0, r1 = Rotation.from_matrix(d_axes[move]), Rotation.from_matrix(d_axes[move + 1])
     R = (r0 * Rotation.from_rotvec((r0.inv() * r1).as_rotvec() * u[:, None])).as_matrix()
     c = P[move] + u[:, None] * (P[move + 1] - P[move])
-    return R, c - params.disc_radius_mm * R[:, :, 0]
+    return R, c - radius_mm * R[:, :, 0]
+
+
+_ESCAPE_OFF_MM = (25.0, 50.0, 100.0)
+"""How far, besides ``lift_mm``, the tool may back off along its axis before it climbs straight up, in the
+search for a clear way off (or onto) a contact waypoint."""
+
+
+@dataclass(frozen=True)
+class AirRouting:
+    """What :func:`safe_air_moves` changed: stretches rerouted, contact waypoints left out because no clear way
+    led off or onto them (and of those, whole runs), stretches that had to cross high above the part."""
+
+    rerouted: int = 0
+    waypoints_left_out: int = 0
+    runs_left_out: int = 0
+    crossed_high: int = 0
+
+
+class _Ways:
+    """Clear ways off the contact waypoints of one trajectory: the tool backs off along its axis, then climbs
+    straight up, its orientation held; every pose tested every 2 mm up to ``top_mm`` (where no pose of the
+    tool can meet the part)."""
+
+    def __init__(self, traj: Trajectory, clearance, params: ProcessParams, moves: MoveParams, top_mm: float):
+        self.traj, self.clearance, self.params, self.top = traj, clearance, params, top_mm
+        _, self.axes, _ = tool_axes(traj.points_mm, traj.normals, traj.feed_dir, params)
+        self.offs = sorted({moves.lift_mm, *(d for d in _ESCAPE_OFF_MM if d > moves.lift_mm)})
+        self._cache: dict[int, np.ndarray | None] = {}
+
+    def clear(self, points: np.ndarray, axes: np.ndarray) -> bool:
+        """Whether the tool is clear of the part all along the polyline ``points`` (m, 3) with frames (m, 3, 3)."""
+        return not self.clearance.collides_frames(*frames_along(points, axes, self.params.disc_radius_mm)).any()
+
+    def off(self, k: int) -> np.ndarray | None:
+        """The first point of a clear way off waypoint k (backed off along its axis; straight up above it), or
+        None where there is none."""
+        if k not in self._cache:
+            p, ax = self.traj.points_mm[k], self.axes[k]
+            self._cache[k] = None
+            for d in self.offs:
+                q = p + d * ax[:, 2]
+                if self.clear(np.array([p, q, [q[0], q[1], max(self.top, q[2])]]), np.repeat(ax[None], 3, 0)):
+                    self._cache[k] = q
+                    break
+        return self._cache[k]
+
+    def last_clear(self, ks: np.ndarray) -> int | None:
+        """Index into ``ks`` (waypoints from a run's end inwards) of the first with a clear way off: looked for
+        1, 2, 4, ... waypoints inwards (and at the last), then by bisection back towards the end; None where none
+        of those has one."""
+        tried = sorted({*(2 ** np.arange(int(np.log2(max(len(ks), 1))) + 1) - 1), len(ks) - 1})
+        j = -1
+        for i in tried:
+            if i >= len(ks):
+                break
+            if self.off(int(ks[i])) is not None:
+                while i - j > 1:
+                    mid = (i + j) // 2
+                    if self.off(int(ks[mid])) is not None:
+                        i = mid
+                    else:
+                        j = mid
+                return i
+            j = i
+        return None
 
 
 def safe_air_moves(traj: Trajectory, clearance, params: ProcessParams, moves: MoveParams, safe_z_mm: float
-                   ) -> tuple[Trajectory, int]:
+                   ) -> tuple[Trajectory, AirRouting]:
     """The trajectory with every stretch of moves in the air that would strike the part (``clearance``, tested
-    every 2 mm with the orientation slerped, landing and lift-off included) routed over it: back along the tool's
-    axis off the last contact waypoint, past ``lift_mm`` up to ``safe_z_mm`` (so the housing moves along itself,
-    never sideways past what stands beside it; straight up where the axis lies almost flat), across at that
-    height (where the tool turns), and in along the next contact waypoint's axis onto it, with a stop
-    ``lift_mm`` before it.  Returns the trajectory and the number of stretches rerouted."""
+    every 2 mm with the orientation slerped, landing and lift-off included) routed over it.
+
+    First the direct way: back along the tool's axis off the last contact waypoint, past ``lift_mm`` up to
+    ``safe_z_mm`` (so the housing moves along itself, never sideways past what stands beside it; straight up
+    where the axis lies almost flat), across at that height (where the tool turns), and in along the next
+    contact waypoint's axis onto it, with a stop ``lift_mm`` before it.  Where that strikes, each end gets the
+    shortest clear way off it (backed off along its axis by ``lift_mm`` or 25, 50, 100 mm, then straight up),
+    and the crossing between them runs at ``safe_z_mm``, higher, or where nothing of the tool can meet the part
+    (:attr:`~hubopt.model.tool.Clearance.reach_mm` above its top), whichever is lowest and clear.  Where no way
+    leads off (or onto) a run's end, the run is shortened to its last waypoint that has one (looked for 1, 2,
+    4, ... waypoints inwards, then by bisection), or left out whole: that area is not ground.  Returns the
+    trajectory and what changed."""
+    top = safe_z_mm - moves.lift_mm + clearance.reach_mm + 1.0
+    left, whole = 0, 0
+    for _ in range(4):
+        ways = _Ways(traj, clearance, params, moves, top)
+        keep = _ends_with_a_way(traj, ways, safe_z_mm, moves)
+        if keep.all():
+            break
+        left += int((~keep).sum())
+        traj, w = leave_out(traj, keep, moves)
+        whole += w
+    else:
+        ways = _Ways(traj, clearance, params, moves, top)
+    routed, done, high = _route(traj, ways, params, moves, safe_z_mm)
+    out = AirRouting(done, left, whole, high)
+    if done or left:
+        log.info("tool clearance: %d stretches in the air routed over the part (at z = %.1f mm, %d higher); %d "
+                 "contact waypoints left out where no clear way leads off or onto them (%d runs whole)", done,
+                 safe_z_mm, high, left, whole)
+    return routed, out
+
+
+def _stretches(traj: Trajectory) -> list[tuple[int, int]]:
+    """[first, last] waypoint of every stretch in the air."""
+    return contact_runs(~np.asarray(traj.contact, bool))
+
+
+def _direct(traj: Trajectory, ways: _Ways, a: int, b: int, safe_z_mm: float, lift_mm: float) -> list[tuple]:
+    """The direct way over the stretch [a, b] as rows (source waypoint, point): back off the last contact
+    waypoint along its axis, up to ``safe_z_mm`` (along the axis, or straight up where it lies almost flat),
+    across, and in along the next one's axis."""
+    n = len(traj)
+
+    def over(q: np.ndarray, ax: np.ndarray) -> np.ndarray:
+        if ax[2] < 0.2:
+            ax = np.array([0.0, 0.0, 1.0])
+        return q + max(safe_z_mm - float(q[2]), 0.0) / ax[2] * ax
+    rows: list[tuple] = []
+    if a > 0:
+        off = traj.points_mm[a - 1] + lift_mm * ways.axes[a - 1][:, 2]
+        rows += [(a - 1, off), (a - 1, over(off, ways.axes[a - 1][:, 2]))]
+    else:
+        rows += [(a, traj.points_mm[a]), (a, over(traj.points_mm[a], np.array([0.0, 0.0, 1.0])))]
+    if b < n - 1:
+        on = traj.points_mm[b + 1] + lift_mm * ways.axes[b + 1][:, 2]
+        rows += [(b + 1, over(on, ways.axes[b + 1][:, 2])), (b + 1, on)]
+    return rows
+
+
+def _rows_clear(traj: Trajectory, ways: _Ways, a: int, b: int, rows: list[tuple]) -> bool:
+    """Whether the way ``rows`` over the stretch [a, b], from the contact waypoint before it to the one after
+    it, is clear."""
+    ks = [k for k, _ in rows]
+    pts = [q for _, q in rows]
+    if a > 0:
+        ks, pts = [a - 1] + ks, [traj.points_mm[a - 1]] + pts
+    if b < len(traj) - 1:
+        ks, pts = ks + [b + 1], pts + [traj.points_mm[b + 1]]
+    return ways.clear(np.array(pts), ways.axes[np.array(ks)])
+
+
+def _ends_with_a_way(traj: Trajectory, ways: _Ways, safe_z_mm: float, moves: MoveParams) -> np.ndarray:
+    """(n,) bool: the waypoints kept when every run's end next to a striking stretch, whose direct way strikes
+    too, is moved back to its last waypoint with a clear way off (or onto) it."""
+    c = np.asarray(traj.contact, bool)
+    keep = np.ones(len(traj), bool)
+    runs = contact_runs(c)
+    first_of = {b: a for a, b in runs}
+    last_of = {a: b for a, b in runs}
+    n = len(traj)
+    for a, b in _stretches(traj):
+        lo, hi = max(a - 1, 0), min(b + 1, n - 1)
+        if ways.clear(traj.points_mm[lo:hi + 1], ways.axes[lo:hi + 1]):
+            continue
+        if _rows_clear(traj, ways, a, b, _direct(traj, ways, a, b, safe_z_mm, moves.lift_mm)):
+            continue
+        ends = []
+        if a > 0:
+            ends.append(np.arange(a - 1, first_of[a - 1] - 1, -1))
+        if b < n - 1:
+            ends.append(np.arange(b + 1, last_of[b + 1] + 1))
+        for ks in ends:
+            i = ways.last_clear(ks)
+            keep[ks if i is None else ks[:i]] = False
+    return keep | ~c
+
+
+def _route(traj: Trajectory, ways: _Ways, params: ProcessParams, moves: MoveParams, safe_z_mm: float
+           ) -> tuple[Trajectory, int, int]:
+    """The trajectory with each striking stretch routed (see :func:`safe_air_moves`); returns it, the number of
+    stretches routed and of those that cross above ``safe_z_mm``."""
     c = np.asarray(traj.contact, bool)
     n = len(traj)
     rows: list = []                          # (source waypoint, its point moved or None: its own, contact)
-    done = 0
+    done = high = 0
     pos = 0
-
-    def axis(k: int) -> np.ndarray:
-        """Waypoint k's tool axis, away from the part (z_d)."""
-        _, d_axes, _ = tool_axes(traj.points_mm[k:k + 1], traj.normals[k:k + 1], traj.feed_dir[k:k + 1], params)
-        return d_axes[0][:, 2]
-
-    def over(q: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """Point q moved along the axis a up to safe_z_mm (straight up where the axis lies almost flat)."""
-        if a[2] < 0.2:
-            a = np.array([0.0, 0.0, 1.0])
-        return q + max(safe_z_mm - float(q[2]), 0.0) / a[2] * a
-
-    for a, b in contact_runs(~c):
+    for a, b in _stretches(traj):
         rows += [(k, None, bool(c[k])) for k in range(pos, a)]
-        lo, hi = max(a - 1, 0), min(b + 1, n - 1)
-        if clearance.collides_frames(*move_poses(traj, lo, hi, params)).any():
-            done += 1
-            if a > 0:                                    # off the last contact waypoint
-                ax = axis(a - 1)
-                off = traj.points_mm[a - 1] + moves.lift_mm * ax
-                rows += [(a - 1, off, False), (a - 1, over(off, ax), False)]
-            else:                                        # from the start position
-                rows += [(a, None, False), (a, over(traj.points_mm[a], np.array([0.0, 0.0, 1.0])), False)]
-            if b < n - 1:                                # onto the next one
-                ax = axis(b + 1)
-                on = traj.points_mm[b + 1] + moves.lift_mm * ax
-                rows += [(b + 1, over(on, ax), False), (b + 1, on, False)]
-        else:
-            rows += [(k, None, False) for k in range(a, b + 1)]
         pos = b + 1
+        lo, hi = max(a - 1, 0), min(b + 1, n - 1)
+        if ways.clear(traj.points_mm[lo:hi + 1], ways.axes[lo:hi + 1]):
+            rows += [(k, None, False) for k in range(a, b + 1)]
+            continue
+        done += 1
+        way = _direct(traj, ways, a, b, safe_z_mm, moves.lift_mm)
+        if not _rows_clear(traj, ways, a, b, way):
+            way = _high_way(traj, ways, a, b, safe_z_mm) or way
+            high += int(max(q[2] for _, q in way) > safe_z_mm + 1e-6)
+        rows += [(k, q, False) for k, q in way]
     rows += [(k, None, bool(c[k])) for k in range(pos, n)]
     if not done:
-        return traj, 0
+        return traj, 0, 0
     ks = np.array([k for k, _, _ in rows], int)
     pts = traj.points_mm[ks].copy()
     moved = np.array([q is not None for _, q, _ in rows])
@@ -361,9 +515,27 @@ def safe_air_moves(traj: Trajectory, clearance, params: ProcessParams, moves: Mo
     contact = np.array([ct for _, _, ct in rows], bool)
     keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9])     # no zero-length move
     ks, pts, speed, contact = ks[keep], pts[keep], speed[keep], contact[keep]
-    out = Trajectory(pts, traj.normals[ks], traj.feed_dir[ks], speed, contact, traj.cell[ks])
-    log.info("tool clearance: %d stretches in the air routed over the part (at z = %.1f mm)", done, safe_z_mm)
-    return out, done
+    return Trajectory(pts, traj.normals[ks], traj.feed_dir[ks], speed, contact, traj.cell[ks]), done, high
+
+
+def _high_way(traj: Trajectory, ways: _Ways, a: int, b: int, safe_z_mm: float) -> list[tuple] | None:
+    """The way over the stretch [a, b] by the ends' clear ways off and a crossing at ``safe_z_mm``, half way
+    to the height where nothing of the tool can meet the part, or that height: the lowest that is clear (rows
+    as in :func:`_direct`); None where an end has no clear way."""
+    n = len(traj)
+    e = ways.off(a - 1) if a > 0 else traj.points_mm[0]
+    s = ways.off(b + 1) if b < n - 1 else None
+    if e is None or (b < n - 1 and s is None):
+        return None
+    ke = a - 1 if a > 0 else 0
+    for z in (safe_z_mm, 0.5 * (safe_z_mm + ways.top), ways.top):
+        up_e = np.array([e[0], e[1], max(z, e[2])])
+        rows = [(ke, e), (ke, up_e)]
+        if s is not None:
+            rows += [(b + 1, np.array([s[0], s[1], max(z, s[2])])), (b + 1, s)]
+        if z == ways.top or _rows_clear(traj, ways, a, b, rows):
+            return rows
+    return None
 
 
 def turn_speed_caps(traj: Trajectory, params: ProcessParams, max_turn_deg_s: float) -> np.ndarray:

@@ -228,7 +228,8 @@ def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motio
     clear = layout.face.clearance(config.tool, p)
     traj, counts = clear_trajectory(traj, clear, p, moves)
     traj, _ = drop_bottomed(traj, layout.face.contact_surface(p.pad_thickness_mm), p)
-    traj, counts["air_stretches_raised"] = safe_air_moves(traj, clear, p, moves, safe_z)
+    traj, routing = safe_air_moves(traj, clear, p, moves, safe_z)
+    counts.update(_routing_counts(routing))
     traj = turn_limited(traj, p, moves.max_turn_deg_s)
     return Motion(traj, time_parameterise(traj, p), clearance=counts)
 
@@ -337,7 +338,8 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
     traj, whole = leave_out(traj, keep, moves)
     clear = face.clearance(config.tool, p)
     safe_z = float(face.part_mesh.bounds[1, 2]) + moves.lift_mm
-    traj, raised = safe_air_moves(traj, clear, p, moves, safe_z)
+    traj, routing = safe_air_moves(traj, clear, p, moves, safe_z)
+    raised = routing.rerouted
     if rework:
         log.info("rework: %d of %d contact waypoints left out (nothing short under them, or past the limit at %g "
                  "mm/s; %d rounds; %d runs whole), %d air stretches routed over the part", dropped,
@@ -349,7 +351,16 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
                     p.v_max_mm_s, rounds, whole)
     counts = dict(motion.clearance)
     counts.update({f"{what}_waypoints_left_out": dropped, f"{what}_runs_left_out": whole})
+    for k, v in _routing_counts(routing).items():
+        counts[k] = counts.get(k, 0) + v
     return Motion(traj, time_parameterise(traj, p), clearance=counts)
+
+
+def _routing_counts(routing) -> dict[str, int]:
+    """The clearance counts of :func:`~hubopt.motion.trajectory.safe_air_moves`'s routing."""
+    return {"air_stretches_raised": routing.rerouted, "air_stretches_crossed_high": routing.crossed_high,
+            "no_clear_way_waypoints_left_out": routing.waypoints_left_out,
+            "no_clear_way_runs_left_out": routing.runs_left_out}
 
 
 def fastest_feed(traj: Trajectory, params: ProcessParams, moves: MoveParams) -> np.ndarray:

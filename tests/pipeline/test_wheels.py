@@ -217,8 +217,8 @@ def test_air_moves_that_strike_are_routed_back_along_the_tool_axis_and_over_the_
                       np.zeros(len(a) + len(b) + 2, int))
     safe_z = float(part.bounds[1, 2]) + moves.lift_mm
     assert clear.collides_frames(*move_poses(traj, len(a) - 1, len(a) + 2, p)).any()
-    out, raised = safe_air_moves(traj, clear, p, moves, safe_z)
-    assert raised == 1
+    out, routing = safe_air_moves(traj, clear, p, moves, safe_z)
+    assert routing.rerouted == 1 and routing.waypoints_left_out == 0
     air = np.flatnonzero(~out.contact)
     first, last = air[0] - 1, air[-1] + 1
     assert not clear.collides_frames(*move_poses(out, first, last, p)).any()      # clear every 2 mm
@@ -226,6 +226,101 @@ def test_air_moves_that_strike_are_routed_back_along_the_tool_axis_and_over_the_
     np.testing.assert_allclose(out.points_mm[air[0]], a.points_mm[-1] + moves.lift_mm * d_axes[0][:, 2])
     assert out.points_mm[air, 2].max() == pytest.approx(safe_z)
     assert len(air) == 4                                   # off, over, over, on: the wall crossed above its top
+
+
+def _run(points: np.ndarray, normal, feed) -> Trajectory:
+    """One contact run through ``points`` (k, 3) with one normal and feed direction."""
+    n = len(points)
+    return Trajectory(points, np.tile(normal, (n, 1)), np.tile(feed, (n, 1)), np.full(n, 10.0), np.ones(n, bool),
+                      np.zeros(n, int))
+
+
+def _joined(first: Trajectory, then: Trajectory) -> Trajectory:
+    """Two runs, the second reached by one straight move in the air to 10 mm above its first waypoint."""
+    hop = Trajectory(then.points_mm[:1] + [0.0, 0.0, 10.0], then.normals[:1], then.feed_dir[:1], np.full(1, 20.0),
+                     np.zeros(1, bool), np.zeros(1, int))
+    return Trajectory(*(np.concatenate([getattr(r, k) for r in (first, hop, then)]) for k in
+                        ("points_mm", "normals", "feed_dir", "speed_mm_s", "contact", "cell")))
+
+
+def _strikes(traj: Trajectory, clear: Clearance, p: ProcessParams) -> int:
+    """The verifier's count of poses where the tool strikes the part."""
+    from hubopt.verify.verifier import collisions
+    return collisions(traj, traj.orientations(p), clear, p.disc_radius_mm)[0]
+
+
+def test_a_tool_backed_off_a_steep_wall_along_its_axis_climbs_straight_up_instead_of_striking_the_far_wall():
+    """On a wall 75 deg steep the tool's axis lies 15 deg over the horizontal: backed off along it up to the
+    part's top, the tool would reach the opposite wall of the channel. The way off backs off lift_mm and climbs
+    straight up, and the verifier finds no strike anywhere."""
+    from hubopt.motion.trajectory import safe_air_moves
+    p, moves = ProcessParams(), MoveParams()
+    floor = trimesh.creation.box((1200.0, 400.0, 10.0))
+    floor.apply_translation([0.0, 0.0, -5.0])
+    far = trimesh.creation.box((20.0, 400.0, 160.0))              # the channel's far wall, 330 mm across
+    far.apply_translation([340.0, 0.0, 80.0])
+    th = np.deg2rad(75.0)                                         # the steep wall: its face through x = 0
+    n = np.array([np.sin(th), 0.0, np.cos(th)])
+    wall = trimesh.Trimesh([[0, -200, 0], [0, 200, 0], [-150 / np.tan(th), 200, 150],
+                            [-150 / np.tan(th), -200, 150], [-100, -200, 0], [-100, 200, 0], [-100, 200, 150],
+                            [-100, -200, 150]],
+                           [[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6], [0, 4, 5], [0, 5, 1], [3, 2, 6], [3, 6, 7],
+                            [0, 3, 7], [0, 7, 4], [1, 5, 6], [1, 6, 2]])
+    part = trimesh.util.concatenate([floor, far, wall])
+    clear = Clearance(part, ToolShape(), p)
+    y = np.arange(-60.0, 60.0 + 1e-9, 2.0)
+    z0 = 80.0
+    on_wall = _run(np.column_stack([np.full(len(y), -z0 / np.tan(th)), y, np.full(len(y), z0)]), n, [0, 1, 0])
+    beyond = _run(np.column_stack([np.arange(460.0, 520.0, 2.0), np.zeros(30), np.zeros(30)]), [0, 0, 1], [1, 0, 0])
+    traj = _joined(on_wall, beyond)
+    for run in (on_wall, beyond):                                 # the tool fits at every contact waypoint
+        assert not clear.collides(run.points_mm, run.normals, run.feed_dir, p).any()
+    safe_z = float(part.bounds[1, 2]) + moves.lift_mm
+    out, routing = safe_air_moves(traj, clear, p, moves, safe_z)
+    assert routing.rerouted == 1 and routing.waypoints_left_out == 0
+    assert _strikes(traj, clear, p) > 0 and _strikes(out, clear, p) == 0
+    np.testing.assert_array_equal(out.points_mm[out.contact], traj.points_mm[traj.contact])
+
+
+def test_a_run_whose_end_lies_under_an_overhang_is_cut_back_to_where_the_tool_can_climb_off():
+    """A pass runs from the open under a slab 240 mm over the floor, and the next pass lies beyond a wall: the
+    tool cannot climb off the end under the slab. The run is cut back to a waypoint off which it can; what is
+    left out is counted, and the verifier finds no strike anywhere."""
+    from hubopt.motion.trajectory import safe_air_moves
+    p, moves = ProcessParams(), MoveParams()
+    floor = trimesh.creation.box((1000.0, 400.0, 10.0))
+    floor.apply_translation([0.0, 0.0, -5.0])
+    slab = trimesh.creation.box((400.0, 400.0, 10.0))
+    slab.apply_translation([200.0, 0.0, 245.0])
+    wall = trimesh.creation.box((20.0, 400.0, 60.0))
+    wall.apply_translation([-200.0, 0.0, 30.0])
+    part = trimesh.util.concatenate([floor, slab, wall])
+    clear = Clearance(part, ToolShape(), p)
+    x = np.arange(-100.0, 100.0 + 1e-9, 1.0)
+    under = _run(np.column_stack([x, np.zeros(len(x)), np.zeros(len(x))]), [0, 0, 1], [1, 0, 0])
+    beyond = _run(np.column_stack([np.arange(-320.0, -260.0, 2.0), np.zeros(30), np.zeros(30)]), [0, 0, 1],
+                  [1, 0, 0])
+    traj = _joined(under, beyond)
+    for run in (under, beyond):                                   # the tool fits at every contact waypoint
+        assert not clear.collides(run.points_mm, run.normals, run.feed_dir, p).any()
+    safe_z = float(part.bounds[1, 2]) + moves.lift_mm
+    out, routing = safe_air_moves(traj, clear, p, moves, safe_z)
+    kept = out.points_mm[out.contact]
+    assert routing.waypoints_left_out == int(traj.contact.sum()) - len(kept) > 0 and routing.runs_left_out == 0
+    assert _strikes(out, clear, p) == 0
+    end = kept[kept[:, 0] > -200.0, 0].max()              # the first run's new end, still in the open
+    assert end < 0.0
+    assert set(map(tuple, kept)) <= set(map(tuple, traj.points_mm))
+    # the run is cut no shorter than it must be: one waypoint further, backed off up to 100 mm along the tool's
+    # axis and climbing straight up, the tool strikes the slab
+    from hubopt.model.contact import tool_axes
+    from hubopt.motion.trajectory import frames_along
+    nxt = np.array([[end + 1.0, 0.0, 0.0]])
+    _, ax, _ = tool_axes(nxt, under.normals[:1], under.feed_dir[:1], p)
+    for d in (10.0, 100.0):
+        q = nxt[0] + d * ax[0][:, 2]
+        way = np.array([nxt[0], q, [q[0], q[1], safe_z + clear.reach_mm]])
+        assert clear.collides_frames(*frames_along(way, np.repeat(ax, 3, 0), p.disc_radius_mm)).any()
 
 
 def _rings_trajectory(radius_mm: float, times: int, ds_mm: float = 1.0) -> Trajectory:
