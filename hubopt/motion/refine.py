@@ -106,6 +106,18 @@ class FeedModel:
         """Time [s] in contact for slowness (n,) [s/mm] at the contact waypoints (ramps not counted)."""
         return float(self.pose_mm @ self.pose_slowness(sigma_s_mm))
 
+    def figures(self, sigma_s_mm: np.ndarray, params: ProcessParams, fixed_um: np.ndarray | None = None,
+                target_um: np.ndarray | None = None) -> tuple[np.ndarray, DepthStats, DepthStats | None]:
+        """For slowness (n,) [s/mm] at the contact waypoints: the depth (m,) [um] (with ``fixed_um`` (m,) [um]
+        added), its figures over the area's points against ``target_um`` (m,) [um] (None: the process's
+        wanted depth) with the grinding time, and its figures over the held points (None without any)."""
+        area = np.asarray(self.in_area, bool)
+        depth = self.depth(sigma_s_mm) + (0.0 if fixed_um is None else np.asarray(fixed_um, float))
+        target = np.full(len(depth), params.target_depth_um) if target_um is None else np.asarray(target_um, float)
+        stats = depth_stats(depth[area], target[area], params.max_over_um, self.grinding_s(sigma_s_mm))
+        held = depth_stats(depth[~area], target[~area], params.max_over_um) if (~area).any() else None
+        return depth, stats, held
+
 
 def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, params: ProcessParams,
                step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90), h_every: int = 2,
@@ -215,6 +227,12 @@ class FeedRefinement:
     fixed_um: np.ndarray | None = field(default=None, repr=False)
     target_um: np.ndarray | None = field(default=None, repr=False)
 
+    def with_feed(self, slowness: np.ndarray, params: ProcessParams) -> FeedRefinement:
+        """The refinement with the executed slowness (n,) [s/mm] at the model's waypoints as its feed: the
+        depth after and its figures for that feed (the start's, the status and the iterations as they were)."""
+        after, stats, held = self.model.figures(slowness, params, self.fixed_um, self.target_um)
+        return replace(self, speed_mm_s=1.0 / slowness, depth_after_um=after, after=stats, held_after=held)
+
     def depth_at(self, xy_mm: np.ndarray) -> np.ndarray:
         """The refined model's depth [um] at points (k, 2) of the wheel plane: linear between its points,
         nearest beyond them."""
@@ -320,43 +338,119 @@ HELD_UM = 1e-3
 (a candidate that breaks the limits by less is not better for it)."""
 
 
+_MEND_REACH_MM = (0.0, 10.0, 25.0, 50.0, 100.0, 200.0)
+"""How far along its contact run, beyond the moves that grind a spot past its limit, a local speed-up may reach
+(the acceleration limit lets a short stretch gain little speed); after these, the whole runs."""
+
+
 def _local_speedup(sig0: np.ndarray, v_top: np.ndarray, A_hard: sp.csr_matrix, lim: np.ndarray, model: FeedModel,
-                   executed_at) -> tuple[Trajectory, np.ndarray] | None:
+                   executed_at, tries: int = 3) -> tuple[Trajectory, np.ndarray] | None:
     """The feed of slowness ``sig0`` (n,) [s/mm] at the model's waypoints sped up towards the fastest ``v_top``
-    (n,) [mm/s] only at the waypoints of the moves whose poses grind a point over its hard limit (rows of
-    ``A_hard``, limits ``lim`` [um]), v^2 moved the least share lambda of the way (bisection: the depth is convex
-    in v^2 along that segment) for which the executed feed holds every limit (to ``HELD_UM``); where even
-    lambda = 1 does not, the whole contact runs of those moves.  ``executed_at(v) -> (trajectory, executed
-    slowness)``.  None when no point is over or even the fastest feed of those runs does not hold them."""
-    def excess(sig):
-        return A_hard @ model.pose_slowness(sig) - lim
+    (n,) [mm/s] only around the spots it grinds past their hard limits (rows of ``A_hard``, limits ``lim``
+    [um]), spot by spot (the points over that share a pose, worst first).  Each spot's speed-up covers the
+    waypoints of the moves that grind it and those within a reach of them along their runs (``_MEND_REACH_MM``,
+    then the whole runs), v^2 moved the least share lambda of the way for which the executed feed holds the
+    spot's limits (to ``HELD_UM``; bisection: the depth is convex in v^2 along that segment); of the first
+    ``tries`` reaches that hold it, the one that removes the least depth over all the model's points is taken.
+    A speed-up only lowers the depth, so a spot held stays held.  ``executed_at(v) -> (trajectory, executed
+    slowness)``.  None when no point is over; a spot that even its whole runs at the fastest feed do not hold is
+    left as it is."""
+    from scipy.sparse.csgraph import connected_components
+
+    def excess(sig, rows=slice(None)):
+        return A_hard[rows] @ model.pose_slowness(sig) - lim[rows]
     over = np.flatnonzero(excess(sig0) > HELD_UM)
     if not over.size:
         return None
-    poses = np.unique(sp.csr_matrix(A_hard[over]).indices)
-    moves = np.unique(np.asarray(model.pose_move)[poses])
     wp = np.asarray(model.waypoints)
-    near = np.zeros(len(wp), bool)
-    near[np.searchsorted(wp, moves)] = True
-    near[np.minimum(np.searchsorted(wp, moves + 1), len(wp) - 1)] = True
     run = np.cumsum(np.concatenate([[True], np.diff(wp) > 1]))        # contact runs of the model's waypoints
-    w0, w1 = sig0 ** -2.0, v_top ** 2
-    for mask in (near, np.isin(run, np.unique(run[near]))):
-        def at(lam):
-            return executed_at(np.sqrt(w0 + lam * mask * (w1 - w0)))
-        best = at(1.0)
-        if excess(best[1]).max() > HELD_UM:
+    traj0, sig = executed_at(1.0 / sig0)
+    P = traj0.points_mm[wp]
+    step = np.concatenate([[0.0], np.linalg.norm(np.diff(P, axis=0), axis=1)])
+    arc = np.cumsum(np.where(np.diff(run, prepend=run[0]) > 0, 1e9, step))   # runs 1e9 mm apart
+    total = np.asarray(model.A.sum(axis=0)).ravel()                  # depth over all points per unit slowness
+    touches = (sp.csr_matrix(A_hard[over]) != 0).astype(float)
+    n_spots, spot = connected_components(touches @ touches.T, directed=False)
+    worst = np.argsort([-excess(sig0, over[spot == c]).max() for c in range(n_spots)], kind="stable")
+    out, changed = traj0, False
+    for c in worst:
+        rows = over[spot == c]
+        if excess(sig, rows).max() <= HELD_UM:
             continue
-        lo, hi = 0.0, 1.0
-        for _ in range(30):
-            mid = 0.5 * (lo + hi)
-            trial = at(mid)
-            if excess(trial[1]).max() > HELD_UM:
-                lo = mid
-            else:
-                hi, best = mid, trial
-        return best
-    return None
+        poses = np.unique(sp.csr_matrix(A_hard[rows]).indices)
+        moves = np.unique(np.asarray(model.pose_move)[poses])
+        near = np.zeros(len(wp), bool)
+        near[np.searchsorted(wp, moves)] = True
+        near[np.minimum(np.searchsorted(wp, moves + 1), len(wp) - 1)] = True
+        a_near = arc[near]
+        i = np.clip(np.searchsorted(a_near, arc), 1, len(a_near) - 1) if len(a_near) > 1 else np.zeros(len(arc), int)
+        gap = np.minimum(np.abs(arc - a_near[i]), np.abs(arc - a_near[i - 1]))
+        masks = [gap <= d for d in _MEND_REACH_MM] + [np.isin(run, np.unique(run[near]))]
+        w0, w1 = sig ** -2.0, v_top ** 2
+        best, held = None, 0
+        for mask in masks:
+            def at(lam):
+                return executed_at(np.sqrt(w0 + lam * mask * (w1 - w0)))
+            trial = at(1.0)
+            if excess(trial[1], rows).max() > HELD_UM:
+                continue
+            lo, hi = 0.0, 1.0
+            for _ in range(20):
+                mid = 0.5 * (lo + hi)
+                t_mid = at(mid)
+                if excess(t_mid[1], rows).max() > HELD_UM:
+                    lo = mid
+                else:
+                    hi, trial = mid, t_mid
+            loss = float(total @ (model.pose_slowness(sig) - model.pose_slowness(trial[1])))
+            if best is None or loss < best[0]:
+                best = (loss, trial)
+            held += 1
+            if held == tries:
+                break
+        if best is not None:
+            out, sig = best[1]
+            changed = True
+    return (out, sig) if changed else None
+
+
+def _executed_at(traj: Trajectory, model: FeedModel, p: ProcessParams, v_top: np.ndarray, v_wp: np.ndarray
+                 ) -> tuple[Trajectory, np.ndarray]:
+    """The trajectory with the speeds ``v_wp`` (n,) [mm/s] at the model's waypoints (held under ``v_top``; a ramp
+    leaving a contact run, a lift or a hop, starts at its speed) and the executed slowness there [s/mm] (the
+    time parameterisation, which keeps the acceleration limit)."""
+    ends = np.flatnonzero(traj.contact[:-1] & ~traj.contact[1:])
+    speed = np.array(traj.speed_mm_s, float, copy=True)
+    speed[model.waypoints] = np.minimum(v_wp, v_top)
+    speed[ends + 1] = speed[ends]
+    out = replace(traj, speed_mm_s=speed)
+    return out, 1.0 / time_parameterise(out, p).speed_mm_s[model.waypoints]
+
+
+def mend_feed(traj: Trajectory, refinement: FeedRefinement, params: ProcessParams, limit_um: np.ndarray,
+              v_max_mm_s: np.ndarray | None = None) -> tuple[Trajectory, FeedRefinement] | None:
+    """The refined trajectory ``traj`` with its feed sped up only at the moves that grind the refinement model's
+    points past ``limit_um`` (m,) [um] (the depth counting the refinement's fixed depth), the least that holds
+    them (:func:`_local_speedup`), and the refinement's figures for that feed.  The feed elsewhere stays as it
+    is, so no point's depth grows.  Points that even the fastest feed (``v_max_mm_s`` (n,) [mm/s] at the model's
+    waypoints; None: the process's) grinds past their limit are given up, and so is a spot that even the whole
+    runs that grind it at the fastest feed do not hold.  None when no point is over or no spot could be held."""
+    p, model = params, refinement.model
+    n = len(model.waypoints)
+    v_top = np.full(n, p.v_max_mm_s) if v_max_mm_s is None else np.minimum(np.asarray(v_max_mm_s, float),
+                                                                             p.v_max_mm_s)
+    fixed = np.zeros(model.A.shape[0]) if refinement.fixed_um is None else refinement.fixed_um
+    hit = np.asarray(model.A.getnnz(axis=1)) > 0
+    A_hit = sp.csr_matrix(model.A[hit])
+    lim = (np.asarray(limit_um, float) - fixed)[hit]
+    least = A_hit @ model.pose_slowness(1.0 / v_top)
+    lim = np.where(least > lim, np.inf, lim)
+    sig0 = 1.0 / time_parameterise(traj, p).speed_mm_s[model.waypoints]
+    got = _local_speedup(sig0, v_top, A_hit, lim, model, lambda v: _executed_at(traj, model, p, v_top, v))
+    if got is None:
+        return None
+    out, sig = got
+    return out, refinement.with_feed(sig, p)
 
 
 def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
@@ -556,17 +650,9 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     wall = time.perf_counter() - t0
     if status not in IPOPT_SOLVED:
         log.warning("feed refinement: Ipopt stopped (%s) after %d iterations", status, iters)
-    ends = np.flatnonzero(traj.contact[:-1] & ~traj.contact[1:])
 
     def executed_at(v_wp):
-        """The trajectory with the speeds (n,) [mm/s] at the model's waypoints (held under the caps; a ramp
-        leaving a contact run, a lift or a hop, starts at its speed) and the executed slowness there [s/mm] (the
-        time parameterisation, which keeps the acceleration limit)."""
-        speed = np.array(traj.speed_mm_s, float, copy=True)
-        speed[model.waypoints] = np.minimum(v_wp, v_top)
-        speed[ends + 1] = speed[ends]
-        out = replace(traj, speed_mm_s=speed)
-        return out, 1.0 / time_parameterise(out, p).speed_mm_s[model.waypoints]
+        return _executed_at(traj, model, p, v_top, v_wp)
 
     refined, sig1 = executed_at(1.0 / sig1)
     executed = ca.Function("refine_objective", [u], [objective(u, Wa, Wb, 1.0, ramped, rows)])
@@ -598,12 +684,11 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     if v1_ > v0_ + 1e-6 or (v1_ >= v0_ - 1e-6 and float(executed(sig1 ** -2.0)) >= float(executed(sig0 ** -2.0))):
         log.warning("feed refinement: no better feed found (%s); the feed is left as planned", status)
         sig1, refined = sig0, traj
-    after = model.depth(sig1) + fixed
-    stats = [depth_stats(d[area], target[area], p.max_over_um, model.grinding_s(s))
-             for d, s in ((before, sig0), (after, sig1))]
+    _, stats_before, _ = model.figures(sig0, p, fixed_um, target_um)
+    after, stats_after, held = model.figures(sig1, p, fixed_um, target_um)
+    stats = [stats_before, stats_after]
     log.info("feed refinement: %d waypoints, %d face points, %s in %d iterations, %.1f s; model within "
              "tolerance %.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall,
              100 * stats[0].within_tol, 100 * stats[1].within_tol, stats[0].time_s, stats[1].time_s)
-    held = (depth_stats(after[~area], target[~area], p.max_over_um) if (~area).any() else None)
     return refined, FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall,
                                    held, fixed_um, target_um)

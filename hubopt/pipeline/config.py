@@ -95,6 +95,11 @@ class PlanConfig(_TomlMixin):
                                "exceeds wanted + over-grind - verify_guard_um, the refinement lowers its limit at "
                                "its own points there by the excess and solves again (0: none)", lo=0, hi=20,
                                lo_open=False, hi_open=False)
+    mend_rounds: int = spec(2, "1", "verify-and-mend rounds after the last tighten round's solve, which no round "
+                            "verified: where the verifier finds the depth past wanted + over-grind - "
+                            "verify_guard_um, the limit is lowered as in a tighten round and the feed is only sped "
+                            "up, at the moves that grind the points past it, so no other point is ground deeper "
+                            "(0: none)", lo=0, hi=20, lo_open=False, hi_open=False)
     verify_guard_um: float = spec(1.4, "um", "the rounds hold the verified depth this far under wanted + "
                                   "over-grind: at least twice the RMS change of the verifier's depth when its "
                                   "resolution is halved (benchmarks/verify.py --converge)", lo=0.0, lo_open=False,
@@ -118,7 +123,7 @@ class PlanConfig(_TomlMixin):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("seed", "tighten_rounds"):
+        for name in ("seed", "tighten_rounds", "mend_rounds"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
                 raise InputError(f"PlanConfig.{name} = {v!r}: expected a whole number")

@@ -34,7 +34,15 @@ from ..geometry.surface import Surface, load_surface
 from ..measure.prior import Prior
 from ..model.feasibility import check_force
 from ..model.figures import BELOW_TOL_UM, depth_stats
-from ..motion.refine import FeedModel, FeedRefinement, feed_model, hold_matrix, process_terms, refine_feed
+from ..motion.refine import (
+    FeedModel,
+    FeedRefinement,
+    feed_model,
+    hold_matrix,
+    mend_feed,
+    process_terms,
+    refine_feed,
+)
 from ..motion.trajectory import (
     Timing,
     Trajectory,
@@ -459,10 +467,13 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     trajectory on its own points (seed ``seed + 1 + round``, never those of the final verification); where its
     depth exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit at each of its own points
     within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less e, and the feed is
-    refined again from the last one.  Stops when no verified point exceeds.  prior : the depth the face already
-    has (a rework): counted in the verified depth; points that it alone puts past the guard are not tightened
-    for (no feed mends them).  Returns the motion and one dict per round (verified within tolerance, points
-    over, largest excess [um], model points tightened)."""
+    refined again from the last one.  Stops when no verified point exceeds.  When the last round solved again,
+    its feed is verified and mended, at most ``mend_rounds`` times: the limit is lowered the same way and the
+    feed only sped up where it grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so
+    that no other point is ground deeper.  prior : the depth the face already has (a rework): counted in the
+    verified depth; points that it alone puts past the guard are not tightened for (no feed mends them).
+    Returns the motion and one dict per round (verified within tolerance, points over, largest excess [um],
+    model points tightened; a mend round has ``"mend": True`` and whether a feed held the model's points)."""
     cfg, p = config.plan, config.process
     if motion.refinement is None or cfg.tighten_rounds == 0:
         return motion, ()
@@ -472,14 +483,18 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     _, limit = prior_terms(model.points_mm, prior, config)
     if limit is None:
         limit = np.full(len(model.points_mm), p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um)
+    untightened = limit.copy()
     bound = p.target_depth_um + p.max_over_um - cfg.verify_guard_um
     fixed = 0.0 if motion.refinement.fixed_um is None else motion.refinement.fixed_um
     caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[model.waypoints]
     least = model.depth(1.0 / fastest_feed(motion.trajectory, p, config.moves)[model.waypoints]) + fixed
     rounds = []
-    for r in range(cfg.tighten_rounds):
+    mend = False
+    for r in range(cfg.tighten_rounds + cfg.mend_rounds):
+        if r >= cfg.tighten_rounds and not mend:
+            break
         v = verify_trajectory(motion.trajectory, layout.face, config, cfg.seed + 1 + r, progress,
-                              f"verify and tighten {r + 1}", prior=prior)
+                              f"verify and {'mend' if mend else 'tighten'} {r + 1}", prior=prior)
         excess = v.depth_um - bound
         mendable = excess > 0
         if prior is not None:
@@ -488,8 +503,10 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         row = {"round": r + 1, "within_tol": v.stats.within_tol, "points_over_guard": int(bad.size),
                "largest_excess_um": float(max(excess[mendable].max(initial=0.0), 0.0)),
                "over_points": v.over_points}
+        if mend:
+            row["mend"] = True
+        rounds.append(row)
         if not bad.size:
-            rounds.append(row)
             break
         depth = motion.refinement.depth_after_um
         near = tree.query_ball_point(v.points.points_mm[bad], cfg.refine_spacing_mm)
@@ -500,6 +517,20 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
             ok = new >= least[js]                   # below what the fastest feed removes, no feed holds it
             limit[js[ok]] = np.minimum(limit[js[ok]], new[ok])
         row["model_points_tightened"] = int(np.sum(limit < before))
+        if mend:
+            # only the tightened points are held (as the refinement holds them hard; the rest it holds by a penalty)
+            mended = mend_feed(motion.trajectory, motion.refinement, p, np.where(limit < untightened, limit, np.inf),
+                               caps)
+            row["mended"] = mended is not None
+            log.info("verify and mend, round %d: %d verified points over wanted + over-grind - %g um (largest excess "
+                     "%.2f um); %d model points tightened; %s", r + 1, bad.size, cfg.verify_guard_um,
+                     row["largest_excess_um"], row["model_points_tightened"],
+                     "the feed sped up where it grinds them" if mended else "no feed that only speeds up holds them")
+            if mended is None:
+                break
+            traj, refinement = mended
+            motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
+            continue
         traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
                                        over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
                                        knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit,
@@ -511,7 +542,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
                              iterations=first.iterations + refinement.iterations,
                              wall_s=first.wall_s + refinement.wall_s)
         motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
-        rounds.append(row)
+        mend = r + 1 >= cfg.tighten_rounds                  # the last solve: no tighten round verifies it
         log.info("verify and tighten, round %d: %d verified points over wanted + over-grind - %g um (largest excess "
                  "%.2f um); %d model points tightened", r + 1, bad.size, cfg.verify_guard_um, row["largest_excess_um"],
                  row["model_points_tightened"])

@@ -14,7 +14,7 @@ from hubopt.errors import InputError
 from hubopt.geometry.cloud import FaceCloud
 from hubopt.model.contact import DiscGrid, Plane, plane_frames, solve_contact
 from hubopt.model.removal import footprint
-from hubopt.motion.refine import feed_model, refine_feed
+from hubopt.motion.refine import feed_model, mend_feed, refine_feed
 from hubopt.motion.trajectory import time_parameterise
 from hubopt.params import ProcessParams
 from hubopt.pipeline.plan import plan_hub, simulate_plan
@@ -205,6 +205,32 @@ def test_a_refinement_cut_short_keeps_what_ipopt_gained():
         assert np.all(held.depth_after_um[tight] <= limit[tight] + 1e-3)
         rms[iters] = held.after.rms_um
     assert rms[13] < rms[0] - 0.1
+
+def test_a_mended_feed_only_speeds_up_and_grinds_no_point_deeper():
+    """A verify-and-mend round's mend: limits 8 um below the refined depth over a patch are held by a feed sped
+    up only where it grinds the patch. No point of the model is ground deeper, no waypoint runs slower, the feed
+    far from the patch is as it was, and the figures are the model's for the new feed. A feed that holds its
+    limits is not mended."""
+    traj, timing, pts, model = _pass_on_plane(10.0)
+    refined, first = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0)
+    limit = np.full(len(pts), np.inf)
+    tight = np.flatnonzero((np.abs(pts[:, 0]) < 10.0) & (np.abs(pts[:, 1]) < 6.0))
+    limit[tight] = first.depth_after_um[tight] - 8.0
+    got = mend_feed(refined, first, P, limit)
+    assert got is not None
+    mended, fr = got
+    assert np.all(fr.depth_after_um[tight] <= limit[tight] + 1e-3)
+    assert (limit - fr.depth_after_um)[tight].min() < 1.0                     # the least that holds them
+    assert np.all(fr.depth_after_um <= first.depth_after_um + 1e-9)
+    v0, v1 = (time_parameterise(t, P).speed_mm_s for t in (refined, mended))
+    x = traj.points_mm[:, 0]
+    assert np.all(v1 >= v0 - 1e-9) and np.all(v1[np.abs(x) < 5.0] > v0[np.abs(x) < 5.0] + 0.1)
+    far = np.abs(x) > 10.0 + P.disc_radius_mm + 15.0                           # beyond the patch and the ramp to it
+    assert far.any() and np.allclose(v1[far], v0[far])
+    np.testing.assert_allclose(fr.depth_after_um, model.depth(1.0 / v1[model.waypoints]), rtol=1e-12)
+    assert fr.after.time_s < first.after.time_s
+    assert mend_feed(mended, fr, P, limit) is None
+
 
 def test_per_waypoint_feed_caps_hold_and_the_depth_follows_them():
     """A cap on the feed over a stretch of a straight pass (as a tight curve's turn limit gives): the refined
