@@ -137,6 +137,19 @@ def facet_angle_deg(mesh: trimesh.Trimesh) -> float:
     return float(np.median(a)) if a.size else 0.0
 
 
+def loop_subdivided(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """``mesh`` after one step of Loop subdivision, by Open3D: each triangle cut in four and the vertices moved
+    towards their neighbours' average.  Open3D's boundary rule keeps open edges, and vertices where two pieces
+    of a face touch, within a fraction of a facet of the mesh (trimesh's ``subdivide_loop`` can move such
+    vertices by more than the facets' size)."""
+    import open3d as o3d
+    om = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(mesh.vertices, float)),
+                                   o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)))
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):      # its non-manifold notes
+        om = om.subdivide_loop(number_of_iterations=1)
+    return trimesh.Trimesh(np.asarray(om.vertices), np.asarray(om.triangles), process=False)
+
+
 def smooth_face(face: Face, max_facet_deg: float, coarse: str = "smooth", min_hole_mm2: float = 1.0) -> Face:
     """The face as it is when its facets are at most ``max_facet_deg`` [deg] apart (:func:`facet_angle_deg`);
     otherwise refused (``coarse = "refuse"``, with what to do) or Loop-subdivided until they meet it
@@ -151,7 +164,7 @@ def smooth_face(face: Face, max_facet_deg: float, coarse: str = "smooth", min_ho
                          "to refine it")
     mesh = face.mesh
     for _ in range(4):
-        mesh = mesh.subdivide_loop(iterations=1)
+        mesh = loop_subdivided(mesh)
         if facet_angle_deg(mesh) <= max_facet_deg:
             break
     log.info("coarse face: facets %.1f deg apart; Loop-subdivided to %.1f deg (%d triangles)", angle,

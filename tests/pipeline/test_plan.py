@@ -15,7 +15,7 @@ from hubopt.geometry.surface import surface_from_mesh
 from hubopt.io.export import plan_to_dict
 from hubopt.pipeline.plan import plan_hub, simulate_plan
 
-from ..helpers import FAST, dish, plate
+from ..helpers import FAST, dish, heightfield, plate
 
 # ------------------------------------------------------------------------------------------ end to end
 
@@ -66,6 +66,27 @@ def test_coarse_mesh_is_smoothed_or_refused():
     pf = plan_hub(surface=fine, config=FAST)
     assert len(pf.face.mesh.faces) == len(select_face(fine).mesh.faces)
     assert sum(len(c.levels_mm) for c in pf.plan.cells) >= 2
+
+
+def test_smoothing_keeps_a_coarse_face_where_it_is_at_open_edges_and_where_pieces_touch():
+    """One step of the smoothing on a coarse face (a paraboloid z = -r^2 / 400 mm in 20 mm facets, half its
+    quads left out in a checkerboard, so that pieces of it touch at single vertices as a face selected from a
+    part does): every vertex stays within 0.15 of a facet's size of the face it came from."""
+    import open3d as o3d
+
+    from hubopt.geometry.face import loop_subdivided
+    x = np.arange(-100.0, 100.1, 20.0)
+    grid = heightfield(lambda X, Y: -(X ** 2 + Y ** 2) / 400.0, x, x)
+    nq = len(x) - 1
+    quads = [i * nq + j for i in range(nq) for j in range(nq) if (i + j) % 2 == 0 or i < 3]
+    face = grid.submesh([np.r_[quads, np.add(quads, nq * nq)]], append=True)
+    smooth = loop_subdivided(face)
+    assert len(smooth.faces) == 4 * len(face.faces)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(face.vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(face.faces, np.uint32)))
+    off = scene.compute_distance(o3d.core.Tensor(np.asarray(smooth.vertices, np.float32))).numpy()
+    assert off.max() < 0.15 * 20.0
 
 
 def test_overlapping_shells_are_planned():
