@@ -15,6 +15,7 @@ sim_spacing_mm = 2.5
 sim_step_mm = 1.0
 tighten_rounds = 0
 refine = "off"
+spacing = "greedy"
 pass_gap_mm = 30.0
 [config.verify]
 elements = 200
@@ -25,8 +26,8 @@ step_mm = 4.0
 [config.cell]
 rotation = "fixed"
 """
-"""The manifest's [config] of the small study: coarse grids, no feed refinement, a coarse verifier, the wheel's
-rotation fixed."""
+"""The manifest's [config] of the small study: coarse grids, the greedy spacing, no feed refinement, a coarse
+verifier, the wheel's rotation fixed."""
 
 
 def write_plate(path: str | Path, r_in_mm: float = 40.0, r_out_mm: float = 90.0) -> Path:

@@ -31,8 +31,9 @@ class PlanConfig(_TomlMixin):
     sweep: str = choice("arcs", ("arcs", "lines"), "sweep family of the segmentation")
     sweep_angle_deg: float = spec(90.0, "deg", "direction of straight sweeps (lines only)", lo=-360.0, hi=360.0)
     r_mm: float = spec(1.0, "mm", "sweep spacing r of the segmentation", lo=0.1, hi=20.0, lo_open=False, hi_open=False)
-    spacing: str = choice("greedy", SPACING_METHODS, "spacing planner: exact-gradient greedy, the paper's "
-                          "derivative-free greedy, or global (started from the greedy)")
+    spacing: str = choice("global", SPACING_METHODS, "spacing planner: global (every pass of an open sub-region "
+                          "in one NLP, started from the greedy and never worse than it), exact-gradient greedy, or "
+                          "the paper's derivative-free greedy")
     pass_gap_mm: float = spec(20.0, "mm", "nominal gap between passes: sets each sub-region's number of passes",
                               lo=0.0, hi=500.0, hi_open=False)
     gap_min_mm: float = spec(2.0, "mm", "smallest gap between passes", lo=0.0, hi=500.0, hi_open=False)
@@ -87,9 +88,11 @@ class PlanConfig(_TomlMixin):
     refine_over_weight: float = spec(100.0, "1", "weight of the squared depth above wanted + over-grind - "
                                      "refine_over_margin_um in the feed refinement, against the mean squared "
                                      "error (0: the mean square alone)", lo=0.0, lo_open=False)
-    refine_over_margin_um: float = spec(6.0, "um", "the feed refinement holds the depth this far under wanted + "
+    refine_over_margin_um: float = spec(2.5, "um", "the feed refinement holds the depth this far under wanted + "
                                         "over-grind, for what its model does not resolve (h at landings, the "
-                                        "depth between its points)", lo=0.0, lo_open=False)
+                                        "depth between its points): about the RMS of the planner's depth against "
+                                        "the verifier's (results/verify.json); the verify-and-tighten rounds hold "
+                                        "the rest", lo=0.0, lo_open=False)
     tighten_rounds: int = spec(3, "1", "verify-and-tighten rounds after the feed refinement: the verifier (on its "
                                "own points, of another seed than the final verification's) finds where the depth "
                                "exceeds wanted + over-grind - verify_guard_um, the refinement lowers its limit at "

@@ -25,12 +25,14 @@ spec = HubSpec(outer_radius_mm=120, flange_width_mm=25, hub_radius_mm=50, bore_r
                thickness_mm=10, spokes=3, spoke_width_mm=30, window_inner_mm=55, window_outer_mm=90,
                window_corner_mm=6, lug_holes=0, lug_circle_mm=35, lug_radius_mm=5, sections=128)
 surface = surface_from_mesh(build_hub(spec), "small hub")
-config = Config(plan=PlanConfig(r_mm=2.0, station_mm=12.0, row_mm=3.0, sim_spacing_mm=2.5, sim_step_mm=1.0))
+config = Config(plan=PlanConfig(r_mm=2.0, station_mm=12.0, row_mm=3.0, sim_spacing_mm=2.5, sim_step_mm=1.0,
+                                spacing="greedy"))
 p = config.process
 print(p)"""),
 ("md", """## Plan
-`plan_hub` selects the face, segments it by arcs, plans every sub-region (exact-gradient greedy here; set
-`PlanConfig(spacing="global")` for the global NLP), sequences the sub-regions and times the trajectory."""),
+`plan_hub` selects the face, segments it by arcs, plans every sub-region (exact-gradient greedy here, for
+speed; the default, `PlanConfig(spacing="global")`, polishes it with the global NLP), sequences the sub-regions
+and times the trajectory."""),
 ("code", """planned = plan_hub(surface=surface, config=config)
 seq = planned.sequence
 plot_segmentation(planned.segmentation, list(planned.paths), [(m.a, m.b) for m in seq.moves[1:] if m.lifted],
