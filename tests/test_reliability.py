@@ -258,6 +258,7 @@ def _timing(plan):
     (lambda d: [1, 2], "JSON list"),
     (lambda d: d.pop("trajectory") and d, "trajectory is missing"),
     (lambda d: _set(d, ("trajectory", "points_mm", 3, 0), float("nan")) or d, "points_mm holds 1 non-finite"),
+    (lambda d: _set(d, ("trajectory", "points_mm", 0, 0), 1e300) or d, r"points_mm\[0\]\[0\] = 1e\+300 mm"),
     (lambda d: _set(d, ("trajectory", "speed_mm_s"), d["trajectory"]["speed_mm_s"][:-5]) or d, "speed_mm_s has shape"),
     (lambda d: _set(d, ("trajectory", "points_mm"), [p[:2] for p in d["trajectory"]["points_mm"]]) or d,
      "points_mm has shape"),

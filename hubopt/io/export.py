@@ -148,8 +148,18 @@ def _cell_from_dict(d: Any, where: str) -> CellPlan:
                     profile=profile)
 
 
+MAX_COORDINATE_MM = 1e6
+"""The farthest a plan's waypoint may lie from the wheel frame's origin [mm] (1 km: no cell is larger; beyond it the
+moves' lengths and times overflow)."""
+
+
 def _trajectory_from_dict(tr: Any) -> Trajectory:
     pts = _array(_get(tr, "points_mm", "trajectory"), "trajectory.points_mm", (None, 3))
+    far = np.abs(pts) > MAX_COORDINATE_MM
+    if far.any():
+        i, j = (int(k) for k in np.argwhere(far)[0])
+        raise InputError(f"trajectory.points_mm[{i}][{j}] = {pts[i, j]:g} mm: expected a waypoint within "
+                         f"{MAX_COORDINATE_MM:g} mm of the wheel's origin")
     n = len(pts)
     if n < 2:
         raise InputError(f"trajectory.points_mm holds {n} waypoint(s), at least 2 are needed")
