@@ -6,8 +6,9 @@ Each (model, mode) is planned by ``hubopt plan`` into ``DIR/verify_<model>_<mode
 given with ``--plans``), then verified at the default resolution and, with ``--converge``, at the finer one
 (half the element size, station and integration steps).  Each case records the checkout's commit (plan folders
 given with ``--plans`` should come from the same one).  Targets: no verified point above wanted +
-over-grind; on the default hub at least 92 % of the face within tolerance, verified; the verifier under 60 s
-on the default hub; halving its resolution changes the depth by under 0.5 um RMS.
+over-grind; on the default hub, planned with the default spacing, at least 92 % of the face within
+tolerance, verified; the verifier under 60 s on the default hub; halving its resolution changes the depth by
+under 0.5 um RMS (None: not measured in the run).
 
     python benchmarks/verify.py --json results/verify.json [--models hub5 hub10_twin] [--modes greedy global]
     python benchmarks/verify.py --plans out/ other/ --json results/verify.json   # folders already planned
@@ -103,14 +104,17 @@ def main() -> None:
               + (f"; finer: depth change {row['finer']['depth_change_rms_um']:.2f} um RMS" if "finer" in row else ""))
     for other in args.merge:
         rows += json.loads(Path(other).read_text())["cases"]
+    from hubopt.pipeline.config import PlanConfig
+    default = [r for r in rows if r["model"] == "hub5" and r["spacing"] == PlanConfig().spacing]
+    finer = [r["finer"]["depth_change_rms_um"] for r in rows if "finer" in r]
+    # None: not measured in this run
     write_json(args.json, {"cases": rows,
                            "targets": {"no_verified_over_grind": all(r["over_points"] == 0 for r in rows),
-                                       "default_hub_within_tol_92_pct": all(r["within_tol"] >= 0.92 for r in rows
-                                                                            if r["model"] == "hub5"),
+                                       "default_hub_within_tol_92_pct": (all(r["within_tol"] >= 0.92 for r in default)
+                                                                         if default else None),
                                        "verify_under_60_s_default_hub": all(r["verify_wall_s"] < 60 for r in rows
                                                                             if r["model"] == "hub5"),
-                                       "converged_under_0_5_um_rms": all(r["finer"]["depth_change_rms_um"] < 0.5
-                                                                         for r in rows if "finer" in r)}})
+                                       "converged_under_0_5_um_rms": all(f < 0.5 for f in finer) if finer else None}})
 
 
 if __name__ == "__main__":
