@@ -500,8 +500,13 @@ def _route(traj: Trajectory, ways: _Ways, params: ProcessParams, moves: MovePara
         done += 1
         way = _direct(traj, ways, a, b, safe_z_mm, moves.lift_mm)
         if not _rows_clear(traj, ways, a, b, way):
-            way = _high_way(traj, ways, a, b, safe_z_mm) or way
-            high += int(max(q[2] for _, q in way) > safe_z_mm + 1e-6)
+            high_way = _high_way(traj, ways, a, b, safe_z_mm)
+            if high_way is None:
+                log.warning("tool clearance: no clear way over the stretch of waypoints %d-%d (an end has none); it "
+                            "keeps the direct way, which strikes the part", a, b)
+            else:
+                way = high_way
+                high += int(max(q[2] for _, q in way) > safe_z_mm + 1e-6)
         rows += [(k, q, False) for k, q in way]
     rows += [(k, None, bool(c[k])) for k in range(pos, n)]
     if not done:
