@@ -218,41 +218,57 @@ def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: 
 
     Per contact run, the disc tilts to the side that meets the part at fewer waypoints (its ``feed_dir``
     reversed over the whole run when the other side wins: the same depth, the footprint mirrored along the
-    feed).  The waypoints that still collide are left out and the run is split there: the tool lifts
-    ``moves.lift_mm`` off the last clear waypoint and lands on the next.  Returns the trajectory and counts
-    (runs turned, waypoints left out, runs left out whole)."""
+    feed).  Waypoints where that side meets the part and the other does not are ground tilted to the other
+    side, as pieces of their own: the run is split where the side changes (the tool cannot swing its disc over
+    while in contact), lifting ``moves.lift_mm`` off and landing again.  The waypoints that collide either way
+    are left out and the run is split there too.  Returns the trajectory and counts (runs turned, waypoints
+    ground tilted to the other side, waypoints left out, runs left out whole)."""
     c = np.asarray(traj.contact, bool)
-    keep = np.ones(len(traj), bool)
+    n = len(traj)
+    keep = np.ones(n, bool)
+    split = np.zeros(n, bool)
     feed = np.array(traj.feed_dir, float, copy=True)
-    turned = 0
+    turned = flipped = 0
     for a, b in contact_runs(c):
         ks = np.arange(a, b + 1)
         hit = clearance.collides(traj.points_mm[ks], traj.normals[ks], feed[ks], params)
-        if hit.any():
-            other = clearance.collides(traj.points_mm[ks], traj.normals[ks], -feed[ks], params)
-            if other.sum() < hit.sum():
-                # the run and its landing and lift-off above it turn together: no turn of the tool in between
-                ramp = [k for k in (a - 1, b + 1) if 0 <= k < len(traj) and not c[k]]
-                feed[ks] = -feed[ks]
-                feed[ramp] = -feed[ramp]
-                hit = other
-                turned += 1
-        keep[ks[hit]] = False
-    counts = {"runs_turned": turned, "waypoints_left_out": int((c & ~keep).sum()), "runs_left_out": 0}
-    if keep.all():
+        if not hit.any():
+            continue
+        other = clearance.collides(traj.points_mm[ks], traj.normals[ks], -feed[ks], params)
+        # the landing and lift-off above the run turn with its first and last waypoints
+        ramp = [(k, j) for k, j in ((a - 1, 0), (b + 1, -1)) if 0 <= k < n and not c[k]]
+        flip = other.sum() < hit.sum()
+        if flip:
+            turned += 1
+            hit, other = other, hit
+        side = np.full(len(ks), flip) ^ (hit & ~other)          # True: tilted to the other side
+        feed[ks[side]] = -feed[ks[side]]
+        for k, j in ramp:
+            if side[j]:
+                feed[k] = -feed[k]
+        split[ks[:-1][side[1:] != side[:-1]]] = True
+        flipped += int(np.sum(hit & ~other))
+        keep[ks[hit & other]] = False
+    counts = {"runs_turned": turned, "waypoints_turned": flipped, "waypoints_left_out": int((c & ~keep).sum()),
+              "runs_left_out": 0}
+    if keep.all() and not split.any():
         return replace(traj, feed_dir=feed), counts
-    out, counts["runs_left_out"] = leave_out(replace(traj, feed_dir=feed), keep, moves)
-    log.info("tool clearance: %d contact runs tilted to the other side, %d contact waypoints left out where the tool "
-             "would strike the part (%d runs whole)", turned, counts["waypoints_left_out"], counts["runs_left_out"])
+    out, counts["runs_left_out"] = leave_out(replace(traj, feed_dir=feed), keep, moves, split)
+    log.info("tool clearance: %d contact runs tilted to the other side, %d contact waypoints ground tilted to the "
+             "other side from the rest of their run, %d left out where the tool would strike the part either way "
+             "(%d runs whole)", turned, flipped, counts["waypoints_left_out"], counts["runs_left_out"])
     return out, counts
 
 
-def leave_out(traj: Trajectory, keep: np.ndarray, moves: MoveParams) -> tuple[Trajectory, int]:
+def leave_out(traj: Trajectory, keep: np.ndarray, moves: MoveParams, split: np.ndarray | None = None
+              ) -> tuple[Trajectory, int]:
     """The trajectory without the contact waypoints where ``keep`` (n,) bool is false, each contact run split
-    there: the tool lifts ``moves.lift_mm`` off the last kept waypoint and lands on the next.  Returns the
-    trajectory and how many runs were left out whole."""
+    there, and between waypoints k and k + 1 where ``split`` (n,) bool is true at k: the tool lifts
+    ``moves.lift_mm`` off the last kept waypoint and lands on the next.  Returns the trajectory and how many
+    runs were left out whole."""
     c = np.asarray(traj.contact, bool)
     keep = np.asarray(keep, bool) | ~c
+    cut = np.zeros(len(traj), bool) if split is None else np.asarray(split, bool)
     feed = traj.feed_dir
     left_out = 0
     up = np.array([0.0, 0.0, moves.lift_mm])
@@ -273,16 +289,20 @@ def leave_out(traj: Trajectory, keep: np.ndarray, moves: MoveParams) -> tuple[Tr
             k += 1
             continue
         a, b = k, runs[k]
-        pieces = contact_runs(keep[a:b + 1])
+        pieces = []
+        for p0, p1 in contact_runs(keep[a:b + 1]):
+            ends = [a + p0 + i for i in np.flatnonzero(cut[a + p0:a + p1])]
+            starts = [a + p0] + [e + 1 for e in ends]
+            pieces += list(zip(starts, ends + [a + p1]))
         if not pieces:
             left_out += 1
         for j, (p0, p1) in enumerate(pieces):
             if j > 0:                                        # land on the next kept piece
-                add(a + p0, True, moves.travel_mm_s)
-            for i in range(a + p0, a + p1 + 1):
+                add(p0, True, moves.travel_mm_s)
+            for i in range(p0, p1 + 1):
                 add(i, False)
             if j + 1 < len(pieces):                          # lift off before the part left out
-                add(a + p1, True, moves.landing_mm_s)
+                add(p1, True, moves.landing_mm_s)
         k = b + 1
     return Trajectory(np.array(P), np.array(N), np.array(D), np.array(V, float), np.array(C, bool),
                       np.array(K, int)), left_out

@@ -246,7 +246,8 @@ _TRIM_ROUNDS = 500
 """The most rounds in which :func:`trim_motion` leaves out the worst move at each point still past the limit."""
 
 
-def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None) -> Motion:
+def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None,
+                limit_um: np.ndarray | None = None) -> Motion:
     """The trajectory ground nowhere past the limit even at the fastest feed, and a rework's only where something
     is missing.  At the feed refinement's points (its grid, the face's edges and the dense cloud it holds under
     the limit), with the feed model's footprints of every move:
@@ -267,7 +268,9 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
     the point under the limit; such a move is left out (the area is not ground, and the verifier counts it
     short), not traded for over-grinding.  The waypoints not kept are left out, each run split there by a lift
     (:func:`~hubopt.motion.trajectory.leave_out`); the air moves are routed clear again and the whole timed
-    again.  A plan with nothing to leave out is returned as it is."""
+    again.  A plan with nothing to leave out is returned as it is.  limit_um : (m,) [um] the limit at the trim's
+    points (those of :func:`face_removal`) in place of wanted + over-grind - margin (the verify-and-tighten
+    rounds': lower where the verifier found a point that no feed holds)."""
     p, cfg, moves = config.process, config.plan, config.moves
     face, traj = layout.face, motion.trajectory
     removal = face_removal(traj, layout, config)
@@ -276,7 +279,8 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
     what = "rework" if rework else "plan"
     pre = prior.at(pts) if rework else np.zeros(len(pts))
     short = pre < p.target_depth_um - BELOW_TOL_UM
-    limit = p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um
+    plain = p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um
+    limit = plain if limit_um is None else np.minimum(np.asarray(limit_um, float), plain)
     A = sp.csc_matrix(removal.A)
     move = np.asarray(removal.pose_move, int)
     contact = np.asarray(traj.contact, bool)
@@ -334,7 +338,7 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
     if not (keep & contact).any():
         if not rework:
             raise InputError(f"no move of the plan grinds the face without pushing a point past wanted + over-grind "
-                             f"- refine_over_margin_um ({limit:g} um) even at the fastest feed (at most "
+                             f"- refine_over_margin_um ({plain:g} um) even at the fastest feed (at most "
                              f"{p.v_max_mm_s:g} mm/s): lower [process] force_n ({p.force_n:g} N) or raise v_max_mm_s")
         why = ""
         if holds:
@@ -353,13 +357,14 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
                  "mm/s; %d rounds; %d runs whole), %d air stretches routed over the part", dropped,
                  int(contact.sum()), p.v_max_mm_s, rounds, whole, raised)
     else:
-        log.warning("plan: %d of %d contact waypoints left out: there the pad grinds a point past wanted + "
-                    "over-grind - refine_over_margin_um even at the fastest feed the tool can run there (at most "
-                    "%g mm/s; %d rounds; %d runs whole); that area is not ground", dropped, int(contact.sum()),
-                    p.v_max_mm_s, rounds, whole)
+        log.warning("plan: %d of %d contact waypoints left out: there the pad grinds a point past %s even at "
+                    "the fastest feed the tool can run there (at most %g mm/s; %d rounds; %d runs whole); that area "
+                    "is not ground", dropped, int(contact.sum()),
+                    "wanted + over-grind - refine_over_margin_um" if limit_um is None else
+                    "the limit the verifier left there", p.v_max_mm_s, rounds, whole)
     counts = dict(motion.clearance)
-    counts.update({f"{what}_waypoints_left_out": dropped, f"{what}_runs_left_out": whole})
-    for k, v in _routing_counts(routing).items():
+    for k, v in [(f"{what}_waypoints_left_out", dropped), (f"{what}_runs_left_out", whole),
+                 *_routing_counts(routing).items()]:
         counts[k] = counts.get(k, 0) + v
     return Motion(traj, time_parameterise(traj, p), clearance=counts)
 
@@ -393,22 +398,33 @@ def face_removal(traj: Trajectory, layout: Layout, config: Config) -> FeedModel:
                       held_mm=np.vstack([edge.points_mm, dense.points_mm]))
 
 
-def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None) -> Motion:
+def refinement_model(motion: Motion, layout: Layout, config: Config) -> tuple[FeedModel, np.ndarray | None]:
+    """The feed refinement's removal model of ``motion`` (its ``removal``, else :func:`face_removal`) and its
+    fixed depth (m,) [um] (None without one): with paper wear, each pose's footprint scaled by the K it has at
+    the wear clock of the motion's timing; with a force rise at touch-down, the depth of the touch-downs' holds
+    (:func:`hubopt.motion.refine.process_terms`)."""
+    p = config.process
+    removal = motion.removal if motion.removal is not None else face_removal(motion.trajectory, layout, config)
+    if p.wear_per_s <= 0 and p.landing_rise_s <= 0:
+        return removal, None
+    pose_k, fixed = process_terms(motion.trajectory, motion.timing, removal,
+                                  layout.face.contact_surface(p.pad_thickness_mm), p)
+    return replace(removal, A=sp.csr_matrix(removal.A @ sp.diags(pose_k))), fixed
+
+
+def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None,
+                  limit_um: np.ndarray | None = None) -> Motion:
     """The trajectory with its feed planned again for an even depth over the whole face
     (:func:`hubopt.motion.refine.refine_feed`), timed again.  With paper wear or a force rise at touch-down in the
     process, the refinement plans with the K that each pose has at the wear clock of the spacing stage's feed and
     with the depth of the touch-downs' holds (:func:`hubopt.motion.refine.process_terms`).  prior : the depth the
     face already has (a rework): the wanted depth and the limit at each point are what it leaves
-    (:func:`prior_terms`)."""
+    (:func:`prior_terms`); limit_um : (m,) [um] the limit at the model's points in place of that."""
     p, cfg = config.process, config.plan
-    surface = layout.face.contact_surface(p.pad_thickness_mm)
-    removal = motion.removal if motion.removal is not None else face_removal(motion.trajectory, layout, config)
-    fixed = None
-    if p.wear_per_s > 0 or p.landing_rise_s > 0:
-        # The K each pose will have (at the wear clock of the spacing stage's feed) and the touch-downs' holds.
-        pose_k, fixed = process_terms(motion.trajectory, motion.timing, removal, surface, p)
-        removal = replace(removal, A=sp.csr_matrix(removal.A @ sp.diags(pose_k)))
+    removal, fixed = refinement_model(motion, layout, config)
     target, limit = prior_terms(removal.points_mm, prior, config)
+    if limit_um is not None:
+        limit = limit_um
     caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[removal.waypoints]
     traj, refinement = refine_feed(motion.trajectory, motion.timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
                                    over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
@@ -470,24 +486,32 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     refined again from the last one.  Stops when no verified point exceeds.  When the last round solved again,
     its feed is verified and mended, at most ``mend_rounds`` times: the limit is lowered the same way and the
     feed only sped up where it grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so
-    that no other point is ground deeper.  prior : the depth the face already has (a rework): counted in the
-    verified depth; points that it alone puts past the guard are not tightened for (no feed mends them).
-    Returns the motion and one dict per round (verified within tolerance, points over, largest excess [um],
-    model points tightened; a mend round has ``"mend": True`` and whether a feed held the model's points)."""
+    that no other point is ground deeper.  Where a lowered limit is below what the fastest feed grinds there
+    (no feed holds it), the moves that grind most there are left out first (:func:`trim_motion` with the lowered
+    limits; the kept moves keep their feed, so no point is ground deeper) before the round solves or mends.
+    prior : the depth the face already has (a rework): counted in the verified depth; points that it alone puts
+    past the guard are not tightened for (no feed mends them).  Returns the motion and one dict per round
+    (verified within tolerance, points over, largest excess [um], model points tightened, contact waypoints left
+    out; a mend round has ``"mend": True`` and whether a feed held the model's points)."""
     cfg, p = config.plan, config.process
     if motion.refinement is None or cfg.tighten_rounds == 0:
         return motion, ()
     from scipy.spatial import cKDTree
-    model = motion.refinement.model
-    tree = cKDTree(model.points_mm)
-    _, limit = prior_terms(model.points_mm, prior, config)
+    tree = cKDTree(motion.refinement.model.points_mm)     # the model's points: the same for every trajectory
+    _, limit = prior_terms(motion.refinement.model.points_mm, prior, config)
     if limit is None:
-        limit = np.full(len(model.points_mm), p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um)
+        limit = np.full(tree.n, p.target_depth_um + p.max_over_um - cfg.refine_over_margin_um)
     untightened = limit.copy()
+    floor = np.full(tree.n, np.inf)               # lowered limits that no feed holds: the trim's
     bound = p.target_depth_um + p.max_over_um - cfg.verify_guard_um
-    fixed = 0.0 if motion.refinement.fixed_um is None else motion.refinement.fixed_um
-    caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[model.waypoints]
-    least = model.depth(1.0 / fastest_feed(motion.trajectory, p, config.moves)[model.waypoints]) + fixed
+
+    def bounds(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+        """The turn caps at the refinement model's waypoints and its least depth (the fastest feed's) [um]."""
+        model, fixed = motion.refinement.model, motion.refinement.fixed_um
+        caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[model.waypoints]
+        least = model.depth(1.0 / fastest_feed(motion.trajectory, p, config.moves)[model.waypoints])
+        return caps, least + (0.0 if fixed is None else fixed)
+    caps, least = bounds(motion)
     rounds = []
     mend = False
     for r in range(cfg.tighten_rounds + cfg.mend_rounds):
@@ -510,27 +534,36 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
             break
         depth = motion.refinement.depth_after_um
         near = tree.query_ball_point(v.points.points_mm[bad], cfg.refine_spacing_mm)
-        before = limit.copy()
+        before, floor_before = limit.copy(), floor.copy()
         for i, js in zip(bad, near):
             js = np.asarray(js if js else [tree.query(v.points.points_mm[i])[1]], int)
             new = depth[js] - excess[i]
             ok = new >= least[js]                   # below what the fastest feed removes, no feed holds it
             limit[js[ok]] = np.minimum(limit[js[ok]], new[ok])
+            floor[js[~ok]] = np.minimum(floor[js[~ok]], new[~ok])
         row["model_points_tightened"] = int(np.sum(limit < before))
+        row["waypoints_left_out"] = 0
+        if np.any(floor < floor_before):
+            motion, row["waypoints_left_out"] = _trim_unheld(motion, layout, config, prior, np.minimum(limit, floor))
+            caps, least = bounds(motion)
+            held = floor >= least                   # held by a feed now that the moves past it are left out
+            limit[held] = np.minimum(limit[held], floor[held])
         if mend:
             # only the tightened points are held (as the refinement holds them hard; the rest it holds by a penalty)
             mended = mend_feed(motion.trajectory, motion.refinement, p, np.where(limit < untightened, limit, np.inf),
                                caps)
             row["mended"] = mended is not None
             log.info("verify and mend, round %d: %d verified points over wanted + over-grind - %g um (largest excess "
-                     "%.2f um); %d model points tightened; %s", r + 1, bad.size, cfg.verify_guard_um,
-                     row["largest_excess_um"], row["model_points_tightened"],
+                     "%.2f um); %d model points tightened, %d contact waypoints left out; %s", r + 1, bad.size,
+                     cfg.verify_guard_um, row["largest_excess_um"], row["model_points_tightened"],
+                     row["waypoints_left_out"],
                      "the feed sped up where it grinds them" if mended else "no feed that only speeds up holds them")
             if mended is None:
                 break
             traj, refinement = mended
             motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
             continue
+        model = motion.refinement.model
         traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
                                        over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
                                        knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit,
@@ -544,9 +577,25 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
         mend = r + 1 >= cfg.tighten_rounds                  # the last solve: no tighten round verifies it
         log.info("verify and tighten, round %d: %d verified points over wanted + over-grind - %g um (largest excess "
-                 "%.2f um); %d model points tightened", r + 1, bad.size, cfg.verify_guard_um, row["largest_excess_um"],
-                 row["model_points_tightened"])
+                 "%.2f um); %d model points tightened, %d contact waypoints left out", r + 1, bad.size,
+                 cfg.verify_guard_um, row["largest_excess_um"], row["model_points_tightened"],
+                 row["waypoints_left_out"])
     return motion, tuple(rounds)
+
+
+def _trim_unheld(motion: Motion, layout: Layout, config: Config, prior: Prior | None, limit_um: np.ndarray
+                 ) -> tuple[Motion, int]:
+    """The refined ``motion`` trimmed to ``limit_um`` (m,) [um] at the refinement model's points
+    (:func:`trim_motion`), its kept moves at the feed they had, and its refinement's figures for the trimmed
+    trajectory (its model built again); with how many contact waypoints were left out."""
+    trimmed = trim_motion(motion, layout, config, prior, limit_um=limit_um)
+    dropped = int(np.sum(motion.trajectory.contact)) - int(np.sum(trimmed.trajectory.contact))
+    if trimmed.trajectory is motion.trajectory:
+        return motion, 0
+    model, fixed = refinement_model(trimmed, layout, config)
+    slowness = 1.0 / trimmed.timing.speed_mm_s[model.waypoints]
+    refinement = replace(motion.refinement, model=model, fixed_um=fixed).with_feed(slowness, config.process)
+    return replace(trimmed, refinement=refinement, removal=None), dropped
 
 
 def assemble_plan(layout: Layout, config: Config, cells: CellPlans, sequenced: Sequenced, motion: Motion,

@@ -26,9 +26,23 @@ from hubopt.model.contact import (
 )
 from hubopt.model.tool import Clearance, ToolShape
 from hubopt.motion.refine import feed_model
-from hubopt.motion.trajectory import Trajectory, clear_trajectory, time_parameterise, turn_speed_caps
+from hubopt.motion.trajectory import (
+    Trajectory,
+    clear_trajectory,
+    contact_runs,
+    time_parameterise,
+    turn_speed_caps,
+)
 from hubopt.params import MoveParams, ProcessParams
-from hubopt.pipeline.plan import Motion, fastest_feed, layout_face, plan_hub, trim_motion
+from hubopt.pipeline.plan import (
+    Motion,
+    _trim_unheld,
+    fastest_feed,
+    layout_face,
+    plan_hub,
+    refine_motion,
+    trim_motion,
+)
 from hubopt.pipeline.summary import quality_gate
 from hubopt.pipeline.verification import verify_planned
 
@@ -74,13 +88,26 @@ def test_clear_trajectory_turns_a_run_to_its_clear_side():
     assert counts["runs_turned"] == 1 and counts["waypoints_left_out"] == 0
     assert not clear.collides(out.points_mm, out.normals, out.feed_dir, p).any()
     np.testing.assert_array_equal(out.points_mm, back.points_mm)          # the path is the same, the tilt turned
-    # walled in on both sides, the waypoints that strike either way are left out and the run is split by a lift
+    # walled in on both sides: the end near each wall is clear only tilted away from it, so the run is ground as
+    # pieces tilted to either side, split by a lift where the side changes; what strikes either way is left out
     both = trimesh.util.concatenate([plate_with_wall(), plate_with_wall().apply_translation([-140.0, 0.0, 0.0])])
     boxed = Clearance(both, ToolShape(), p)
+    fwd = boxed.collides(back.points_mm, back.normals, back.feed_dir, p)
+    rev = boxed.collides(back.points_mm, back.normals, -back.feed_dir, p)
+    assert (fwd & ~rev).any() and (rev & ~fwd).any() and (fwd & rev).any()
     out, counts = clear_trajectory(back, boxed, p, MoveParams())
-    assert counts["waypoints_left_out"] > 0
+    assert counts["waypoints_left_out"] == int(np.sum(fwd & rev))
+    assert counts["waypoints_turned"] == min(int(np.sum(fwd & ~rev)), int(np.sum(rev & ~fwd)))
     c = out.contact
+    assert c.sum() == len(back) - counts["waypoints_left_out"]
     assert not boxed.collides(out.points_mm[c], out.normals[c], out.feed_dir[c], p).any()
+    runs = contact_runs(c)
+    sides = {int(np.sign(out.feed_dir[a, 0])) for a, _ in runs}
+    assert sides == {-1, 1}
+    for a, b in runs:                       # one side per run, a lift off and a landing between runs
+        assert len({int(np.sign(x)) for x in out.feed_dir[a:b + 1, 0]}) == 1
+        if b + 1 < len(out):
+            assert out.points_mm[b + 1, 2] == pytest.approx(MoveParams().lift_mm)
 
 
 def test_the_pad_rests_on_a_ledge_beside_the_face():
@@ -372,6 +399,47 @@ def test_moves_that_over_grind_at_the_fastest_feed_are_left_out():
     line = np.abs(np.hypot(probe[:, 0], probe[:, 1]) - 70.0) < 1.0
     assert np.median(d[line]) > limit - 2 * d1
     assert out.clearance["plan_waypoints_left_out"] == int(many.contact.sum()) - kept
+
+
+def test_a_verified_limit_that_no_feed_holds_leaves_out_moves_and_grinds_no_point_deeper():
+    """Where a verify round lowers the limit below what the fastest feed grinds (a sector of 6 refined passes
+    over one circle, held to half of it), the moves that grind most there are left out until the fastest feed
+    holds it; the kept moves keep their feed, so no point of an offset probe grid is ground deeper, the rest of
+    the circle keeps its passes, and the refinement's figures are the trimmed trajectory's."""
+    config = FAST
+    p, cfg = config.process, config.plan
+    layout = layout_face(None, config, surface=surface_from_mesh(plate(top_only=True), "plate"))
+    surface = layout.face.contact_surface(p.pad_thickness_mm)
+    rings = _rings_trajectory(70.0, 6)
+    motion = refine_motion(Motion(rings, time_parameterise(rings, p)), layout, config)
+
+    def least(m: Motion) -> np.ndarray:
+        model = m.refinement.model
+        return model.depth(1.0 / fastest_feed(m.trajectory, p, config.moves)[model.waypoints])
+    x, y = motion.refinement.model.points_mm[:, :2].T
+    spot = (np.abs(np.hypot(x, y) - 70.0) < 3.0) & (x > 0) & (np.abs(y) < 20.0)
+    limit = np.full(len(x), np.inf)
+    limit[spot] = 0.5 * least(motion)[spot]
+    assert spot.sum() > 10 and (limit[spot] > 1.0).all()
+    out, dropped = _trim_unheld(motion, layout, config, None, limit)
+    assert dropped == int(rings.contact.sum()) - int(out.trajectory.contact.sum())
+    assert 0 < dropped < 0.2 * rings.contact.sum()                  # the sector's moves, not the circle
+    assert (least(out)[spot] <= limit[spot] + 1e-9).all()
+    sig = 1.0 / out.timing.speed_mm_s[out.refinement.model.waypoints]
+    np.testing.assert_allclose(out.refinement.depth_after_um, out.refinement.model.depth(sig), atol=1e-9)
+
+    probe = face_cloud(layout.face.region.buffer(-0.5), layout.lifter, 1.3).points_mm + [0.4, 0.3, 0.0]
+    probe[:, 2] = 0.0
+
+    def executed(m: Motion) -> np.ndarray:
+        fm = feed_model(m.trajectory, surface, probe, p, cfg.refine_step_mm)
+        return fm.depth(1.0 / m.timing.speed_mm_s[fm.waypoints])
+    before, after = executed(motion), executed(out)
+    assert np.all(after <= before + 1e-6)
+    far = np.abs(np.hypot(probe[:, 0], probe[:, 1]) - 70.0) < 1.0
+    far &= probe[:, 0] < -30.0                                       # across the circle from the sector
+    np.testing.assert_allclose(after[far], before[far], atol=1e-6)
+    assert after[far].min() > 0.5 * cfg.aim_um
 
 
 def test_the_fastest_feed_slows_for_a_tight_turn_within_the_acceleration_limit():
