@@ -480,7 +480,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt stops early or with hard limits still broken, Ipopt's feed and the start's, each sped
     up only where it grinds the points over them, the least that holds them (:func:`_local_speedup`), are
-    candidates, taken when they break them less (or as little, at a lower objective).  Where the result is no
+    candidates, taken when they break them less (or as little, at a lower objective); when the over-grind stage
+    stops unsolved, its points are held so too (the mean square's feed alone ignores them).  Where the result is no
     better than the start, the feed is left as it was.
     """
     if not (np.isfinite(time_weight) and time_weight >= 0):
@@ -633,6 +634,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
 
     t0 = time.perf_counter()
     status, iters, w1 = solve("refine", rows, v0 ** 2 / w_ref)
+    held_rows = hard                            # the points the result must hold (beyond HELD_UM)
     for _ in range(over_rounds if over_weight > 0 else 0):
         d1 = Ao @ model.pose_slowness(at_waypoints(slowness(w1)))
         new = np.setdiff1d(np.flatnonzero(d1 > lim_o - OVER_BAND_UM), rows)
@@ -642,7 +644,11 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         st_, it_, w2 = solve("refine_over", rows, w1)
         iters += it_
         if st_ not in IPOPT_SOLVED:
-            log.warning("feed refinement: the over-grind stage stopped (%s); the mean square's feed is kept", st_)
+            # its points are then held as the hard ones are: by the least speed-up of the feed that holds them
+            held_rows = np.union1d(hard, rows).astype(int)
+            log.warning("feed refinement: the over-grind stage stopped (%s); the mean square's feed is kept, and "
+                        "its %d points are held under their limits by speeding it up where it grinds them", st_,
+                        len(rows))
             break
         status, w1 = st_, w2
         log.info("feed refinement: over-grind rows %d, %s, %d iterations in all", len(rows), status, iters)
@@ -658,11 +664,12 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     executed = ca.Function("refine_objective", [u], [objective(u, Wa, Wb, 1.0, ramped, rows)])
 
     def violation(sig):
-        """Total excess [um] of the hard limits, beyond ``HELD_UM`` a point, for slowness (n,) [s/mm] at the
-        contact waypoints."""
-        if not hard.size:
+        """Total excess [um] of the held limits (the hard ones; the over-grind stage's too when it stopped
+        unsolved), beyond ``HELD_UM`` a point, for slowness (n,) [s/mm] at the contact waypoints."""
+        if not held_rows.size:
             return 0.0
-        return float(np.sum(np.maximum(Ao[hard] @ model.pose_slowness(sig) - lim_o[hard] - HELD_UM, 0.0)))
+        return float(np.sum(np.maximum(Ao[held_rows] @ model.pose_slowness(sig) - lim_o[held_rows] - HELD_UM,
+                                       0.0)))
     # Better: less excess over the hard limits, or as little and a lower objective.
     v0_, v1_ = violation(sig0), violation(sig1)
     # Where Ipopt left hard limits broken (or stopped early), a feed sped up only where it grinds the points over
@@ -672,13 +679,13 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         starts.append(("the start's feed", sig0))
     left = v1_
     for name, origin in starts:
-        local = _local_speedup(origin, v_top, Ao[hard], lim_o[hard], model, executed_at)
+        local = _local_speedup(origin, v_top, Ao[held_rows], lim_o[held_rows], model, executed_at)
         if local is None:
             continue
         v_l = violation(local[1])
         if v_l < v1_ - 1e-6 or (v_l <= v1_ + 1e-6 and float(executed(local[1] ** -2.0))
                                 < float(executed(sig1 ** -2.0))):
-            log.info("feed refinement: Ipopt left %.2f um over the hard limits (%s); %s sped up where it grinds "
+            log.info("feed refinement: Ipopt left %.2f um over the held limits (%s); %s sped up where it grinds "
                      "them leaves %.2f um", left, status, name, v_l)
             refined, sig1, v1_ = local[0], local[1], v_l
     if v1_ > v0_ + 1e-6 or (v1_ >= v0_ - 1e-6 and float(executed(sig1 ** -2.0)) >= float(executed(sig0 ** -2.0))):

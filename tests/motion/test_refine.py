@@ -141,6 +141,29 @@ def test_over_grind_stage_holds_every_point_under_the_limit():
         refine_feed(traj, timing, model, P, over_weight=1.0, over_margin_um=P.max_over_um + 1.0)
 
 
+def test_an_over_grind_stage_cut_short_still_holds_its_points(caplog):
+    """The pass of the test above with Ipopt's iterations limited to what the mean square needs: the over-grind
+    stage stops unsolved, and the result still holds every point it penalises (the area's and the edge's) under
+    the limit less the margin, by the mean square's feed sped up where it grinds them (that feed alone leaves
+    the edge points more than 20 um over), closer to the aim than the start's feed."""
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    timing = time_parameterise(traj, P)
+    X, Y = np.meshgrid(np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0))
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    edge = np.column_stack([np.arange(-40.0, 40.1, 4.0) + 2.0, np.full(X.shape[1], 1.0), np.zeros(X.shape[1])])
+    model = feed_model(traj, PLANE, pts, P, held_mm=edge)
+    lim = P.target_depth_um + P.max_over_um
+    _, ls = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0)
+    assert ls.status == "Solve_Succeeded" and ls.depth_after_um.max() > lim + 20.0
+    with caplog.at_level("WARNING", logger="hubopt.motion.refine"):
+        refined, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=1000.0,
+                                    over_margin_um=2.0, max_iter=ls.iterations)
+    assert "over-grind stage stopped" in caplog.text
+    assert held.depth_after_um.max() <= lim - 2.0 + 1e-3
+    assert held.after.rms_um < held.before.rms_um
+    np.testing.assert_allclose(time_parameterise(refined, P).speed_mm_s, refined.speed_mm_s, rtol=1e-6)
+
+
 def _pass_on_plane(feed_mm_s: float):
     """A straight pass over the plane at ``feed_mm_s``, its timing, face points every 4 mm along and 2 mm across
     it, and its feed model."""
