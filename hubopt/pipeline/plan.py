@@ -412,19 +412,16 @@ def refinement_model(motion: Motion, layout: Layout, config: Config) -> tuple[Fe
     return replace(removal, A=sp.csr_matrix(removal.A @ sp.diags(pose_k))), fixed
 
 
-def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None,
-                  limit_um: np.ndarray | None = None) -> Motion:
+def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None) -> Motion:
     """The trajectory with its feed planned again for an even depth over the whole face
     (:func:`hubopt.motion.refine.refine_feed`), timed again.  With paper wear or a force rise at touch-down in the
     process, the refinement plans with the K that each pose has at the wear clock of the spacing stage's feed and
     with the depth of the touch-downs' holds (:func:`hubopt.motion.refine.process_terms`).  prior : the depth the
     face already has (a rework): the wanted depth and the limit at each point are what it leaves
-    (:func:`prior_terms`); limit_um : (m,) [um] the limit at the model's points in place of that."""
+    (:func:`prior_terms`)."""
     p, cfg = config.process, config.plan
     removal, fixed = refinement_model(motion, layout, config)
     target, limit = prior_terms(removal.points_mm, prior, config)
-    if limit_um is not None:
-        limit = limit_um
     caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[removal.waypoints]
     traj, refinement = refine_feed(motion.trajectory, motion.timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
                                    over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
@@ -488,7 +485,8 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     feed only sped up where it grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so
     that no other point is ground deeper.  Where a lowered limit is below what the fastest feed grinds there
     (no feed holds it), the moves that grind most there are left out first (:func:`trim_motion` with the lowered
-    limits; the kept moves keep their feed, so no point is ground deeper) before the round solves or mends.
+    limits; the kept moves keep their feed, so without paper wear or a landing transient no point is ground
+    deeper) before the round solves or mends.
     prior : the depth the face already has (a rework): counted in the verified depth; points that it alone puts
     past the guard are not tightened for (no feed mends them).  Returns the motion and one dict per round
     (verified within tolerance, points over, largest excess [um], model points tightened, contact waypoints left
@@ -587,7 +585,8 @@ def _trim_unheld(motion: Motion, layout: Layout, config: Config, prior: Prior | 
                  ) -> tuple[Motion, int]:
     """The refined ``motion`` trimmed to ``limit_um`` (m,) [um] at the refinement model's points
     (:func:`trim_motion`), its kept moves at the feed they had, and its refinement's figures for the trimmed
-    trajectory (its model built again); with how many contact waypoints were left out."""
+    trajectory (its model built again: with paper wear the K of the later poses, with a landing transient the
+    new touch-downs' holds); with how many contact waypoints were left out."""
     trimmed = trim_motion(motion, layout, config, prior, limit_um=limit_um)
     dropped = int(np.sum(motion.trajectory.contact)) - int(np.sum(trimmed.trajectory.contact))
     if trimmed.trajectory is motion.trajectory:
