@@ -583,10 +583,12 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
 
 def _trim_unheld(motion: Motion, layout: Layout, config: Config, prior: Prior | None, limit_um: np.ndarray
                  ) -> tuple[Motion, int]:
-    """The refined ``motion`` trimmed to ``limit_um`` (m,) [um] at the refinement model's points
-    (:func:`trim_motion`), its kept moves at the feed they had, and its refinement's figures for the trimmed
-    trajectory (its model built again: with paper wear the K of the later poses, with a landing transient the
-    new touch-downs' holds); with how many contact waypoints were left out."""
+    """The refined ``motion`` trimmed to ``limit_um`` (m,) [um] at the refinement model's points (the program's
+    depth, without the ``prior``'s; :func:`trim_motion`), its kept moves at the feed they had, and its
+    refinement's figures for the trimmed trajectory (its model built again: with paper wear the K of the later
+    poses, with a landing transient the new touch-downs' holds); with how many contact waypoints were left out."""
+    if prior is not None:                       # the trim limits the depth with the prior's, the rounds without
+        limit_um = limit_um + prior.at(motion.refinement.model.points_mm)
     trimmed = trim_motion(motion, layout, config, prior, limit_um=limit_um)
     dropped = int(np.sum(motion.trajectory.contact)) - int(np.sum(trimmed.trajectory.contact))
     if trimmed.trajectory is motion.trajectory:
