@@ -635,6 +635,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     t0 = time.perf_counter()
     status, iters, w1 = solve("refine", rows, v0 ** 2 / w_ref)
     held_rows = hard                            # the points the result must hold (beyond HELD_UM)
+    w_over = None                               # the over-grind stage's last iterate, when it stopped unsolved
     for _ in range(over_rounds if over_weight > 0 else 0):
         d1 = Ao @ model.pose_slowness(at_waypoints(slowness(w1)))
         new = np.setdiff1d(np.flatnonzero(d1 > lim_o - OVER_BAND_UM), rows)
@@ -645,10 +646,10 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         iters += it_
         if st_ not in IPOPT_SOLVED:
             # its points are then held as the hard ones are: by the least speed-up of the feed that holds them
-            held_rows = np.union1d(hard, rows).astype(int)
-            log.warning("feed refinement: the over-grind stage stopped (%s); the mean square's feed is kept, and "
-                        "its %d points are held under their limits by speeding it up where it grinds them", st_,
-                        len(rows))
+            held_rows, w_over = np.union1d(hard, rows).astype(int), w2
+            log.warning("feed refinement: the over-grind stage stopped (%s); its %d points are held under their "
+                        "limits by speeding up, where it grinds them, the mean square's feed or the stage's last "
+                        "iterate", st_, len(rows))
             break
         status, w1 = st_, w2
         log.info("feed refinement: over-grind rows %d, %s, %d iterations in all", len(rows), status, iters)
@@ -674,14 +675,19 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     v0_, v1_ = violation(sig0), violation(sig1)
     # Where Ipopt left hard limits broken (or stopped early), a feed sped up only where it grinds the points over
     # their limits, the least that holds them, is a candidate: Ipopt's own feed so mended, and the start's.
-    starts = [("Ipopt's feed", sig1)] if v1_ > 1e-6 else []
+    # An over-grind stage stopped unsolved leaves its last iterate, often nearer the held limits, as another.
+    starts = [("Ipopt's feed", (refined, sig1))] if v1_ > 1e-6 else []
+    if w_over is not None:
+        starts.append(("the over-grind stage's last iterate", executed_at(1.0 / at_waypoints(slowness(w_over)))))
     if v0_ > 1e-6 and (v1_ > 1e-6 or status not in IPOPT_SOLVED):
-        starts.append(("the start's feed", sig0))
+        starts.append(("the start's feed", (traj, sig0)))
     left = v1_
-    for name, origin in starts:
+    for name, (path, origin) in starts:
         local = _local_speedup(origin, v_top, Ao[held_rows], lim_o[held_rows], model, executed_at)
         if local is None:
-            continue
+            if violation(origin) > 1e-6:
+                continue
+            local = (path, origin)
         v_l = violation(local[1])
         if v_l < v1_ - 1e-6 or (v_l <= v1_ + 1e-6 and float(executed(local[1] ** -2.0))
                                 < float(executed(sig1 ** -2.0))):
