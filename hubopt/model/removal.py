@@ -151,34 +151,61 @@ class Footprint:
 
 
 def footprint(contact: Contact, params: ProcessParams, spacing_mm: float = 0.25,
-              surface: GapSurface | None = None, oversample: int = 4) -> Footprint:
+              surface: GapSurface | None = None, oversample: int = 4, search_mm: float = 0.5) -> Footprint:
     """The footprint of ``contact``: cell-averaged depth rate on a grid of the given spacing [mm].
 
     Each grid value is the mean over ``oversample`` x ``oversample`` points of its cell, so that the jump of
     the rate at the disc's rim is averaged, not aliased (a pass profile summed from the grid is then free of
     the staircase that point samples give).  Points of the tangent plane of {c} are projected along -z_c
     onto ``surface`` (default: the tangent plane itself, exact for a plane) before the rate is evaluated.
+
+    A grid finer than ``search_mm`` [mm] is evaluated in two steps: cells of ``search_mm`` (the same
+    oversampling) find where the rate is positive, and only the fine cells within one such cell of them are
+    evaluated; the others are 0.  So a contact area that falls between the search samples (narrower than
+    ``search_mm / oversample`` both along and across the feed) is left out; ``search_mm = 0`` evaluates every
+    fine cell.  The grid spans u in [-2 R_d, 0], v in [-R_d, R_d].
     """
-    if not spacing_mm > 0 or oversample < 1:
-        raise InputError(f"footprint spacing = {spacing_mm!r} mm, oversample = {oversample!r}: "
-                         "expected spacing > 0 and oversample >= 1")
+    if not spacing_mm > 0 or oversample < 1 or not search_mm >= 0:
+        raise InputError(f"footprint spacing = {spacing_mm!r} mm, oversample = {oversample!r}, search = "
+                         f"{search_mm!r} mm: expected spacing > 0, oversample >= 1 and search >= 0")
     R = params.disc_radius_mm
     u = np.arange(-2 * R, spacing_mm + 1e-9, spacing_mm)
     v = np.linspace(-R, R, int(np.ceil(2 * R / spacing_mm)) + 1)
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    rate = np.zeros(uu.shape)
+    todo = np.ones(uu.shape, bool)
+    if search_mm > spacing_mm:
+        from scipy.ndimage import binary_dilation
+        us = np.arange(-2 * R, search_mm + 1e-9, search_mm)
+        vs = np.linspace(-R, R, int(np.ceil(2 * R / search_mm)) + 1)
+        hit = _cell_rates(contact, params, *np.meshgrid(us, vs, indexing="ij"), search_mm, oversample,
+                          surface) > 0
+        near = binary_dilation(hit, np.ones((3, 3), bool))
+        iu = np.clip(np.rint((uu - us[0]) / search_mm).astype(int), 0, len(us) - 1)
+        iv = np.clip(np.rint((vv - vs[0]) / (vs[1] - vs[0])).astype(int), 0, len(vs) - 1)
+        todo = near[iu, iv]
+    if todo.any():
+        rate[todo] = _cell_rates(contact, params, uu[todo], vv[todo], spacing_mm, oversample, surface)
+    return Footprint(u, v, rate)
+
+
+def _cell_rates(contact: Contact, params: ProcessParams, uc: np.ndarray, vc: np.ndarray, spacing_mm: float,
+                oversample: int, surface: GapSurface | None) -> np.ndarray:
+    """The depth rate [um/s] averaged over square cells of side ``spacing_mm`` [mm] centred at (uc, vc) in the
+    tangent plane of {c} (any shape; the result has it): ``oversample`` x ``oversample`` points a cell, in one
+    batch of rays onto ``surface``."""
     sub = ((np.arange(oversample) + 0.5) / oversample - 0.5) * spacing_mm
     su, sv = np.meshgrid(sub, sub, indexing="ij")
-    k = su.size
-    # All cells' sample points at once, (nu, nv, k): one batch of rays onto the surface.
-    U = u[:, None, None] + su.ravel()[None, None, :] + 0.0 * v[None, :, None]
-    V = v[None, :, None] + sv.ravel()[None, None, :] + 0.0 * u[:, None, None]
-    local = np.column_stack([U.ravel(), V.ravel(), np.zeros(U.size)])
-    world = contact.frames.from_c(local)
+    uc, vc = np.asarray(uc, float), np.asarray(vc, float)
+    U = uc.ravel()[:, None] + su.ravel()[None, :]
+    V = vc.ravel()[:, None] + sv.ravel()[None, :]
+    world = contact.frames.from_c(np.column_stack([U.ravel(), V.ravel(), np.zeros(U.size)]))
     if surface is not None:
         down = -contact.frames.c_axes[:, 2]
         t = surface.distances(world, down)
         world = world + np.where(np.isfinite(t), t, np.nan)[:, None] * down
     r = np.nan_to_num(rate_at(world, contact.frames, contact.h_mm, params), nan=0.0)
-    return Footprint(u, v, r.reshape(len(u), len(v), k).mean(axis=2))
+    return r.reshape(U.shape).mean(axis=1).reshape(uc.shape)
 
 
 def removal_matrix(frames: list[ToolFrames], h_mm: np.ndarray, points: np.ndarray, params: ProcessParams,

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hubopt.model.contact import DiscGrid, solve_contact, tool_frames
+from hubopt.model.contact import DiscGrid, Quadric, solve_contact, tool_frames
 from hubopt.model.removal import (
     depth_map,
     footprint,
@@ -43,6 +43,19 @@ def test_pass_depth_scales_inversely_with_feed(params, frames, plane):
     d10, d20 = fp.pass_profile(10.0), fp.pass_profile(20.0)
     assert np.allclose(d10, 2 * d20)
     assert 10 < d10.max() < 100     # "a few tens of micrometres per pass"
+
+
+@pytest.mark.parametrize("curvature", [(0.0, 0.0), (0.0, -1 / 150), (1 / 120, 0.0)],
+                         ids=["plane", "convex across", "concave along, far rim"])
+def test_footprint_search_evaluates_every_cell_in_contact(params, frames, curvature):
+    """The two-step footprint (search cells first) equals the footprint of every fine cell, also where a
+    concave face holds the tilted disc on its far rim."""
+    surface = Quadric(np.zeros(3), np.eye(3), np.diag(curvature))
+    c = solve_contact(frames, surface, params, DiscGrid(40, 180))
+    every = footprint(c, params, 0.5, surface, search_mm=0.0)
+    searched = footprint(c, params, 0.5, surface, search_mm=2.0)
+    assert (every.rate_um_s > 0).sum() > 100
+    np.testing.assert_array_equal(searched.rate_um_s, every.rate_um_s)
 
 
 def test_bspline_footprint_matches_grid(params, frames, plane):
