@@ -529,8 +529,9 @@ class _Bins:
         self.start = np.searchsorted(code[self.order], np.arange(self.nx * self.ny + 1))
 
     def near(self, centres_xy: np.ndarray, reach_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(pose (c,), point (c,)) index pairs of the points in the bins within ``reach_mm`` (k,) of each
-        centre (k, 2) (columns of bins over the reach's square)."""
+        """(pose (c,), slot (c,)) index pairs of the points in the bins within ``reach_mm`` (k,) of each
+        centre (k, 2) (columns of bins over the reach's square); a slot indexes the points in bin order
+        (point ``order[slot]``), so the points of one column are consecutive slots."""
         lo = np.floor((centres_xy - reach_mm[:, None] - self.x0) / self.size).astype(int)
         hi = np.floor((centres_xy + reach_mm[:, None] - self.x0) / self.size).astype(int)
         lo = np.clip(lo, 0, [self.nx - 1, self.ny - 1])
@@ -543,7 +544,7 @@ class _Bins:
         ln = np.maximum(b - a, 0)
         total = int(ln.sum())
         idx = np.arange(total) - np.repeat(np.cumsum(ln) - ln - a, ln)
-        return np.repeat(pose, ln), self.order[idx]
+        return np.repeat(pose, ln), idx
 
 
 def collisions(traj: Trajectory, quats: np.ndarray, clearance, radius_mm: float, step_mm: float = 2.0
@@ -623,20 +624,25 @@ def _removal(pts: np.ndarray, bins: _Bins, poses: _Poses, h: np.ndarray, length:
     tilt_xy = np.linalg.norm(poses.axes[:, :2, 2], axis=1)
     reach = R + np.maximum(hz, 0.0) * tilt_xy / np.maximum(np.abs(poses.axes[:, 2, 2]), 0.2) + 0.5
     chunk = 256
+    binned = pts[bins.order]                  # the points in bin order: a column of bins is one slice
     for s in range(0, len(steps), chunk):
         st = steps[s:s + chunk]
-        pose, q_all = bins.near(poses.centre[st, :2], reach[st])
+        pose, slot_all = bins.near(poses.centre[st, :2], reach[st])
         bounds = np.searchsorted(pose, np.arange(len(st) + 1))
         for j, i in enumerate(st):
-            q = q_all[bounds[j]:bounds[j + 1]]
-            if not len(q):
+            slot = slot_all[bounds[j]:bounds[j + 1]]
+            if not len(slot):
                 continue
-            local = (pts[q] - poses.centre[i]) @ poses.axes[i]          # (a, b, -gap) in {d}
-            pen = hz[i] + local[:, 2]
-            half = 0.5 * length[i]
-            a, b = local[:, 0], local[:, 1]
+            rel = binned[slot] - poses.centre[i]
+            pen = hz[i] + rel @ poses.axes[i][:, 2]                  # h - gap; the pressed points first
+            pressed = pen > 0
+            if not pressed.any():
+                continue
+            q, pen = bins.order[slot[pressed]], pen[pressed]
+            ab = rel[pressed] @ poses.axes[i][:, :2]                 # (a, b) in {d}
+            a, b = ab[:, 0], ab[:, 1]
             rho2 = a * a + b * b
-            under = (pen > 0) & (rho2 <= (R + half) ** 2)
+            under = rho2 <= (R + 0.5 * length[i]) ** 2
             if not under.any():
                 continue
             q, a, b, pen = q[under], a[under], b[under], pen[under]
