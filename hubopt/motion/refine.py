@@ -481,7 +481,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     result).  Where Ipopt stops early or with hard limits still broken, Ipopt's feed and the start's, each sped
     up only where it grinds the points over them, the least that holds them (:func:`_local_speedup`), are
     candidates, taken when they break them less (or as little, at a lower objective); when the over-grind stage
-    stops unsolved, its points are held so too (the mean square's feed alone ignores them).  Where the result is no
+    stops unsolved, its points are held so too (the mean square's feed alone ignores them), and its last iterate,
+    so sped up, is another candidate.  Where the result is no
     better than the start, the feed is left as it was.
     """
     if not (np.isfinite(time_weight) and time_weight >= 0):
