@@ -312,6 +312,10 @@ def disc_elements(n: int, radius_mm: float, split: int = 1) -> tuple[np.ndarray,
     return centres, parts
 
 
+_BALANCE: list = [None, None]
+"""The last verification's force balance: (its key, the :class:`_ForceBalance`)."""
+
+
 class _ForceBalance:
     """h(F) of the disc at many poses on the whole part mesh.
 
@@ -337,6 +341,19 @@ class _ForceBalance:
         i = np.repeat(np.arange(len(self.local)), self.NEIGHBOURS)
         pairs, first = np.unique(np.sort(np.column_stack([i, j[:, 1:].ravel()]), axis=1), axis=0, return_index=True)
         self._pairs = (pairs[:, 0], pairs[:, 1], d[:, 1:].ravel()[first])
+        self._memo: dict[bytes, float] = {}
+
+    @classmethod
+    def of(cls, mesh: trimesh.Trimesh, params: ProcessParams, elements: int) -> "_ForceBalance":
+        """The force balance on ``mesh``, kept for the next verification of the same part, disc and pad (its
+        memo of solved poses with it)."""
+        p = params
+        key = (mesh.identifier_hash, p.disc_radius_mm, p.pad_thickness_mm, p.stiffness_mpa, p.beta, int(elements))
+        if _BALANCE[0] != key or _BALANCE[1] is None or _BALANCE[1].mesh is not mesh:
+            _BALANCE[:] = [key, cls(mesh, p, elements)]
+        fb = _BALANCE[1]
+        fb.p = p                                   # the set force may differ; the memo is keyed by it
+        return fb
 
     def _cast(self, poses: _Poses, local: np.ndarray, pose: np.ndarray | None = None) -> np.ndarray:
         """Gaps [mm] along -z_d from disc-plane points to the part (inf: nothing), from the pad's top: of the
@@ -358,20 +375,31 @@ class _ForceBalance:
         """Gaps (k, N) [mm] along -z_d from the elements' centres to the part (inf: nothing), from the pad's top."""
         return self._cast(poses, self.local).reshape(len(poses.axes), len(self.local))
 
+    MEMO_POSES = 2_000_000
+    """Solved poses kept (:meth:`solve`); beyond it the memo starts again."""
+
     def solve(self, poses: _Poses, chunk: int = 256, force_n: np.ndarray | None = None) -> np.ndarray:
         """h (k,) [mm] with F(h) = the force (k,) [N] (None: the set force), nan where no element meets the
-        part."""
-        out = np.full(len(poses.contact), np.nan)
-        F = np.broadcast_to(self.p.force_n if force_n is None else np.asarray(force_n, float), out.shape)
-        for s in range(0, len(out), chunk):
-            sl = slice(s, s + chunk)
+        part.  Each pose's h depends on its frame and force alone, so a pose solved before (the same frame and
+        force, bit for bit: a verify round that changes only the feed) is taken from the memo."""
+        k = len(poses.contact)
+        F = np.broadcast_to(self.p.force_n if force_n is None else np.asarray(force_n, float), (k,))
+        rows = np.ascontiguousarray(np.column_stack([poses.axes.reshape(k, 9), poses.centre, F]))
+        keys = [r.tobytes() for r in rows]
+        out = np.array([self._memo.get(key, np.inf) for key in keys], float)
+        todo = np.flatnonzero(np.isinf(out))
+        for s in range(0, len(todo), chunk):
+            sl = todo[s:s + chunk]
             part = _Poses(poses.contact[sl], poses.axes[sl], poses.centre[sl])
             g = self.gaps(part)
             h = self._newton(g, np.full(g.shape, self.w), F[sl])
-            rows, g_cut, w_cut = self._split_jumps(part, g, h)
-            if len(rows):
-                h[rows] = self._newton(g_cut, w_cut, F[sl][rows])
+            cut, g_cut, w_cut = self._split_jumps(part, g, h)
+            if len(cut):
+                h[cut] = self._newton(g_cut, w_cut, F[sl][cut])
             out[sl] = h
+        if len(self._memo) + len(todo) > self.MEMO_POSES:
+            self._memo.clear()
+        self._memo.update((keys[i], out[i]) for i in todo)
         return out
 
     def _split_jumps(self, poses: _Poses, g: np.ndarray, h: np.ndarray
@@ -676,7 +704,7 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
         raise InputError("the program has no contact move: it grinds nothing")
     quats = traj.orientations(p)
     speed = executed_speed(traj, p)
-    fb = _ForceBalance(part_mesh, p, res.elements)
+    fb = _ForceBalance.of(part_mesh, p, res.elements)
     runs = _Runs.of(traj)
     st_s, st_h = _stations(traj, runs, fb, quats, res)
     if progress is not None:

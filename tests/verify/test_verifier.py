@@ -253,3 +253,27 @@ def test_verify_and_tighten_leaves_no_point_over_at_points_it_never_saw(planned)
     v = verify_planned(planned).verification
     assert v.points.seed == planned.plan.config.plan.seed == 0
     assert v.over_points == 0 and v.stats.max_over_um == 0.0
+
+
+def test_a_pose_solved_before_is_taken_from_the_memo_with_the_same_result():
+    """The verifier keeps the part's force balance and its solved poses for the next verification: a program
+    that differs only in its feed meets every station again (no new solve) and gives the depth that a fresh
+    force balance gives, bit for bit; another force is solved anew."""
+    from hubopt.verify import verifier
+    wavy = heightfield(lambda x, y: 1.5 * np.sin(x / 17.0) * np.cos(y / 23.0), np.linspace(-150, 150, 151),
+                       np.linspace(-100, 100, 101))
+    pts = _across(5.0)
+    first = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    other = straight_pass(-80.0, 80.0, 0.0, np.linspace(6.0, 30.0, 161))
+    verifier._BALANCE[:] = [None, None]
+    verify(first, P, wavy, pts)
+    fb = verifier._BALANCE[1]
+    solved = len(fb._memo)
+    again = verify(other, P, wavy, pts)
+    assert verifier._BALANCE[1] is fb and len(fb._memo) == solved and solved > 161
+    verifier._BALANCE[:] = [None, None]
+    fresh = verify(other, P, wavy, pts)
+    np.testing.assert_array_equal(again.depth_um, fresh.depth_um)
+    assert again.h_range_mm == fresh.h_range_mm and fresh.depth_um.max() > 1.0
+    pressed = verify(other, dataclasses.replace(P, force_n=1.5 * P.force_n), wavy, pts)
+    assert len(verifier._BALANCE[1]._memo) > solved and pressed.h_range_mm[1] > fresh.h_range_mm[1]
