@@ -3,8 +3,8 @@ them, their RMS difference at the verifier's points, the verifier's wall time, a
 resolution is halved.
 
 Each (model, mode) is planned by ``hubopt plan`` into ``DIR/verify_<model>_<mode>/`` (or read from a folder
-given with ``--plans``), then verified at the default resolution and, with ``--converge``, at the finer one
-(half the element size, station and integration steps).  Each case records the checkout's commit (plan folders
+given with ``--plans``), then verified again, cold (no pose kept from the plan's own rounds), at the default
+resolution and, with ``--converge``, at the finer one (half the element size, station and integration steps).  Each case records the checkout's commit (plan folders
 given with ``--plans`` should come from the same one).  Targets: no verified point above wanted +
 over-grind; on the default hub, planned with the default spacing, at least 92 % of the face within
 tolerance, verified; the verifier under 60 s on the default hub; halving its resolution changes the depth by
@@ -31,23 +31,23 @@ def verify_folder(folder: Path, converge: bool) -> dict:
     """The verifier's figures of the plan in ``folder`` (and of the finer resolution)."""
     import numpy as np
 
+    from hubopt.geometry.passes import SurfaceLifter
     from hubopt.io.export import load_plan
     from hubopt.pipeline.plan import load_face
+    from hubopt.pipeline.reach import reach_map
     from hubopt.pipeline.verification import verify_face
-    from hubopt.verify.verifier import part_mesh, verify, verify_points
+    from hubopt.verify.verifier import forget_force_balance, part_mesh, verify
     plan = load_plan(folder / "plan.json")
     _, _, face = load_face(plan.model, plan.config, scale=plan.scale, model_to_wheel=plan.model_to_wheel)
     summary = json.loads((folder / "summary.json").read_text()) if (folder / "summary.json").is_file() else {}
-    if (folder / "verify.json").is_file():
-        # hubopt plan verified it: its figures, and its points drawn again (the same seed) for the finer run.
-        ver = json.loads((folder / "verify.json").read_text())
-        points = verify_points(face.region, face.mesh, plan.config.verify, seed=ver["seed"])
-        v = None
-    else:
-        t0 = time.perf_counter()
-        v = verify_face(plan, face)
-        ver = dict(v.to_dict(), wall_s=time.perf_counter() - t0)
-        points = v.points
+    # The plan verified again, cold: the verifier keeps the part's solved poses for the next verification
+    # (a plan's last round finds most of them solved), so its wall time here is that of a first verification.
+    reach = reach_map(face, SurfaceLifter(face.mesh), plan.config)
+    forget_force_balance()
+    t0 = time.perf_counter()
+    v = verify_face(plan, face, reach=reach)
+    ver = dict(v.to_dict(), wall_s=time.perf_counter() - t0)
+    points = v.points
     row = {"model": Path(plan.model).stem, "spacing": plan.config.plan.spacing, "commit": commit(),
            "within_tol": ver["within_tol"],
            "max_over_um": ver["max_over_um"], "over_points": ver["over_points"],
@@ -58,8 +58,6 @@ def verify_folder(folder: Path, converge: bool) -> dict:
            "tighten_rounds": summary.get("tighten_rounds", []), "planning_s": summary.get("planning_s"),
            "gate_passed": summary.get("gate", {}).get("passed")}
     if converge:
-        if v is None:
-            v = verify(plan.trajectory, plan.config.process, part_mesh(face), points, plan.config.verify)
         t0 = time.perf_counter()
         fine = verify(plan.trajectory, plan.config.process, part_mesh(face), points, plan.config.verify.finer())
         d = fine.depth_um - v.depth_um

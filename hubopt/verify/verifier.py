@@ -316,6 +316,12 @@ _BALANCE: list = [None, None]
 """The last verification's force balance: (its key, the :class:`_ForceBalance`)."""
 
 
+def forget_force_balance() -> None:
+    """Drop the force balance kept from the last verification, with its solved poses: the next verification
+    solves every station (for timing a first verification)."""
+    _BALANCE[:] = [None, None]
+
+
 class _ForceBalance:
     """h(F) of the disc at many poses on the whole part mesh.
 

@@ -265,13 +265,13 @@ def test_a_pose_solved_before_is_taken_from_the_memo_with_the_same_result():
     pts = _across(5.0)
     first = straight_pass(-80.0, 80.0, 0.0, 10.0)
     other = straight_pass(-80.0, 80.0, 0.0, np.linspace(6.0, 30.0, 161))
-    verifier._BALANCE[:] = [None, None]
+    verifier.forget_force_balance()
     verify(first, P, wavy, pts)
     fb = verifier._BALANCE[1]
     solved = len(fb._memo)
     again = verify(other, P, wavy, pts)
     assert verifier._BALANCE[1] is fb and len(fb._memo) == solved and solved > 161
-    verifier._BALANCE[:] = [None, None]
+    verifier.forget_force_balance()
     fresh = verify(other, P, wavy, pts)
     np.testing.assert_array_equal(again.depth_um, fresh.depth_um)
     assert again.h_range_mm == fresh.h_range_mm and fresh.depth_um.max() > 1.0
