@@ -5,10 +5,10 @@ resolution is halved.
 Each (model, mode) is planned by ``hubopt plan`` into ``DIR/verify_<model>_<mode>/`` (or read from a folder
 given with ``--plans``), then verified again, cold (no pose kept from the plan's own rounds), at the default
 resolution and, with ``--converge``, at the finer one (half the element size, station and integration steps).
-Each case records the checkout's commit (plan folders given with ``--plans`` should come from the same one).  Targets: no verified point above wanted +
-over-grind; on the default hub, planned with the default spacing, at least 92 % of the face within
-tolerance, verified; the verifier under 60 s on the default hub; halving its resolution changes the depth by
-under 0.5 um RMS (None: not measured in the run).
+Each case records the checkout's commit (plan folders given with ``--plans`` should come from the same one).
+Targets: no verified point above wanted + over-grind; on the default hub, planned with the default spacing, at
+least 92 % of the face within tolerance, verified; the verifier under 60 s on the default hub; halving its
+resolution changes the depth by under 0.5 um RMS (None: not measured in the run).
 
     python benchmarks/verify.py --json results/verify.json [--models hub5 hub10_twin] [--modes greedy global]
     python benchmarks/verify.py --plans out/ other/ --json results/verify.json   # folders already planned
