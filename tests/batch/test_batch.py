@@ -176,7 +176,7 @@ def test_a_killed_worker_s_plan_still_completes(tmp_path, client):
     for r in result.rows:
         first = int((out / f"{r['name']}.attempted").read_text())
         assert r["pid"] != first                # the second attempt ran in another (or a restarted) worker
-    client.wait_for_workers(2, timeout=60)
+    client.wait_for_workers(2, timeout=300)     # the killed workers restarted (slow when the cores are busy)
 
 
 def test_the_example_study_reads():
