@@ -381,8 +381,8 @@ class _ForceBalance:
         """Gaps (k, N) [mm] along -z_d from the elements' centres to the part (inf: nothing), from the pad's top."""
         return self._cast(poses, self.local).reshape(len(poses.axes), len(self.local))
 
-    MEMO_POSES = 2_000_000
-    """Solved poses kept (:meth:`solve`); beyond it the memo starts again."""
+    MEMO_POSES = 500_000
+    """Solved poses kept (:meth:`solve`), some 100 MB; beyond it the memo starts again."""
 
     def solve(self, poses: _Poses, chunk: int = 256, force_n: np.ndarray | None = None) -> np.ndarray:
         """h (k,) [mm] with F(h) = the force (k,) [N] (None: the set force), nan where no element meets the
