@@ -145,7 +145,8 @@ def test_an_over_grind_stage_cut_short_still_holds_its_points(caplog):
     """The pass of the test above with Ipopt's iterations limited to what the mean square needs: the over-grind
     stage stops unsolved, and the result still holds every point it penalises (the area's and the edge's) under
     the limit less the margin, by the mean square's feed sped up where it grinds them (that feed alone leaves
-    the edge points more than 20 um over), closer to the aim than the start's feed."""
+    the edge points more than 20 um over) or by the stage's last iterate so sped up (here taken: the lower
+    objective), closer to the aim than the start's feed."""
     traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
     timing = time_parameterise(traj, P)
     X, Y = np.meshgrid(np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0))
@@ -155,10 +156,11 @@ def test_an_over_grind_stage_cut_short_still_holds_its_points(caplog):
     lim = P.target_depth_um + P.max_over_um
     _, ls = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0)
     assert ls.status == "Solve_Succeeded" and ls.depth_after_um.max() > lim + 20.0
-    with caplog.at_level("WARNING", logger="hubopt.motion.refine"):
+    with caplog.at_level("INFO", logger="hubopt.motion.refine"):
         refined, held = refine_feed(traj, timing, model, P, aim_um=5.0, time_weight=0.0, over_weight=1000.0,
                                     over_margin_um=2.0, max_iter=ls.iterations)
     assert "over-grind stage stopped" in caplog.text
+    assert "the over-grind stage's last iterate sped up where it grinds them leaves 0.00 um" in caplog.text
     assert held.depth_after_um.max() <= lim - 2.0 + 1e-3
     assert held.after.rms_um < held.before.rms_um
     np.testing.assert_allclose(time_parameterise(refined, P).speed_mm_s, refined.speed_mm_s, rtol=1e-6)
