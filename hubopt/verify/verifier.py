@@ -354,7 +354,9 @@ class _ForceBalance:
         """The force balance on ``mesh``, kept for the next verification of the same part, disc and pad (its
         memo of solved poses with it)."""
         p = params
-        key = (mesh.identifier_hash, p.disc_radius_mm, p.pad_thickness_mm, p.stiffness_mpa, p.beta, int(elements))
+        # trimesh's arrays hash their content (and notice a change in place)
+        key = (hash(mesh.vertices), hash(mesh.faces), p.disc_radius_mm, p.pad_thickness_mm, p.stiffness_mpa,
+               p.beta, int(elements))
         if _BALANCE[0] != key or _BALANCE[1] is None or _BALANCE[1].mesh is not mesh:
             _BALANCE[:] = [key, cls(mesh, p, elements)]
         fb = _BALANCE[1]
