@@ -351,13 +351,13 @@ class _ForceBalance:
 
     @classmethod
     def of(cls, mesh: trimesh.Trimesh, params: ProcessParams, elements: int) -> "_ForceBalance":
-        """The force balance on ``mesh``, kept for the next verification of the same part, disc and pad (its
-        memo of solved poses with it)."""
+        """The force balance on ``mesh``, kept for the next verification of the same part (the same vertices and
+        faces, in this object or another), disc and pad (its memo of solved poses with it)."""
         p = params
         # trimesh's arrays hash their content (and notice a change in place)
         key = (hash(mesh.vertices), hash(mesh.faces), p.disc_radius_mm, p.pad_thickness_mm, p.stiffness_mpa,
                p.beta, int(elements))
-        if _BALANCE[0] != key or _BALANCE[1] is None or _BALANCE[1].mesh is not mesh:
+        if _BALANCE[0] != key:
             _BALANCE[:] = [key, cls(mesh, p, elements)]
         fb = _BALANCE[1]
         fb.p = p                                   # the set force may differ; the memo is keyed by it
