@@ -231,6 +231,8 @@ def test_any_plan_file_loads_whole_or_is_one_input_error(plan_data, tmp_path, da
     for _ in range(data.draw(st.integers(1, 2))):
         path, value = data.draw(st.sampled_from(leaves))
         junk = data.draw(_junk)
+        if junk is not _DELETE:         # st.just gives one object to every draw: a copy, so that no list is
+            junk = copy.deepcopy(junk)  # shared between draws (a JSON document holds no cycle)
         if isinstance(value, list) and value and data.draw(st.booleans()):
             junk = copy.deepcopy(value[:-1])                  # a short array (no list shared with the document)
         try:
