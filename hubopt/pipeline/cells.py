@@ -32,7 +32,7 @@ from ..model.contact import Plane, plane_frames, solve_contact
 from ..model.figures import BELOW_TOL_UM, DepthStats
 from ..model.removal import footprint
 from ..params import ProcessParams
-from ..planning.levels import search_levels
+from ..planning.levels import Hold, search_levels
 from ..planning.profiles import ProfileTable, cross_profile, profile_function, profile_table
 from ..planning.spacing import Run, SpacingModel, SpacingPlan, plan_from_levels, plan_global, plan_greedy
 from .config import Config, PlanConfig
@@ -213,7 +213,8 @@ def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_ra
     """The spacing plan of a closed sub-region by :func:`hubopt.planning.levels.search_levels`: levels every
     ``level_grid_mm`` over the sub-region's range, at most one pass more than its nominal count, each at a
     uniform feed, chosen on the cross-section at the profile's station (the base depth averaged along the
-    ring); counted within tolerance against the wanted depth (``params``), aimed at the run's target."""
+    ring); counted within tolerance against the wanted depth (``params``), aimed at the run's target, and
+    held under wanted + over-grind on every row of the run's material (:class:`~hubopt.planning.levels.Hold`)."""
     t0 = time.perf_counter()
     run = model.run
     P = profile_function(table)
@@ -227,14 +228,21 @@ def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_ra
     mat = run.own_points[:, own]
     base = np.where(mat, run.base_um[:, own], 0.0).sum(axis=0) / np.maximum(mat.sum(axis=0), 1)
     band = (params.target_depth_um - BELOW_TOL_UM, params.target_depth_um + params.max_over_um)
+    # The over-grind limit on every row of material the passes reach, the neighbours' too (a pass on a dish or
+    # at a rim's lip grinds mostly outboard of its level), at the deepest base along the ring.
+    reached = run.material.any(axis=0)
+    phi_h = np.asarray(run.phi, float)[reached]
+    hold = Hold(np.array([P(L, phi_h - L, t_mid) * run.family.jacobian(L, phi_h) for L in grid]),
+                np.where(run.material[:, reached], run.base_um[:, reached], -np.inf).max(axis=0), band[1])
     choice = search_levels(cols, grid, run.target_um[0, own], band,
                            (1.0 / params.v_max_mm_s, 1.0 / params.v_min_mm_s), run.paths + 1,
-                           (cfg.gap_min_mm, cfg.gap_max_mm), base)
+                           (cfg.gap_min_mm, cfg.gap_max_mm), base, hold=hold)
     Q = np.tile(choice.dwell_per_mm[:, None], (1, len(run.t)))
     levels = choice.levels_mm
     status = (f"{choice.tried} level sets tried; the model of one cross-section (at the middle station, the base "
-              f"averaged along the ring): {100 * choice.within_tol:.1f} % within tolerance, RMS {choice.rms_um:.1f} um "
-              f"(the feed refinement and the verifier judge the face)")
+              f"averaged along the ring): {100 * choice.within_tol:.1f} % within tolerance, RMS {choice.rms_um:.1f} um"
+              + (f", {choice.over_um:.1f} um over the limit at the fastest feed" if choice.over_um > 0 else "")
+              + " (the feed refinement and the verifier judge the face)")
     log.info("level search: levels %s mm, feeds %s mm/s; %s", np.round(levels, 1).tolist(),
              np.round(1.0 / choice.dwell_per_mm, 1).tolist(), status)
     return plan_from_levels(model, levels, Q, "level_search", time.perf_counter() - t0, status)

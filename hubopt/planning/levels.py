@@ -9,6 +9,9 @@ together, which a pass-by-pass choice does not see.  For a closed sub-region, wh
 station, this module tries every set of levels on a grid (each with the feeds that fit the aimed depth best in
 the least-squares sense, bounded by the feed limits) and keeps the one with the largest share of the
 sub-region's rows within tolerance (on a coarser grid, then level by level, when there are too many sets).
+The over-grind limit is a constraint, not a score: on every row of material the run's passes reach (its own
+and its neighbours', a :class:`Hold`), a set's feeds are sped up until the limit holds, and a set that breaks it
+even so ranks below every set that keeps it.
 """
 from __future__ import annotations
 
@@ -23,20 +26,34 @@ from ..errors import InputError
 
 
 @dataclass(frozen=True)
+class Hold:
+    """Rows whose depth must stay at or under a limit: columns (c, h) [um mm/s], the depth at the h rows of a
+    pass at each candidate level per unit feed rate (as the scored columns); base_um (h,): depth already
+    there; limit_um: the highest depth allowed [um] (a number or (h,))."""
+
+    columns: np.ndarray
+    base_um: np.ndarray
+    limit_um: float | np.ndarray
+
+
+@dataclass(frozen=True)
 class LevelChoice:
     """The chosen levels (k,) [mm], their uniform dwell (k,) [s/mm], the share of the rows within tolerance
-    and the RMS deviation from the aimed depth [um] of the cross-section model, and how many sets were tried."""
+    and the RMS deviation from the aimed depth [um] of the cross-section model, how many sets were tried, and
+    the largest depth over the hold rows' limit at the fastest feed that keeps the most [um] (0: kept)."""
 
     levels_mm: np.ndarray
     dwell_per_mm: np.ndarray
     within_tol: float
     rms_um: float
     tried: int
+    over_um: float = 0.0
 
 
 def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.ndarray, band_um: tuple[float, float],
                   dwell_bounds: tuple[float, float], max_passes: int, gap_bounds_mm: tuple[float, float],
-                  base_um: np.ndarray | None = None, max_sets: int = 20_000) -> LevelChoice:
+                  base_um: np.ndarray | None = None, max_sets: int = 20_000, hold: Hold | None = None
+                  ) -> LevelChoice:
     """The set of at most ``max_passes`` levels out of ``candidates_mm`` (c,) [mm] (increasing), no two closer
     than ``gap_bounds_mm[0]`` nor further than ``gap_bounds_mm[1]``, whose bounded least-squares dwell brings
     the most rows into ``band_um`` = (lowest, highest) depth [um] (ties: the smaller RMS deviation from
@@ -48,6 +65,11 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
     columns (c, m) [um mm/s]: the depth at the m rows of a pass at each candidate level per unit feed rate
     (the cross profile, with the arc's length factor); aim_um (m,): the aimed depth; base_um (m,): depth
     already there; dwell_bounds [s/mm]: (1 / V_max, 1 / slowest feed).
+
+    hold: rows that must stay at or under their limit.  A set's least-squares dwell q is moved towards the
+    fastest feed, q_min + s (q - q_min) with the largest s in [0, 1] that keeps them; the set's score is then
+    (- the largest excess left [um], share within the band, - RMS), so a set that keeps the limit beats every
+    set that does not.
     """
     C = np.asarray(columns, float)
     cand = np.asarray(candidates_mm, float)
@@ -57,6 +79,25 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
     aim = np.broadcast_to(np.asarray(aim_um, float), base.shape)
     lo_b, hi_b = band_um
     tried = 0
+    if hold is not None:
+        H = np.asarray(hold.columns, float)
+        if H.ndim != 2 or H.shape[0] != len(cand):
+            raise InputError(f"search_levels: hold columns of shape {H.shape} for {len(cand)} candidate levels")
+        room = np.broadcast_to(np.asarray(hold.limit_um, float), H.shape[1:]) - np.asarray(hold.base_um, float)
+
+    def held(combo, q):
+        """The dwell sped up until the hold rows keep their limit, and the excess left [um]."""
+        if hold is None:
+            return q, 0.0
+        Mh = H[list(combo)].T
+        fast = np.full(len(q), dwell_bounds[0])
+        at_fast, extra = Mh @ fast, Mh @ (q - fast)
+        over = at_fast + extra > room + 1e-9
+        if over.any():
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = np.min(np.where(extra[over] > 0, (room[over] - at_fast[over]) / extra[over], 1.0))
+            q = fast + np.clip(s, 0.0, 1.0) * (q - fast)
+        return q, float(np.max(Mh @ q - room, initial=0.0))
 
     def score(combo):
         nonlocal tried
@@ -64,10 +105,11 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
         if len(combo) > 1 and (gaps.min() < gap_bounds_mm[0] - 1e-9 or gaps.max() > gap_bounds_mm[1] + 1e-9):
             return None
         M = C[list(combo)].T
-        q = lsq_linear(M, aim - base, bounds=dwell_bounds, method="bvls").x
+        q, excess = held(combo, lsq_linear(M, aim - base, bounds=dwell_bounds, method="bvls").x)
         d = base + M @ q
         tried += 1
-        return (float(np.mean((d >= lo_b) & (d <= hi_b + 1e-9))), -float(np.sqrt(np.mean((d - aim) ** 2)))), q
+        return (-round(excess, 9), float(np.mean((d >= lo_b) & (d <= hi_b + 1e-9))),
+                -float(np.sqrt(np.mean((d - aim) ** 2)))), q
 
     def sets(n):
         return sum(math.comb(n, k) for k in range(1, max_passes + 1))
@@ -97,5 +139,5 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
                     r = score(trial)
                     if r is not None and r[0] > best[0]:
                         best, moved = (r[0], r[1], trial), True
-    (within, neg_rms), q, combo = best
-    return LevelChoice(cand[list(combo)], np.asarray(q, float), within, -neg_rms, tried)
+    (neg_over, within, neg_rms), q, combo = best
+    return LevelChoice(cand[list(combo)], np.asarray(q, float), within, -neg_rms, tried, -neg_over)
