@@ -8,7 +8,7 @@ write(Path(__file__).resolve().parents[1] / "07_measure_and_calibrate.ipynb", [
 
 The loop a process engineer runs: plan, grind, scan, calibrate the process model on the scan, rework what the
 part still lacks, and plan the next parts with the calibrated model. Here the grinding and the scanner are simulated, so that the truth is known: a plate with
-an off-centre hole (200 x 150 mm) is planned with the paper's Preston coefficient, then "ground" by the
+an off-centre hole (150 x 110 mm) is planned with the paper's Preston coefficient, then "ground" by the
 verifier with a process that removes 12 % more, whose paper wears (K falling 0.3 % per second of grinding) and
 whose force rises over 0.25 s at every touch-down, and the paper is not changed. The scan is that surface every 0.3 mm with 5 um of noise,
 1 % outliers, turned by a few degrees and shifted by a few mm. On the command line the same steps are
@@ -29,10 +29,10 @@ from hubopt.pipeline.plan import plan_hub, verify_trajectory
 from hubopt.verify.verifier import Resolution, verify, verify_points
 
 folder = Path(tempfile.mkdtemp())
-plate = trimesh.creation.box((200.0, 150.0, 12.0))
+plate = trimesh.creation.box((150.0, 110.0, 12.0))
 plate.apply_translation([0.0, 0.0, -6.0])
-hole = trimesh.creation.cylinder(radius=22.0, height=40.0, sections=128)
-hole.apply_translation([-35.0, 20.0, 0.0])
+hole = trimesh.creation.cylinder(radius=18.0, height=40.0, sections=128)
+hole.apply_translation([-28.0, 15.0, 0.0])
 plate.difference(hole).export(folder / "plate.stl")
 config = Config.from_dict(tomllib.loads(SMALL_CONFIG)["config"])
 config = dataclasses.replace(config, verify=Resolution(), plan=dataclasses.replace(config.plan, refine="face"),
