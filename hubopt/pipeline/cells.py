@@ -229,11 +229,14 @@ def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_ra
     base = np.where(mat, run.base_um[:, own], 0.0).sum(axis=0) / np.maximum(mat.sum(axis=0), 1)
     band = (params.target_depth_um - BELOW_TOL_UM, params.target_depth_um + params.max_over_um)
     # The over-grind limit on every row of material the passes reach, the neighbours' too (a pass on a dish or
-    # at a rim's lip grinds mostly outboard of its level), at the deepest base along the ring.
-    reached = run.material.any(axis=0)
-    phi_h = np.asarray(run.phi, float)[reached]
-    hold = Hold(np.array([P(L, phi_h - L, t_mid) * run.family.jacobian(L, phi_h) for L in grid]),
-                np.where(run.material[:, reached], run.base_um[:, reached], -np.inf).max(axis=0), band[1])
+    # at a rim's lip grinds mostly outboard of its level), with the base averaged along the ring as the own
+    # rows'; a row already past the limit is left to the feed refinement.
+    rows = run.material.any(axis=0)
+    base_h = np.where(run.material, run.base_um, 0.0).sum(axis=0) / np.maximum(run.material.sum(axis=0), 1)
+    rows &= base_h < band[1]
+    phi_h = np.asarray(run.phi, float)[rows]
+    hold = Hold(np.array([P(L, phi_h - L, t_mid) * run.family.jacobian(L, phi_h) for L in grid]), base_h[rows],
+                band[1])
     choice = search_levels(cols, grid, run.target_um[0, own], band,
                            (1.0 / params.v_max_mm_s, 1.0 / params.v_min_mm_s), run.paths + 1,
                            (cfg.gap_min_mm, cfg.gap_max_mm), base, hold=hold)
