@@ -9,7 +9,8 @@ write(Path(__file__).resolve().parents[1] / "06_full_hub.ipynb", [
 A process engineer's walk-through of `hubopt.pipeline.plan`: load a model, choose the face, segment it, plan the
 spacing and dwell of every sub-region, sequence them, replay the executed trajectory in the simulator, and
 write the robot program. The tests run this notebook on a small generated hub (radius 120 mm) at a coarse
-planning grid; for the shipped default hub, `hubopt plan --out out` does the same (about 3 minutes)."""),
+planning grid with one verify-and-tighten round (the default is 3); for the shipped default hub, `hubopt plan
+--out out` does the same (several minutes on 2 cores)."""),
 ("code", """import dataclasses, tempfile
 from pathlib import Path
 import numpy as np
@@ -26,7 +27,7 @@ spec = HubSpec(outer_radius_mm=120, flange_width_mm=25, hub_radius_mm=50, bore_r
                window_corner_mm=6, lug_holes=0, lug_circle_mm=35, lug_radius_mm=5, sections=128)
 surface = surface_from_mesh(build_hub(spec), "small hub")
 config = Config(plan=PlanConfig(r_mm=2.0, station_mm=12.0, row_mm=3.0, sim_spacing_mm=2.5, sim_step_mm=1.0,
-                                spacing="greedy"))
+                                spacing="greedy", tighten_rounds=1))
 p = config.process
 print(p)"""),
 ("md", """## Plan
