@@ -213,8 +213,9 @@ def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_ra
     """The spacing plan of a closed sub-region by :func:`hubopt.planning.levels.search_levels`: levels every
     ``level_grid_mm`` over the sub-region's range, at most one pass more than its nominal count, each at a
     uniform feed, chosen on the cross-section at the profile's station (the base depth averaged along the
-    ring); counted within tolerance against the wanted depth (``params``), aimed at the run's target, and
-    held under wanted + over-grind on every row of the run's material (:class:`~hubopt.planning.levels.Hold`)."""
+    ring); counted within tolerance against the wanted depth (``params``), aimed at the run's target; the
+    chosen levels' feeds held under wanted + over-grind on every row of the run's material that they reach
+    (:class:`~hubopt.planning.levels.Hold`)."""
     t0 = time.perf_counter()
     run = model.run
     P = profile_function(table)
@@ -228,9 +229,9 @@ def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_ra
     mat = run.own_points[:, own]
     base = np.where(mat, run.base_um[:, own], 0.0).sum(axis=0) / np.maximum(mat.sum(axis=0), 1)
     band = (params.target_depth_um - BELOW_TOL_UM, params.target_depth_um + params.max_over_um)
-    # The over-grind limit on every row of material the passes reach, the neighbours' too (a pass on a dish or
-    # at a rim's lip grinds mostly outboard of its level), with the base averaged along the ring as the own
-    # rows'; a row already past the limit is left to the feed refinement.
+    # The feeds keep the over-grind limit on every row of material the passes reach, the neighbours' too (a
+    # pass on a dish or at a rim's lip grinds mostly outboard of its level), with the base averaged along the
+    # ring as the own rows'; a row already past the limit is left to the feed refinement.
     rows = run.material.any(axis=0)
     base_h = np.where(run.material, run.base_um, 0.0).sum(axis=0) / np.maximum(run.material.sum(axis=0), 1)
     rows &= base_h < band[1]

@@ -9,9 +9,10 @@ together, which a pass-by-pass choice does not see.  For a closed sub-region, wh
 station, this module tries every set of levels on a grid (each with the feeds that fit the aimed depth best in
 the least-squares sense, bounded by the feed limits) and keeps the one with the largest share of the
 sub-region's rows within tolerance (on a coarser grid, then level by level, when there are too many sets).
-The over-grind limit is a constraint, not a score: on every row of material the run's passes reach (its own
-and its neighbours', a :class:`Hold`), a set's feeds are sped up until the limit holds, and a set that breaks it
-even so ranks below every set that keeps it.
+The chosen set's feeds then keep the over-grind limit on every row of material its passes reach, its own and
+its neighbours' (a :class:`Hold`): they are sped up until the limit holds, or to the fastest feed.  The limit
+only sets the feed: the levels are those of the best set by the rows' score (the cross-section is a model, and
+the feed refinement plans the feed on the face again).
 """
 from __future__ import annotations
 
@@ -66,10 +67,9 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
     (the cross profile, with the arc's length factor); aim_um (m,): the aimed depth; base_um (m,): depth
     already there; dwell_bounds [s/mm]: (1 / V_max, 1 / slowest feed).
 
-    hold: rows that must stay at or under their limit.  A set's least-squares dwell q is moved towards the
-    fastest feed, q_min + s (q - q_min) with the largest s in [0, 1] that keeps them; the set's score is then
-    (- the largest excess left [um], share within the band, - RMS), so a set that keeps the limit beats every
-    set that does not.
+    hold: rows that must stay at or under their limit.  The chosen set's least-squares dwell q is moved towards
+    the fastest feed, q_min + s (q - q_min) with the largest s in [0, 1] that keeps them; its share within the
+    band and RMS are those of that dwell, and ``over_um`` what is left over the limit at s = 0.
     """
     C = np.asarray(columns, float)
     cand = np.asarray(candidates_mm, float)
@@ -105,11 +105,14 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
         if len(combo) > 1 and (gaps.min() < gap_bounds_mm[0] - 1e-9 or gaps.max() > gap_bounds_mm[1] + 1e-9):
             return None
         M = C[list(combo)].T
-        q, excess = held(combo, lsq_linear(M, aim - base, bounds=dwell_bounds, method="bvls").x)
-        d = base + M @ q
+        q = lsq_linear(M, aim - base, bounds=dwell_bounds, method="bvls").x
         tried += 1
-        return (-round(excess, 9), float(np.mean((d >= lo_b) & (d <= hi_b + 1e-9))),
-                -float(np.sqrt(np.mean((d - aim) ** 2)))), q
+        return figures(M, q), q
+
+    def figures(M, q):
+        """(share of the rows within the band, - RMS deviation from the aim [um]) of dwell q."""
+        d = base + M @ q
+        return float(np.mean((d >= lo_b) & (d <= hi_b + 1e-9))), -float(np.sqrt(np.mean((d - aim) ** 2)))
 
     def sets(n):
         return sum(math.comb(n, k) for k in range(1, max_passes + 1))
@@ -139,5 +142,7 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
                     r = score(trial)
                     if r is not None and r[0] > best[0]:
                         best, moved = (r[0], r[1], trial), True
-    (neg_over, within, neg_rms), q, combo = best
-    return LevelChoice(cand[list(combo)], np.asarray(q, float), within, -neg_rms, tried, -neg_over)
+    _, q, combo = best
+    q, over = held(combo, q)
+    within, neg_rms = figures(C[list(combo)].T, q)
+    return LevelChoice(cand[list(combo)], np.asarray(q, float), within, -neg_rms, tried, over)

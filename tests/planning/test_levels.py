@@ -41,8 +41,8 @@ def test_exact_small_case_prefers_the_levels_that_flatten_the_depth():
 def test_a_pass_that_grinds_outboard_of_its_rows_is_held_by_the_neighbours_limit():
     """A pass whose patch lies mostly on the neighbours' rows (a ring at a rim's lip): scored alone, its own rows
     want the slowest feed, which would grind the neighbours 5 times past the limit; held, the dwell is the
-    largest that keeps them at the limit, and a set that breaks it even at the fastest feed loses to one that
-    keeps it, however much more of the own rows it would bring within tolerance."""
+    largest that keeps them at the limit.  A row that the pass grinds past the limit at any feed leaves the
+    chosen levels as they are, at the fastest feed, and says by how much."""
     own = np.full(10, 10.0)
     neighbours = np.full(10, 100.0)
     cols = np.array([own])
@@ -53,28 +53,20 @@ def test_a_pass_that_grinds_outboard_of_its_rows_is_held_by_the_neighbours_limit
     held = search_levels(cols, np.array([5.0]), np.full(10, 85.0), BAND, DWELL, 1, (2.0, 30.0), hold=hold)
     assert held.dwell_per_mm[0] == pytest.approx(BAND[1] / neighbours[0])
     assert held.over_um == 0.0
-    assert held.within_tol == 0.0 and free.within_tol == 0.0
-    # Two candidates: one fills the own rows but grinds a neighbour row 10^4 um mm/s, past the limit at any
-    # feed (200 um at 50 mm/s); one keeps the limit and brings half the rows within tolerance.
-    rows = np.arange(10.0)
+    assert held.within_tol == 0.0 and held.rms_um == pytest.approx(85.0 - 10.0 * held.dwell_per_mm[0])
     spiky = np.concatenate([np.full(10, 100.0), [1e4], np.zeros(9)])
-    half = np.concatenate([np.where(rows < 5, 100.0, 0.0), np.zeros(10)])
-    cols = np.array([spiky[:10], half[:10]])
-    hold = Hold(np.array([spiky, half]), np.zeros(20), BAND[1])
-    choice = search_levels(cols, np.array([0.0, 10.0]), np.full(10, 85.0), BAND, DWELL, 1, (2.0, 30.0), hold=hold)
-    assert choice.levels_mm.tolist() == [10.0] and choice.over_um == 0.0 and choice.within_tol == 0.5
-    only = search_levels(cols[:1], np.array([0.0]), np.full(10, 85.0), BAND, DWELL, 1, (2.0, 30.0),
-                         hold=Hold(hold.columns[:1], hold.base_um, BAND[1]))
-    assert only.dwell_per_mm[0] == pytest.approx(DWELL[0])
-    assert only.over_um == pytest.approx(1e4 * DWELL[0] - BAND[1])
+    choice = search_levels(np.array([spiky[:10]]), np.array([0.0]), np.full(10, 85.0), BAND, DWELL, 1, (2.0, 30.0),
+                           hold=Hold(np.array([spiky]), np.zeros(20), BAND[1]))
+    assert choice.dwell_per_mm[0] == pytest.approx(DWELL[0])
+    assert choice.over_um == pytest.approx(1e4 * DWELL[0] - BAND[1])
 
 
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 10_000), st.integers(1, 3))
-def test_a_held_choice_keeps_the_limit_whenever_a_set_can(seed, max_passes):
-    """Random bells with random spill onto held rows beyond the scored ones: the choice keeps the limit on
-    every held row when some admissible set keeps it at the fastest feed, else it breaks it by the least any
-    set does; its dwell keeps its bounds."""
+def test_a_held_choice_keeps_its_levels_and_the_limit_whenever_its_fastest_feed_can(seed, max_passes):
+    """Random bells with random spill onto held rows beyond the scored ones: the levels are those chosen without
+    the hold; the dwell is never slower than theirs, within its bounds, and keeps the limit on every held row
+    when the fastest feed does (with a row at the limit when it had to be sped up), else it is the fastest."""
     rng = np.random.default_rng(seed)
     rows = np.linspace(0.0, 30.0, 31)
     cand = np.sort(rng.choice(np.arange(0.0, 31.0, 1.0), size=6, replace=False))
@@ -86,17 +78,22 @@ def test_a_held_choice_keeps_the_limit_whenever_a_set_can(seed, max_passes):
                   + _bell(held_rows, c, 5.0, pk) * (held_rows <= 30) for c, pk in zip(cand, peak)])
     base = rng.uniform(0.0, 90.0, len(held_rows))
     gaps = (2.0, 20.0)
-    choice = search_levels(cols, cand, np.full(len(rows), 85.0), BAND, DWELL, max_passes, gaps, base[:31],
-                           hold=Hold(H, base, BAND[1]))
-    assert np.all(choice.dwell_per_mm >= DWELL[0] - 1e-9) and np.all(choice.dwell_per_mm <= DWELL[1] + 1e-9)
+    args = (cols, cand, np.full(len(rows), 85.0), BAND, DWELL, max_passes, gaps, base[:31])
+    free = search_levels(*args)
+    choice = search_levels(*args, hold=Hold(H, base, BAND[1]))
+    assert choice.levels_mm.tolist() == free.levels_mm.tolist()
+    assert np.all(choice.dwell_per_mm >= DWELL[0] - 1e-9) and np.all(choice.dwell_per_mm <= free.dwell_per_mm + 1e-12)
     idx = [int(np.flatnonzero(cand == L)[0]) for L in choice.levels_mm]
-    excess = float(np.max(base + H[idx].T @ choice.dwell_per_mm - BAND[1], initial=0.0))
-    assert excess == pytest.approx(choice.over_um, abs=1e-6)
-    least = min(float(np.max(base + H[list(c)].T @ np.full(len(c), DWELL[0]) - BAND[1], initial=0.0))
-                for k in range(1, max_passes + 1) for c in itertools.combinations(range(len(cand)), k)
-                if k == 1 or (np.diff(cand[list(c)]).min() >= gaps[0] - 1e-9
-                              and np.diff(cand[list(c)]).max() <= gaps[1] + 1e-9))
-    assert choice.over_um <= least + 1e-6
+    depth = base + H[idx].T @ choice.dwell_per_mm
+    at_fastest = float(np.max(base + H[idx].T @ np.full(len(idx), DWELL[0]) - BAND[1]))
+    assert float(np.max(depth - BAND[1], initial=0.0)) == pytest.approx(choice.over_um, abs=1e-6)
+    if at_fastest <= 0:
+        assert choice.over_um == 0.0
+        if not np.allclose(choice.dwell_per_mm, free.dwell_per_mm):
+            assert depth.max() == pytest.approx(BAND[1], abs=1e-6)
+    else:
+        np.testing.assert_allclose(choice.dwell_per_mm, DWELL[0])
+        assert choice.over_um == pytest.approx(at_fastest, abs=1e-6)
 
 
 def test_gap_bounds_are_kept_and_an_impossible_bound_is_refused():
