@@ -127,7 +127,7 @@ def test_a_scan_turned_far_is_registered():
     from hubopt.measure.register import register_scan
     part = _part()
     rot = (40.0, 10.0, -150.0)
-    scan = synthetic_scan(part, np.full((1, 3), 1e6), np.zeros(1), rotation_deg=rot,
+    scan = synthetic_scan(part, np.full((1, 3), 1e6), np.zeros(1), spacing_mm=0.8, rotation_deg=rot,
                           translation_mm=(300.0, -200.0, 500.0), seed=1)
     reg = register_scan(Scan(scan, "far"), part, np.zeros((0, 3)))
     R = Rotation.from_euler("xyz", rot, degrees=True).as_matrix()
