@@ -65,8 +65,8 @@ def test_a_pass_that_grinds_outboard_of_its_rows_is_held_by_the_neighbours_limit
 @given(st.integers(0, 10_000), st.integers(1, 3))
 def test_a_held_choice_keeps_its_levels_and_the_limit_whenever_its_fastest_feed_can(seed, max_passes):
     """Random bells with random spill onto held rows beyond the scored ones: the levels are those chosen without
-    the hold; the dwell is never slower than theirs, within its bounds, and keeps the limit on every held row
-    when the fastest feed does (with a row at the limit when it had to be sped up), else it is the fastest."""
+    the hold; the dwell lies between theirs and the fastest feed, and keeps the limit on every held row when
+    the fastest feed does (with a row at the limit when it had to be sped up)."""
     rng = np.random.default_rng(seed)
     rows = np.linspace(0.0, 30.0, 31)
     cand = np.sort(rng.choice(np.arange(0.0, 31.0, 1.0), size=6, replace=False))
@@ -87,13 +87,17 @@ def test_a_held_choice_keeps_its_levels_and_the_limit_whenever_its_fastest_feed_
     depth = base + H[idx].T @ choice.dwell_per_mm
     at_fastest = float(np.max(base + H[idx].T @ np.full(len(idx), DWELL[0]) - BAND[1]))
     assert float(np.max(depth - BAND[1], initial=0.0)) == pytest.approx(choice.over_um, abs=1e-6)
+    # one factor s in [0, 1] from the fastest feed to the free dwell
+    step = free.dwell_per_mm - DWELL[0]
+    s = float(step @ (choice.dwell_per_mm - DWELL[0]) / (step @ step)) if step @ step > 0 else 1.0
+    assert -1e-9 <= s <= 1 + 1e-9
+    np.testing.assert_allclose(choice.dwell_per_mm, DWELL[0] + s * step, atol=1e-9)
     if at_fastest <= 0:
         assert choice.over_um == 0.0
-        if not np.allclose(choice.dwell_per_mm, free.dwell_per_mm):
+        if s < 1 - 1e-9:
             assert depth.max() == pytest.approx(BAND[1], abs=1e-6)
     else:
-        np.testing.assert_allclose(choice.dwell_per_mm, DWELL[0])
-        assert choice.over_um == pytest.approx(at_fastest, abs=1e-6)
+        assert choice.over_um > 0
 
 
 def test_gap_bounds_are_kept_and_an_impossible_bound_is_refused():
