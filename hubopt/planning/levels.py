@@ -97,7 +97,8 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
             with np.errstate(divide="ignore", invalid="ignore"):
                 s = np.min(np.where(extra[over] > 0, (room[over] - at_fast[over]) / extra[over], 1.0))
             q = fast + np.clip(s, 0.0, 1.0) * (q - fast)
-        return q, float(np.max(Mh @ q - room, initial=0.0))
+        excess = float(np.max(Mh @ q - room, initial=0.0))
+        return q, excess if excess > 1e-9 else 0.0          # a row held at its limit, to rounding
 
     def score(combo):
         nonlocal tried
