@@ -224,20 +224,25 @@ def ring_levels(model: SpacingModel, table: ProfileTable, t_mid: float, level_ra
     own = run.own_points.any(axis=0)
     if not own.any():
         raise SolveError("level search: the sub-region has no own points", "no own points")
-    phi = np.asarray(run.phi, float)[own]
-    cols = np.array([P(L, phi - L, t_mid) * run.family.jacobian(L, phi) for L in grid])
-    mat = run.own_points[:, own]
-    base = np.where(mat, run.base_um[:, own], 0.0).sum(axis=0) / np.maximum(mat.sum(axis=0), 1)
+    phi_all = np.asarray(run.phi, float)
+
+    def columns(rows: np.ndarray) -> np.ndarray:
+        """(grid, rows) [um mm/s]: the depth at the rows of a pass at each grid level per unit feed rate."""
+        phi = phi_all[rows]
+        return np.array([P(L, phi - L, t_mid) * run.family.jacobian(L, phi) for L in grid])
+
+    def ring_mean(points: np.ndarray) -> np.ndarray:
+        """(nb,) [um]: the base depth of each row averaged over its ``points`` (na, nb) along the ring."""
+        return np.where(points, run.base_um, 0.0).sum(axis=0) / np.maximum(points.sum(axis=0), 1)
+
+    cols, base = columns(own), ring_mean(run.own_points)[own]
     band = (params.target_depth_um - BELOW_TOL_UM, params.target_depth_um + params.max_over_um)
     # The feeds keep the over-grind limit on every row of material the passes reach, the neighbours' too (a
     # pass on a dish or at a rim's lip grinds mostly outboard of its level), with the base averaged along the
     # ring as the own rows'; a row already past the limit is left to the feed refinement.
-    rows = run.material.any(axis=0)
-    base_h = np.where(run.material, run.base_um, 0.0).sum(axis=0) / np.maximum(run.material.sum(axis=0), 1)
-    rows &= base_h < band[1]
-    phi_h = np.asarray(run.phi, float)[rows]
-    hold = Hold(np.array([P(L, phi_h - L, t_mid) * run.family.jacobian(L, phi_h) for L in grid]), base_h[rows],
-                band[1])
+    base_h = ring_mean(run.material)
+    rows = run.material.any(axis=0) & (base_h < band[1])
+    hold = Hold(columns(rows), base_h[rows], band[1])
     choice = search_levels(cols, grid, run.target_um[0, own], band,
                            (1.0 / params.v_max_mm_s, 1.0 / params.v_min_mm_s), run.paths + 1,
                            (cfg.gap_min_mm, cfg.gap_max_mm), base, hold=hold)

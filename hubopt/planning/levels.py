@@ -41,7 +41,8 @@ class Hold:
 class LevelChoice:
     """The chosen levels (k,) [mm], their uniform dwell (k,) [s/mm], the share of the rows within tolerance
     and the RMS deviation from the aimed depth [um] of the cross-section model, how many sets were tried, and
-    the largest depth over the hold rows' limit at the fastest feed that keeps the most [um] (0: kept)."""
+    how far the hold's rows are left over their limit [um]: 0 when the feeds keep it, else the excess at the
+    fastest feed."""
 
     levels_mm: np.ndarray
     dwell_per_mm: np.ndarray
