@@ -265,6 +265,9 @@ def _timing(plan):
     (lambda d: _set(d, ("trajectory", "points_mm"), [p[:2] for p in d["trajectory"]["points_mm"]]) or d,
      "points_mm has shape"),
     (lambda d: _set(d, ("model_to_wheel", 0, 0), 2.0) or d, "rigid transform"),
+    (lambda d: _set(d, ("model_to_wheel",), [[1e200, -1e200, 0, 0], [1e200, 1e200, 0, 0], [0, 0, 1, 0],
+                                             [0, 0, 0, 1]]) or d, "rigid transform"),       # R'R overflows
+    (lambda d: _set(d, ("model_to_wheel", 0, 3), 1e200) or d, "translation reaches 1e\\+200 mm"),
     (lambda d: _set(d, ("order",), [0, 0]) or d, "distinct positions"),
 ])
 def test_bad_plan_files_name_the_field(plan_data, tmp_path, capsys, change, pattern):

@@ -101,6 +101,9 @@ def _array(value: Any, where: str, shape: tuple, kind: str = "float", lo: float 
     if kind == "int" or kind == "bool":
         if (a != np.round(a)).any():
             raise InputError(f"{where} must hold whole numbers")
+        if (np.abs(a) > 2.0 ** 53).any():             # past it a float no longer holds every whole number
+            raise InputError(f"{where} holds {float(a.flat[np.argmax(np.abs(a))]):g}, beyond the whole numbers "
+                             f"a plan can hold (|n| <= 2^53)")
         if kind == "bool":
             if ((a != 0) & (a != 1)).any():
                 raise InputError(f"{where} must hold true/false (or 1/0)")
@@ -241,8 +244,15 @@ def _frame(d: dict[str, Any]) -> np.ndarray:
     if "model_to_wheel" in d:
         m = _array(d["model_to_wheel"], "model_to_wheel", (4, 4))
         R = m[:3, :3]
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0 or np.abs(m[3] - [0, 0, 0, 1]).max() > 0:
+        # a rotation's entries lie in [-1, 1]: checked first, so that R'R cannot overflow to a NaN that passes
+        rigid = (np.abs(R).max() <= 1.0 + 1e-6 and np.allclose(R.T @ R, np.eye(3), rtol=0.0, atol=1e-6)
+                 and np.linalg.det(R) > 0 and np.array_equal(m[3], [0.0, 0.0, 0.0, 1.0]))
+        if not rigid:
             raise InputError("model_to_wheel must be a rigid transform (a rotation and a translation)")
+        far = np.abs(m[:3, 3]).max()
+        if far > MAX_COORDINATE_MM:
+            raise InputError(f"model_to_wheel's translation reaches {far:g} mm: expected one within "
+                             f"{MAX_COORDINATE_MM:g} mm")
         return m
     import trimesh
     a = np.array(d.get("axis", (0.0, 0.0, 1.0)), float)
