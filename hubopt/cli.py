@@ -285,6 +285,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     jobs = read_manifest(args.manifest)
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: expected a whole number >= 1")
+    if not (args.no_worker_s > 0 and math.isfinite(args.no_worker_s)):
+        raise InputError(f"--no-worker-s {args.no_worker_s:g}: expected a number of seconds > 0")
     client = None
     if args.scheduler:
         from dask.distributed import Client
@@ -296,7 +298,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     print(f"hubopt batch: {len(jobs)} plans into {out}/")
     try:
         result = run(jobs, out, client=client, workers=args.workers, progress=not args.quiet,
-                     on_start=lambda link: print(f"Dask dashboard: {link}"))
+                     on_start=lambda link: print(f"Dask dashboard: {link}"), no_worker_s=args.no_worker_s)
     except (KeyboardInterrupt, Interrupted) as exc:
         status = exc.status if isinstance(exc, Interrupted) else 130
         print(f"hubopt: interrupted; the plans finished before it are in {out}/, and a run of the same manifest "
@@ -514,6 +516,7 @@ def _out_arguments(sub: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .batch.engine import NO_WORKER_S
     ap = _Parser(prog="hubopt", description=__doc__)
     ap.add_argument("--quiet", action="store_true", help="only errors")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -553,6 +556,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "a plan done before with the same inputs is kept and not run again")
     ba.add_argument("--scheduler", help="address of a running Dask scheduler (default: a local cluster)")
     ba.add_argument("--workers", type=int, help="worker processes of the local cluster (default: the cores)")
+    ba.add_argument("--no-worker-s", type=float, default=NO_WORKER_S, metavar="S",
+                    help=f"seconds the batch waits on a cluster without any worker before it records the plans not "
+                         f"finished as failed (default {NO_WORKER_S:g})")
     ba.set_defaults(func=cmd_batch)
     ve = sub.add_parser("verify", help="verify a written plan again (its program replayed on its model)")
     ve.add_argument("outdir", help="the folder that 'hubopt plan --out' wrote")

@@ -120,16 +120,27 @@ def local_cluster(workers: int):
                         dashboard_address=":0")
 
 
+NO_WORKER_S = 600.0
+"""How long a batch waits on a cluster without a single worker [s] before it records its unfinished plans as
+failed (a cluster that lost every worker, or a scheduler that none joined, would otherwise be waited on
+forever)."""
+
+_POLL_S = 2.0
+"""How often the batch looks at the cluster's workers while plans are running [s]."""
+
+
 def run(manifest: str | Path | list[PlanJob], out: str | Path | None = None, client=None, workers: int | None = None,
         progress: bool = False, task: Callable[[dict, str], dict] = plan_task,
-        on_start: Callable[[str], Any] | None = None) -> BatchResult:
+        on_start: Callable[[str], Any] | None = None, no_worker_s: float = NO_WORKER_S) -> BatchResult:
     """Run a batch: every plan of ``manifest`` (a manifest file or its jobs, :func:`read_manifest`) not done
     before with the same inputs, into ``out`` (default: the folder ``<manifest's name>_plans`` beside a manifest
     file), on ``client`` (a ``dask.distributed.Client``) or on a LocalCluster of
     ``workers`` processes (default: the machine's cores); write ``out/batch.csv`` and ``out/batch.html``.
     ``on_start`` gets the Dask dashboard's address once the cluster is up; ``task`` runs one plan (default
-    :func:`plan_task`; the tests give lighter ones).  Temporary folders that a dead worker left are removed."""
-    from dask.distributed import Client, as_completed
+    :func:`plan_task`; the tests give lighter ones).  Temporary folders that a dead worker left are removed.
+    When the cluster has had no worker for ``no_worker_s`` seconds, the plans not finished are recorded as failed
+    (a run of the same manifest plans them again)."""
+    from dask.distributed import Client, wait
     from tqdm.auto import tqdm
     t0 = time.perf_counter()
     jobs = read_manifest(manifest) if not isinstance(manifest, list) else manifest
@@ -163,14 +174,36 @@ def run(manifest: str | Path | list[PlanJob], out: str | Path | None = None, cli
             futures = {client.submit(task, job.to_dict(), str(out), key=f"plan-{job.name}-{job.key[:12]}",
                                      pure=False): job for job in todo}
             bar = tqdm(total=len(futures), desc="plans", disable=not progress)
-            for fut in as_completed(futures):
-                job = futures[fut]
+            pending = set(futures)
+            alone_since = None                             # since when the cluster has had no worker
+            while pending:
                 try:
-                    rows[job.name] = fut.result()
-                except Exception as exc:               # the task itself could not run (e.g. its worker died too often)
-                    rows[job.name] = _row(job.to_dict(), "failed", None, 0.0,
-                                          f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500])
-                bar.update(1)
+                    done, pending = wait(pending, timeout=_POLL_S, return_when="FIRST_COMPLETED")
+                except TimeoutError:                   # none finished within the poll
+                    done = set()
+                for fut in done:
+                    job = futures[fut]
+                    try:
+                        rows[job.name] = fut.result()
+                    except Exception as exc:           # the task itself could not run (e.g. its worker died too often)
+                        rows[job.name] = _row(job.to_dict(), "failed", None, 0.0,
+                                              f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500])
+                    bar.update(1)
+                if not pending:
+                    break
+                if client.scheduler_info(n_workers=1).get("workers"):
+                    alone_since = None
+                    continue
+                alone_since = time.perf_counter() if alone_since is None else alone_since
+                if time.perf_counter() - alone_since >= no_worker_s:
+                    for fut in pending:
+                        fut.cancel()
+                        rows[futures[fut].name] = _row(
+                            futures[fut].to_dict(), "failed", None, 0.0,
+                            f"the Dask cluster has had no worker for {no_worker_s:g} s (all lost or none joined); "
+                            f"a run of the same manifest plans it again")
+                        bar.update(1)
+                    break
             bar.close()
     finally:
         if own is not None:

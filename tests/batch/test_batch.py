@@ -179,6 +179,19 @@ def test_a_killed_worker_s_plan_still_completes(tmp_path, client):
     client.wait_for_workers(2, timeout=300)     # the killed workers restarted (slow when the cores are busy)
 
 
+def test_a_cluster_without_workers_fails_the_plans_in_time(tmp_path):
+    """A scheduler that no worker joins (as one whose workers were all lost): the batch records every plan as
+    failed with the reason once the wait has passed, instead of waiting for ever, and writes its table."""
+    from dask.distributed import Client, LocalCluster
+    manifest = _manifest(tmp_path, '[[models]]\nname = "a"\n[study]\n"process.force_n" = [10, 14]\n')
+    with LocalCluster(n_workers=0, processes=True, dashboard_address=":0") as cluster, Client(cluster) as c:
+        result = run(manifest, tmp_path / "out", client=c, task=die_once, no_worker_s=3.0)
+    assert [r["status"] for r in result.rows] == ["failed", "failed"]
+    assert all("no worker for 3 s" in r["error"] for r in result.rows)
+    assert result.csv_path.exists() and result.wall_s < 120.0
+    assert not list((tmp_path / "out").glob("*.attempted"))              # no plan ever started
+
+
 def test_the_example_study_reads():
     import tempfile
     with tempfile.TemporaryDirectory() as d:
