@@ -23,11 +23,15 @@ from _common import parser, write_json  # noqa: E402
 from calibrate import TRUTH, _config, _part, ground  # noqa: E402
 
 CASES = [
-    # name, part, K factor, wear [1/s], rise [s], noise [um], outliers, rotation [deg], translation [mm], seed
-    ("plate, K 15 % low, wear", "plate", 0.85, 2e-3, 0.0, 5.0, 0.01, (1.0, -2.0, 3.0), (4.0, 2.0, -3.0), 21),
+    # name, part, K factor, wear [1/s], rise [s], noise [um], outliers, rotation [deg], translation [mm], seed,
+    # the rework's touch-downs ([process] touch_down; the first grind's hold)
+    ("plate, K 15 % low, wear", "plate", 0.85, 2e-3, 0.0, 5.0, 0.01, (1.0, -2.0, 3.0), (4.0, 2.0, -3.0), 21, "hold"),
     ("plate, K 15 % low, wear, rise 0.25 s", "plate", 0.85, 2e-3, 0.25, 5.0, 0.01, (1.0, -2.0, 3.0), (4.0, 2.0, -3.0),
-     21),
-    ("small hub, K 10 % low, wear", "hub", 0.90, 1e-3, 0.0, 5.0, 0.01, (-2.0, 1.0, 8.0), (-3.0, 5.0, 2.0), 22),
+     21, "hold"),
+    ("plate, K 15 % low, wear, rise 0.25 s, rework touching down moving", "plate", 0.85, 2e-3, 0.25, 5.0, 0.01,
+     (1.0, -2.0, 3.0), (4.0, 2.0, -3.0), 21, "moving"),
+    ("small hub, K 10 % low, wear", "hub", 0.90, 1e-3, 0.0, 5.0, 0.01, (-2.0, 1.0, 8.0), (-3.0, 5.0, 2.0), 22,
+     "hold"),
 ]
 
 
@@ -41,7 +45,7 @@ def case(row) -> dict:
     from hubopt.pipeline.outcome import plan_and_verify
     from hubopt.pipeline.plan import verify_trajectory
     from hubopt.verify.verifier import Resolution, verify
-    name, kind, kf, wear, rise, noise, outliers, rot, shift, seed = row
+    name, kind, kf, wear, rise, noise, outliers, rot, shift, seed, touch_down = row
     mesh, axis = _part(kind)
     cfg = _config(kind)
     cfg = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, refine="face", tighten_rounds=2))
@@ -50,24 +54,26 @@ def case(row) -> dict:
     first = plan_and_verify(model, cfg, axis=(0.0, 0.0, 1.0) if axis == "z" else axis)
     planned, face = first.planned, first.planned.face
     replay = verify_trajectory(planned.plan.trajectory, face, cfg, cfg.plan.seed, basis_bin_s=2.0)
-    truth_p, truth_pts, truth, scan = ground(planned, cfg, row)
+    truth_p, truth_pts, truth, scan = ground(planned, cfg, row[:10])
     m = measure(replay.points.points_mm, replay.points.area_mm2, replay.depth_um, face.part_mesh, cfg.process,
                 Scan(scan, name), seed=0)
     cal = calibrate(replay.basis, m.depth_um, replay.points.points_mm, replay.points.area_mm2, cfg.process)
-    calibrated = dataclasses.replace(cfg, process=cal.process(cfg.process))
+    calibrated = dataclasses.replace(cfg, process=dataclasses.replace(cal.process(cfg.process), touch_down=touch_down))
     t0 = time.perf_counter()
     fix = rework(planned.plan, Prior(m.points_mm, m.depth_um), calibrated)
     rework_s = time.perf_counter() - t0
     # The second grind: the rework's program with the true process (its wear clock from a fresh paper) at the
     # rework's force on the truly ground surface, at the truth's points and resolution.
     force = fix.planned.plan.config.process.force_n               # the rework's program runs at its own force
-    second = verify(fix.planned.plan.trajectory, dataclasses.replace(truth_p, force_n=force), face.part_mesh,
+    second = verify(fix.planned.plan.trajectory, dataclasses.replace(truth_p, force_n=force, touch_down=touch_down),
+                    face.part_mesh,
                     truth_pts, Resolution(**TRUTH), prior_um=truth.depth_um)
     p = cfg.process
     measured = depth_stats(m.depth_um[m.measured], p.target_depth_um, p.max_over_um,
                            weights=m.area_mm2[m.measured])
     f = fix.figures
     out = {"case": name, "true": {"preston_k": truth_p.preston_k, "wear_per_s": wear, "landing_rise_s": rise},
+           "rework_touch_down": touch_down,
            "calibrated_preston_k": cal.preston_k, "first_grinding_s": first.figures["grinding_s"],
            "first_true_within_tol": truth.stats.within_tol, "first_true_mr_um": truth.stats.mr_um,
            "measured_within_tol": measured.within_tol,

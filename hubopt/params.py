@@ -241,9 +241,15 @@ class ProcessParams(_TomlMixin):
                                "at the first touch-down after every paper_change_s of grinding, or never")
     paper_change_s: float = spec(300.0, "s", "grinding time between paper changes (paper_change = 'interval')",
                                  lo=1.0, hi=1e6, lo_open=False)
-    landing_rise_s: float = spec(0.0, "s", "rise time tau of the force at touch-down, F(t) = F (1 - exp(-t/tau)); the "
-                                 "tool holds where it touches down until the force reaches 95 % (3 tau), then moves "
-                                 "on (0: the set force at once)", lo=0.0, hi=10.0, lo_open=False)
+    landing_rise_s: float = spec(0.0, "s", "rise time tau of the force at touch-down, F(t) = F (1 - exp(-t/tau)) "
+                                 "(0: the set force at once); what the tool does meanwhile is touch_down's",
+                                 lo=0.0, hi=10.0, lo_open=False)
+    touch_down: str = choice("hold", ("hold", "moving"),
+                             "how the tool meets the face with a force rise (landing_rise_s > 0): 'hold' stays "
+                             "where it touches down until the force reaches 95 % (3 tau), then moves on (a press "
+                             "start, which grinds a spot); 'moving' meets the face already moving at the run's "
+                             "first feed, the force rising along the way (no spot; the run's first 3 tau of feed "
+                             "ground less)")
 
     def __post_init__(self) -> None:
         check_fields(self)

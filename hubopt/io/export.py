@@ -16,10 +16,11 @@ tool's dimensions (:func:`~hubopt.cell.robots.tool_data`).  One ``MoveL`` per wa
 planned feed (rounded to 0.1 mm/s), fine points at the landings and lifts, a ``MoveJ`` where the arm
 reconfigures or unwinds a joint at the top of a lift.  With ``force_control=True``: ``FCCalib`` with the tool's
 load once, in the air; for each contact run the force and position supervision (``FCSupvForce``,
-``FCSupvPos``), ``FCPress1LStart`` at the contact force, ``FCPressL`` along the run, ``FCPressEnd`` to the lift
-and ``FCDeact``.  The instructions follow ABB's Force Control option as used in public programs; check them on
-the controller before running them.  A program the arm cannot run (:attr:`~hubopt.cell.reach.CellReach.runnable`
-false) says why in its header and stops at its first instruction.
+``FCSupvPos``), ``FCPress1LStart`` at the contact force (its force threshold the share of the force at which
+the model's touch-down moves on: 95 % with ``touch_down = "hold"``, 0 with ``"moving"``), ``FCPressL`` along the
+run, ``FCPressEnd`` to the lift and ``FCDeact``.  The instructions follow ABB's Force Control option as used
+in public programs; check them on the controller before running them.  A program the arm cannot run
+(:attr:`~hubopt.cell.reach.CellReach.runnable` false) says why in its header and stops at its first instruction.
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ from ..cell.reach import CellReach
 from ..cell.robots import tool_data
 from ..errors import InputError
 from ..measure.prior import Prior
+from ..model.dynamics import SETTLED, hold_s
 from ..model.figures import DepthStats
 from ..motion.trajectory import Timing, Trajectory
 from ..pipeline.cells import CellPlan
@@ -395,13 +397,16 @@ def write_rapid(plan: Plan, path: str | Path, force_control: bool = False, robot
         lines += ["    ! FORCE CONTROL: calibrate the force sensor with the tool's load, in the air, standing still",
                   "    WaitTime \\InPos, 1;", "    FCCalib lGrinder;"]
     in_fc = False
+    # the force threshold [%] at which a press start moves on: the model's hold ends at SETTLED of the force; a
+    # touch-down that meets the face moving moves on at once
+    threshold = 0.0 if plan.config.process.touch_down == "moving" else round(100 * SETTLED)
     for k in range(1, len(t)):
         sp = _speed_name(feeds[k])
         contact_move = bool(t.contact[k - 1] and t.contact[k])
         zone = "fine" if (t.contact[k] != t.contact[k - 1] or k == len(t) - 1) else "z1"
         if force_control and contact_move and not in_fc:
             lines += ["    ! FORCE CONTROL: pressure along the tool's z, supervised", *supervise,
-                      f"    FCPress1LStart p{k}, {sp}, \\Fz:={force:g}, 100, z1, {tool}\\WObj:={wobj};"]
+                      f"    FCPress1LStart p{k}, {sp}, \\Fz:={force:g}, {threshold:g}, z1, {tool}\\WObj:={wobj};"]
             in_fc = True
             continue
         if force_control and in_fc and not contact_move:
@@ -479,6 +484,7 @@ def write_urscript(plan: Plan, path: str | Path, force_control: bool = False, ro
         lines += ["  # FORCE CONTROL: zero the force-torque sensor in the air, standing still", "  sleep(1.0)",
                   "  zero_ftsensor()"]
     in_fc = False
+    hold = hold_s(cfg.process)
     for k in range(1, len(t)):
         v = float(t.speed_mm_s[k]) / 1000.0
         contact_move = bool(t.contact[k - 1] and t.contact[k])
@@ -486,6 +492,8 @@ def write_urscript(plan: Plan, path: str | Path, force_control: bool = False, ro
             lines += ["  # FORCE CONTROL: compliant along the tool's z at the contact force",
                       f"  force_mode(pose_trans(wheel, {pose(k - 1)}), [0,0,1,0,0,0], [0,0,{force:g},0,0,0], 2, "
                       f"{limits})"]
+            if hold > 0:
+                lines.append(f"  sleep({hold:.3g})  # the touch-down's hold while the force rises")
             in_fc = True
         if force_control and in_fc and not contact_move:
             lines += ["  end_force_mode()", "  # END FORCE CONTROL"]

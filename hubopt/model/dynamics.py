@@ -5,11 +5,14 @@
   the first touch-down after every ``paper_change_s`` of grinding, or never (``paper_change``).  The wear clock
   counts contact time only (air moves do not wear the paper).
 * **Landing transient**: at every touch-down (the first waypoint of a contact run) the force rises as
-  F(t) = F (1 - exp(-t / tau)) (``landing_rise_s`` = tau) while the tool holds still, until it reaches
-  ``SETTLED`` of F (t = 3.0 tau), as a force controller's press-start instruction does; then the tool moves on at
-  the set force.  The depth ground during the hold is tau times the integral over u = t / tau in [0, U] of the
-  stationary removal rate at the force F (1 - exp(-u)): for a given pose it is linear in tau, which is what makes
-  tau a parameter that a least-squares fit of measured depth can recover.
+  F(t) = F (1 - exp(-t / tau)) (``landing_rise_s`` = tau).  With ``touch_down = "hold"`` the tool holds still
+  until the force reaches ``SETTLED`` of F (t = 3.0 tau), as a force controller's press-start instruction does;
+  then it moves on at the set force.  The depth ground during the hold is tau times the integral over u = t / tau
+  in [0, U] of the stationary removal rate at the force F (1 - exp(-u)): for a given pose it is linear in tau,
+  which is what makes tau a parameter that a least-squares fit of measured depth can recover.  With
+  ``touch_down = "moving"`` the tool meets the face already moving at the run's first feed: there is no hold,
+  and a pose t seconds of contact after its run's touch-down presses with F (1 - exp(-t / tau))
+  (:func:`rise_share`), so no spot is ground and the run's first few tau of feed grind less.
 """
 from __future__ import annotations
 
@@ -29,9 +32,33 @@ def wear_factor(clock_s: np.ndarray, params: ProcessParams) -> np.ndarray:
     return np.exp(-params.wear_per_s * np.asarray(clock_s, float))
 
 
+RISEN_U = float(-np.log(1e-3))
+"""Rise times after which a moving touch-down's force is taken as the set force (99.9 % of it, 6.9 tau)."""
+
+
+def holds(params: ProcessParams) -> bool:
+    """Whether every touch-down holds still while the force rises (a landing transient, ``touch_down = "hold"``)."""
+    return params.landing_rise_s > 0 and params.touch_down == "hold"
+
+
+def rises_moving(params: ProcessParams) -> bool:
+    """Whether the force rises while the tool moves on (a landing transient, ``touch_down = "moving"``)."""
+    return params.landing_rise_s > 0 and params.touch_down == "moving"
+
+
 def hold_s(params: ProcessParams) -> float:
-    """Duration of every touch-down's hold [s] (0 without a landing transient)."""
-    return HOLD_U * params.landing_rise_s
+    """Duration of every touch-down's hold [s] (0 without a hold)."""
+    return HOLD_U * params.landing_rise_s if holds(params) else 0.0
+
+
+def rise_share(since_s: np.ndarray, params: ProcessParams) -> np.ndarray:
+    """F(t) / F (same shape as ``since_s``) at ``since_s`` [s] of contact after a moving touch-down; 1 where
+    the force has risen (past ``RISEN_U`` rise times) or with no moving touch-down."""
+    t = np.asarray(since_s, float)
+    if not rises_moving(params):
+        return np.ones_like(t)
+    u = t / params.landing_rise_s
+    return np.where(u >= RISEN_U, 1.0, -np.expm1(-np.maximum(u, 0.0)))
 
 
 def hold_quadrature(nodes: int = 8) -> tuple[np.ndarray, np.ndarray]:

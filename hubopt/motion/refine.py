@@ -161,11 +161,11 @@ def hold_matrix(traj: Trajectory, waypoints: np.ndarray, points_mm: np.ndarray, 
     """The depth [um] (m, k) that a touch-down's hold (:mod:`hubopt.model.dynamics`) at each of the k
     ``waypoints`` removes at the m ``points_mm`` with a fresh paper: the tool still at the waypoint, its force
     rising through the hold quadrature's shares of F, h solved on ``surface`` at each share.  Zero without a
-    landing transient."""
+    hold (:func:`hubopt.model.dynamics.holds`)."""
     p = params
     waypoints = np.asarray(waypoints, int)
     out = sp.csc_matrix((len(points_mm), len(waypoints)))
-    if p.landing_rise_s <= 0 or not len(waypoints):
+    if not dyn.holds(p) or not len(waypoints):
         return out
     frames = [tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], p) for k in waypoints]
     shares, weights = dyn.hold_quadrature()
@@ -188,7 +188,10 @@ def process_terms(traj: Trajectory, timing: Timing, model: FeedModel, surface: G
     """What the paper's wear and the force's rise at touch-down (:mod:`hubopt.model.dynamics`) do to the feed
     model of ``traj`` at the speeds of ``timing``: the factor K(t) / K (q,) of every pose at its wear clock, and the
     depth (m,) [um] that the touch-downs' holds remove at the model's points whatever the feed
-    (:func:`hold_matrix` at each contact run's first waypoint, at the wear of its hold)."""
+    (:func:`hold_matrix` at each contact run's first waypoint, at the wear of its hold).  A touch-down that meets
+    the face moving is taken at the set force at once: its rise only grinds less, over a stretch whose length
+    the refined feed itself sets (a factor of the rise at the spacing stage's feed over-corrects where the
+    refinement slows down); the verifier replays it."""
     p = params
     runs = contact_runs(traj.contact)
     first = np.array([a for a, _ in runs], int)
@@ -200,7 +203,7 @@ def process_terms(traj: Trajectory, timing: Timing, model: FeedModel, surface: G
     clock[order], hold_clock = dyn.wear_clock(pose_s[order], pose_run[order], traj.cell[first], p, hold)
     hold_clock = hold_clock + 0.5 * hold
     fixed = np.zeros(len(model.points_mm))
-    if p.landing_rise_s > 0 and len(first):
+    if dyn.holds(p) and len(first):
         H = hold_matrix(traj, first, model.points_mm, surface, p, grid)
         fixed = np.asarray(H @ dyn.wear_factor(hold_clock, p)).ravel()
     return dyn.wear_factor(clock, p), fixed

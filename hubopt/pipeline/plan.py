@@ -32,6 +32,7 @@ from ..geometry.passes import CellPath, Pass, SurfaceLifter, cell_ends, is_conta
 from ..geometry.segmentation import Segmentation, segment
 from ..geometry.surface import Surface, load_surface
 from ..measure.prior import Prior
+from ..model import dynamics as dyn
 from ..model.feasibility import check_force
 from ..model.figures import BELOW_TOL_UM, depth_stats
 from ..motion.refine import (
@@ -301,7 +302,7 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
         slow = np.where(live, fastest, 0.0)
         least = np.asarray(A @ slow).ravel()
         starts = np.zeros(0, int)
-        if p.landing_rise_s > 0:                      # the hold at every touch-down: each kept piece's first waypoint
+        if dyn.holds(p):                              # the hold at every touch-down: each kept piece's first waypoint
             kept = keep & contact
             starts = np.flatnonzero(kept & ~np.concatenate([[False], kept[:-1]]))
             new = [k for k in starts if k not in holds]
@@ -344,7 +345,8 @@ def trim_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | N
         if holds:
             peak = max(float(h.max()) for h in holds.values())
             why = (f"; each touch-down's hold alone grinds up to {peak:.0f} um at {p.force_n:.3g} N ([process] "
-                   f"landing_rise_s = {p.landing_rise_s:g} s), more than the face has room for where it is short")
+                   f"landing_rise_s = {p.landing_rise_s:g} s), more than the face has room for where it is short; "
+                   f"touch-downs that meet the face moving grind no spot ([process] touch_down = \"moving\")")
         raise InputError("nothing to rework with this process: every move that grinds a short point would push a "
                          "point past wanted + over-grind - refine_over_margin_um even at the fastest feed" + why)
     traj, whole = leave_out(traj, keep, moves)

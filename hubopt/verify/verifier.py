@@ -28,8 +28,8 @@ its own:
   for; no grid of the planner's.
 
 * **time**: the Preston coefficient of every step is that of the paper's wear law at the step's time since the
-  last paper change, and every touch-down holds while the force rises (:mod:`hubopt.model.dynamics`; with the
-  defaults, no wear and the set force at once).
+  last paper change, and at every touch-down the force rises, the tool holding still or moving on
+  (:mod:`hubopt.model.dynamics`; with the defaults, no wear and the set force at once).
 
 What the verifier does not model: the force loop's dynamics beyond that rise at touch-down (the force is the set
 force at every other pose), the disc's and pad's elastic deformation beyond the Winkler pad model, and the
@@ -747,6 +747,19 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     hold = np.full(len(runs.first), dyn.hold_s(p))
     clock, hold_start = dyn.wear_clock(dt, step_run, traj.cell[runs.first], p, hold)
     wear = dyn.wear_factor(clock, p)
+    rising = 0
+    if dyn.rises_moving(p):
+        # Touch-downs that meet the face moving: h at each step still in its run's force rise solved again at
+        # the force F (1 - exp(-t / tau)) of its middle, t the contact time since the run's touch-down.
+        within = np.cumsum(dt) - dt
+        first_step = np.searchsorted(step_run, np.arange(len(runs.first)))
+        since = within - within[np.minimum(first_step, len(dt) - 1)[step_run]] + 0.5 * dt
+        share = dyn.rise_share(since, p)
+        sel = np.flatnonzero((share < 1.0) & np.isfinite(h))
+        if len(sel):
+            h[sel] = fb.solve(_Poses(poses.contact[sel], poses.axes[sel], poses.centre[sel]),
+                              force_n=share[sel] * p.force_n)
+        rising = len(sel)
 
     pts = points.points_mm
     if prior_um is not None and (np.shape(prior_um) != (len(pts),) or not np.all(np.isfinite(prior_um))):
@@ -764,7 +777,7 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     live = np.isfinite(h)
     # Holds: at every run's first waypoint, still, the force rising through the quadrature's shares of F.
     holds = 0
-    if p.landing_rise_s > 0 or basis_bin_s:
+    if dyn.holds(p) or (basis_bin_s and not dyn.rises_moving(p)):
         shares, weights = dyn.hold_quadrature()
         r_k = np.repeat(np.arange(len(runs.first)), len(shares))
         at = _poses_at(traj, quats, runs.first[r_k], np.zeros(len(r_k)), p.disc_radius_mm)
@@ -775,11 +788,11 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
         hold_bin = (np.minimum(np.floor((hold_start + 0.5 * hold) / basis_bin_s).astype(int), n_bins - 1)
                     if basis_bin_s else None)
         for i, q, c in _removal(pts, bins, at, h_hold, np.zeros(len(r_k)), zero, zero, w_t, p):
-            if p.landing_rise_s > 0:
+            if dyn.holds(p):
                 depth[q] += hold_wear[r_k[i]] * p.landing_rise_s * c
             if basis_bin_s:
                 holds_sum.add(q, hold_bin[r_k[i]], c / p.preston_k)
-        holds = len(runs.first) if p.landing_rise_s > 0 else 0
+        holds = len(runs.first) if dyn.holds(p) else 0
     basis = (RemovalBasis(moves_sum.flush(), holds_sum.flush(), (np.arange(n_bins) + 0.5) * basis_bin_s,
                           float(basis_bin_s)) if basis_bin_s else None)
     time_s = float(dt.sum() + holds * dyn.hold_s(p))
@@ -797,8 +810,9 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     out = Verification(points, depth, stats, over, solved, len(h), hr, bottomed, int((~live).sum()), edge, res,
                        time.perf_counter() - t0, hits, tested, reachable, p, holds, basis,
                        None if prior_um is None else np.asarray(prior_um, float))
-    log.info("verifier: %d stations, %d steps, %d points; %.1f %% within tolerance, largest over-grind %.2f um "
-             "(%d points), %.1f s", solved, len(h), len(pts), 100 * stats.within_tol, stats.max_over_um, over,
+    rise = f" ({rising} in a moving touch-down's force rise)" if rising else ""
+    log.info("verifier: %d stations, %d steps%s, %d points; %.1f %% within tolerance, largest over-grind %.2f um "
+             "(%d points), %.1f s", solved, len(h), rise, len(pts), 100 * stats.within_tol, stats.max_over_um, over,
              out.wall_s)
     if hits:
         log.warning("verifier: at %d of %d poses the tool's plate or housing meets the part", hits, tested)

@@ -84,29 +84,35 @@ force is lowered so that one fast pass grinds at most 5 um. It is judged here tw
 surface."""),
 ("code", """calibrated = dataclasses.replace(config, process=cal.process(config.process))
 judge = dataclasses.replace(config, process=true)
-try:
-    fix = rework(planned.plan, Prior(m.points_mm, m.depth_um), calibrated)
-except InputError as exc:           # what `hubopt rework` prints as its one line
-    print(f"rework refused: {exc}")
-else:
+prior = Prior(m.points_mm, m.depth_um)
+
+def report(fix, touch_down):
     f = fix.figures
     print(f"rework: force {fix.planned.plan.config.process.force_n:.3g} N, {f['passes']} passes, "
           f"{f['grinding_s']:.0f} s grinding (the first plan {planned.timing.contact_s:.0f} s)")
     print(f"measured before the rework {f['rework_of']['within_tol']:.1%} within tolerance; verified after "
-          f"{f['within_tol']:.1%}, {f['over_points']} points over")
-    # the rework's program runs at its own force (lowered for the rework), in the true process
+          f"{f['within_tol']:.1%}; gate: {'; '.join(f['gate']['reasons']) or 'passed'}")
+    # the rework's program runs at its own force (lowered for the rework) and touch-down, in the true process
     force = fix.planned.plan.config.process.force_n
-    at_force = dataclasses.replace(judge, process=dataclasses.replace(true, force_n=force))
+    at_force = dataclasses.replace(judge, process=dataclasses.replace(true, force_n=force, touch_down=touch_down))
     after = verify_trajectory(fix.planned.plan.trajectory, face, at_force, 11,
                               prior=Prior(truth_points.points_mm, truth.depth_um))
     print(f"under the true process, on the truly ground surface: {after.stats.within_tol:.1%} within tolerance "
-          f"(the first grind {truth.stats.within_tol:.1%}), largest over-grind {after.stats.max_over_um:.1f} um")"""),
-("md", """The rework leaves out every waypoint whose moves, or whose touch-down's hold, would push a point past the
-limit even at the fastest feed. With the force rising over 0.25 s at every touch-down, each hold grinds a spot
-tens of um deep at a standstill, deeper than the room the face has left where it is short, and the first grind's
-own holds have already over-ground spots along the passes; so here it keeps little or nothing (then it says so
-in one line and writes nothing), and what the part lacks stays unground. Without a landing transient `benchmarks/rework.py` shows the loop
-closing (`docs/results.md`)."""),
+          f"(the first grind {truth.stats.within_tol:.1%})")
+
+try:
+    report(rework(planned.plan, prior, calibrated), "hold")
+except InputError as exc:           # what `hubopt rework` prints as its one line
+    print(f"rework refused: {exc}")"""),
+("md", """With the force rising over 0.25 s at every touch-down, each hold grinds a spot tens of um deep at a
+standstill, deeper than the room the face has left where it is short, and the first grind's own holds have
+already over-ground spots along the passes; so a rework whose touch-downs hold keeps little or nothing (then it
+says so in one line and writes nothing). With `[process] touch_down = "moving"` the tool meets the face already
+moving at the run's first feed (the robot program's press start moves on at once): the force rises along the
+way, no spot is ground, and the rework can fill what the part lacks. The verifier replays the rise on both
+judgements."""),
+("code", """moving = dataclasses.replace(calibrated, process=dataclasses.replace(calibrated.process, touch_down="moving"))
+report(rework(planned.plan, prior, moving), "moving")"""),
 ("md", """## Plan again with the calibrated model
 The part planned with the calibrated coefficients: the feed refinement plans with the K that each pose will
 have as the paper wears and with the depth of the touch-downs' holds. Both plans replayed with the true

@@ -39,6 +39,25 @@ def test_rapid_module_parses(planned, tmp_path, force_control):
     assert ("FCPressL" in text) == force_control
 
 
+def test_the_press_start_moves_on_where_the_model_s_touch_down_does(planned, tmp_path):
+    """The RAPID press start's force threshold is the share of the force at which the process model's
+    touch-down moves on: 95 % after a hold, 0 for one that meets the face moving."""
+    import dataclasses
+    import re
+
+    from hubopt.model.dynamics import SETTLED
+    plan = planned.plan
+    thresholds = {}
+    for touch_down in ("hold", "moving"):
+        p = dataclasses.replace(plan.config.process, landing_rise_s=0.2, touch_down=touch_down)
+        moved = dataclasses.replace(plan, config=dataclasses.replace(plan.config, process=p))
+        write_rapid(moved, tmp_path / f"{touch_down}.mod", force_control=True)
+        text = (tmp_path / f"{touch_down}.mod").read_text()
+        assert check_rapid(text) == []
+        thresholds[touch_down] = {float(m) for m in re.findall(r"FCPress1LStart p\d+, \w+, \\Fz:=[\d.]+, ([\d.]+),", text)}
+    assert thresholds == {"hold": {100 * SETTLED}, "moving": {0.0}}
+
+
 def test_rapid_checker_finds_errors(planned, tmp_path):
     path = tmp_path / "program.mod"
     write_rapid(planned.plan, path)

@@ -188,3 +188,27 @@ def test_a_rework_with_a_landing_transient_lands_only_where_its_holds_have_room(
     room = pre < limit
     assert room.sum() > 100
     assert np.max((pre + least - limit)[room]) <= 0.5, np.max((pre + least - limit)[room])
+
+
+def test_touch_downs_that_meet_the_face_moving_let_a_rework_fill_what_holds_cannot(reworked):
+    """The measured part reworked with the force rising over 0.25 s at every touch-down.  Touch-downs that hold
+    grind a spot deeper than the room the short half has: the rework is refused in one line that names the way
+    out.  Touch-downs that meet the face moving grind no spot: the rework plans, replays no hold, fills what is
+    short and pushes no point over the limit that was not over before."""
+    from hubopt.pipeline.measurement import rework
+    cfg, _, out, prior, first, _ = reworked
+    plan = dataclasses.replace(load_plan(out / "plan.json"), prior=None)
+    p = cfg.process
+    hold, moving = (dataclasses.replace(cfg, process=dataclasses.replace(p, landing_rise_s=0.25, touch_down=t))
+                    for t in ("hold", "moving"))
+    with pytest.raises(InputError, match="touch_down = \"moving\"") as exc:
+        rework(plan, prior, hold)
+    assert "\n" not in str(exc.value)
+    fix = rework(plan, prior, moving)
+    v = fix.verified.verification
+    assert v.holds == 0
+    pre = prior.at(v.points.points_mm)
+    before = depth_stats(pre, p.target_depth_um, p.max_over_um, weights=v.points.area_mm2)
+    assert v.stats.within_tol > before.within_tol + 0.25
+    limit = p.target_depth_um + p.max_over_um
+    assert not np.any((v.depth_um > limit + 1e-9) & (pre <= limit))

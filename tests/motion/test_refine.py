@@ -386,3 +386,49 @@ def test_the_structured_hessian_is_the_automatic_one(seed, with_over, with_hard)
     got = np.asarray(ca.densify(mine(w0, ca.DM(0, 1), lf, lg)))
     assert np.abs(expect).max() > 0
     np.testing.assert_allclose(got, expect, rtol=1e-9, atol=1e-9 * np.abs(expect).max())
+
+
+def test_a_moving_touch_down_grinds_no_spot():
+    """A touch-down that meets the face moving: the verifier grinds nowhere more than with the set force at once
+    (force share <= 1), less where the force is still rising, the same past the rise, and holds nothing; the
+    planner adds no fixed depth for it.  Refined by the planner, each under its process and judged by the
+    verifier, the run's first millimetres come out without the hold's spot (its peak over 20 um lower: no feed
+    takes a hold's spot back on a single pass)."""
+    from shapely.geometry import box
+
+    from hubopt.model import dynamics as dyn
+    from hubopt.motion.refine import process_terms
+    from hubopt.verify.verifier import Resolution, verify, verify_points
+
+    from ..helpers import plate
+    tau = 0.3
+    p = dataclasses.replace(P, landing_rise_s=tau, touch_down="moving")
+    traj = straight_pass(-60.0, 60.0, 70.0, 5.0)
+    timing = time_parameterise(traj, p)
+    mesh = plate(20.0, 160.0)
+    pts = verify_points(box(-110, 66, 40, 74), mesh, Resolution(spacing_mm=1.0), seed=2)
+    model = feed_model(traj, PLANE, pts.points_mm, p, step_mm=1.0)
+    k, fixed = process_terms(traj, timing, model, PLANE, p)
+    assert np.all(k == 1.0) and np.all(fixed == 0.0)                    # no wear, no hold
+    res = Resolution(elements=1600, step_mm=1.0, sub_mm=0.25)
+    hold = dataclasses.replace(p, touch_down="hold")
+    moving = verify(traj, p, mesh, pts, res)
+    at_once = verify(traj, dataclasses.replace(p, landing_rise_s=0.0), mesh, pts, res)
+    held = verify(traj, hold, mesh, pts, res)
+    assert moving.holds == 0 and held.holds == 1
+    assert np.all(moving.depth_um <= at_once.depth_um + 1e-9)
+    assert held.depth_um.max() > at_once.depth_um.max() + 5.0                     # the hold grinds a spot
+    x = pts.points_mm[:, 0]
+    rise_mm = dyn.RISEN_U * tau * 5.0
+    start = (x > -60.0 - P.disc_radius_mm) & (x < -60.0 + rise_mm)
+    assert np.max(at_once.depth_um[start] - moving.depth_um[start]) > 5.0
+    past = (x > -60.0 + rise_mm + 20.0) & (x < 40.0)                    # the patch reaches less than 20 mm
+    assert past.any()
+    np.testing.assert_allclose(moving.depth_um[past], at_once.depth_um[past], rtol=1e-9, atol=1e-9)
+    first = (x > -64.0) & (x < -60.0 + 2.0 * rise_mm)                  # with the hold's spot
+    peaks = []
+    for q in (p, hold):
+        _, f_ = process_terms(traj, timing, model, PLANE, q)
+        refined, _ = refine_feed(traj, timing, model, q, aim_um=0.0, time_weight=0.0, fixed_um=f_)
+        peaks.append(float(verify(refined, q, mesh, pts, res).depth_um[first].max()))
+    assert peaks[0] < peaks[1] - 20.0, peaks
