@@ -128,7 +128,8 @@ def case(row) -> dict:
 
 
 def ignored(plan_dir: str, wear: float, rise: float) -> dict:
-    """The plan's verified figures, again with paper wear and with a force rise at touch-down."""
+    """The plan's verified figures, again with paper wear and with a force rise at touch-down (the tool holding
+    still while it rises, or meeting the face moving)."""
     from hubopt.io.export import load_plan
     from hubopt.pipeline.plan import load_face, verify_trajectory
     plan = load_plan(Path(plan_dir) / "plan.json")
@@ -136,6 +137,8 @@ def ignored(plan_dir: str, wear: float, rise: float) -> dict:
     rows = []
     for label, kw in (("as planned", {}), (f"paper wear {wear:g} /s", {"wear_per_s": wear}),
                       (f"force rise {rise:g} s at touch-down", {"landing_rise_s": rise}),
+                      (f"force rise {rise:g} s, touching down moving",
+                       {"landing_rise_s": rise, "touch_down": "moving"}),
                       ("both", {"wear_per_s": wear, "landing_rise_s": rise})):
         cfg = dataclasses.replace(plan.config, process=dataclasses.replace(plan.config.process, **kw))
         t0 = time.perf_counter()
