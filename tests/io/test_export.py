@@ -54,7 +54,8 @@ def test_the_press_start_moves_on_where_the_model_s_touch_down_does(planned, tmp
         write_rapid(moved, tmp_path / f"{touch_down}.mod", force_control=True)
         text = (tmp_path / f"{touch_down}.mod").read_text()
         assert check_rapid(text) == []
-        thresholds[touch_down] = {float(m) for m in re.findall(r"FCPress1LStart p\d+, \w+, \\Fz:=[\d.]+, ([\d.]+),", text)}
+        starts = re.findall(r"FCPress1LStart p\d+, \w+, \\Fz:=[\d.]+, ([\d.]+),", text)
+        thresholds[touch_down] = {float(m) for m in starts}
     assert thresholds == {"hold": {100 * SETTLED}, "moving": {0.0}}
 
 
