@@ -290,22 +290,29 @@ def test_refined_feed_agrees_with_the_simulator_and_improves_the_face(planned, d
     assert depth_map.stats.rms_um < unrefined.stats.rms_um
 
 
+def _one_pass_on_a_plate(p):
+    """One 120 mm pass at 5 mm/s along y = 70 mm on a plate, its timing, the plate's mesh, the verifier's points
+    of a band around the pass (1 mm apart, beyond its start) and the feed model there."""
+    from shapely.geometry import box
+
+    from hubopt.verify.verifier import Resolution, verify_points
+
+    from ..helpers import plate
+    traj = straight_pass(-60.0, 60.0, 70.0, 5.0)
+    mesh = plate(20.0, 160.0)
+    pts = verify_points(box(-110, 66, 40, 74), mesh, Resolution(spacing_mm=1.0), seed=2)
+    return traj, time_parameterise(traj, p), mesh, pts, feed_model(traj, PLANE, pts.points_mm, p, step_mm=1.0)
+
+
 def test_wear_and_touch_down_terms_against_the_verifier():
     """The planner's own wear factors and touch-down depth (process_terms) against the verifier's replay, which
     models both on its own code path; and a feed refined with them grinds the wanted depth more evenly under
     that process than one that ignores them."""
-    from shapely.geometry import box
-
     from hubopt.motion.refine import process_terms
-    from hubopt.verify.verifier import Resolution, verify, verify_points
+    from hubopt.verify.verifier import Resolution, verify
 
-    from ..helpers import plate
     p = dataclasses.replace(P, wear_per_s=0.01, landing_rise_s=0.3, paper_change="never")
-    traj = straight_pass(-60.0, 60.0, 70.0, 5.0)
-    timing = time_parameterise(traj, p)
-    mesh = plate(20.0, 160.0)
-    pts = verify_points(box(-110, 66, 40, 74), mesh, Resolution(spacing_mm=1.0), seed=2)
-    model = feed_model(traj, PLANE, pts.points_mm, p, step_mm=1.0)
+    traj, timing, mesh, pts, model = _one_pass_on_a_plate(p)
     k, fixed = process_terms(traj, timing, model, PLANE, p)
     t = model.pose_mm / 5.0
     clock = np.cumsum(t) - 0.5 * t + 3.0 * 0.3          # contact time since the start, the hold first
@@ -394,20 +401,13 @@ def test_a_moving_touch_down_grinds_no_spot():
     planner adds no fixed depth for it.  Refined by the planner, each under its process and judged by the
     verifier, the run's first millimetres come out without the hold's spot (its peak over 20 um lower: no feed
     takes a hold's spot back on a single pass)."""
-    from shapely.geometry import box
-
     from hubopt.model import dynamics as dyn
     from hubopt.motion.refine import process_terms
-    from hubopt.verify.verifier import Resolution, verify, verify_points
+    from hubopt.verify.verifier import Resolution, verify
 
-    from ..helpers import plate
     tau = 0.3
     p = dataclasses.replace(P, landing_rise_s=tau, touch_down="moving")
-    traj = straight_pass(-60.0, 60.0, 70.0, 5.0)
-    timing = time_parameterise(traj, p)
-    mesh = plate(20.0, 160.0)
-    pts = verify_points(box(-110, 66, 40, 74), mesh, Resolution(spacing_mm=1.0), seed=2)
-    model = feed_model(traj, PLANE, pts.points_mm, p, step_mm=1.0)
+    traj, timing, mesh, pts, model = _one_pass_on_a_plate(p)
     k, fixed = process_terms(traj, timing, model, PLANE, p)
     assert np.all(k == 1.0) and np.all(fixed == 0.0)                    # no wear, no hold
     res = Resolution(elements=1600, step_mm=1.0, sub_mm=0.25)
