@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import IPOPT_SOLVED, InputError, SolveError
+from ..model import dynamics as dyn
 from ..params import ProcessParams
 from ..verify.verifier import RemovalBasis
 
@@ -167,6 +168,10 @@ def calibrate(basis: RemovalBasis, measured_um: np.ndarray, points_mm: np.ndarra
         cov = np.full((int(free.sum()),) * 2, np.inf)
     half = Z95 * np.sqrt(np.maximum(np.diag(cov), 0.0))
     value = x * problem.scale
+    if not free[2] and dyn.rises_moving(process):
+        # touch-downs that met the face moving: the basis's moves hold their rise at the process's tau (their
+        # depth is not linear in it), so it is kept, not fitted
+        value[2] = process.landing_rise_s
     ci: list[tuple[float, float] | None] = [None, None, None]
     for j, i in enumerate(np.flatnonzero(free)):
         ci[i] = (float(value[i] - half[j] * problem.scale[i]), float(value[i] + half[j] * problem.scale[i]))

@@ -232,3 +232,21 @@ def test_cli_refuses_bad_input_and_writes_nothing(tmp_path, capsys):
     assert "no plan.json" in capsys.readouterr().err
     assert main(["calibrate", str(tmp_path), str(tmp_path), "--json", str(tmp_path / "c.json")]) == 2
     assert not (tmp_path / "m").exists() and not (tmp_path / "c.json").exists()
+
+
+def test_a_program_that_touched_down_moving_keeps_its_rise_time(ground):
+    """A program whose touch-downs met the face moving has no hold to fit the rise time on (its moves already
+    hold the rise at the process's tau): the fit keeps the process's rise time, not 0, and recovers K."""
+    import dataclasses
+
+    import scipy.sparse as sp
+
+    from hubopt.verify.verifier import RemovalBasis
+    _, replay, truth_p, _, _, _ = ground
+    b = replay.basis
+    moving = RemovalBasis(b.moves, sp.csr_matrix(b.holds.shape), b.clock_s, b.bin_s)
+    p = dataclasses.replace(replay.params, landing_rise_s=0.2, touch_down="moving")
+    cal = calibrate(moving, moving.depth_um(truth_p.preston_k), replay.points.points_mm, replay.points.area_mm2, p)
+    assert "landing_rise_s" not in cal.fitted and cal.landing_rise_s_ci is None
+    assert cal.landing_rise_s == 0.2 and cal.process(p).landing_rise_s == 0.2
+    assert cal.preston_k == pytest.approx(truth_p.preston_k, rel=1e-4)
