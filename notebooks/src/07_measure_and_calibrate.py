@@ -98,21 +98,19 @@ def report(fix, touch_down):
     after = verify_trajectory(fix.planned.plan.trajectory, face, at_force, 11,
                               prior=Prior(truth_points.points_mm, truth.depth_um))
     print(f"under the true process, on the truly ground surface: {after.stats.within_tol:.1%} within tolerance "
-          f"(the first grind {truth.stats.within_tol:.1%})")
-
+          f"(the first grind {truth.stats.within_tol:.1%})")"""),
+("md", """With the force rising over 0.25 s at every touch-down, each hold grinds a spot tens of um deep at a
+standstill, deeper than the room the face has left where it is short, and the first grind's own
+holds have already over-ground spots along the passes; so a rework whose touch-downs hold (the calibrated
+config as it is) keeps nothing, and `rework` refuses it in one line (`hubopt rework` exits with status 2 and
+writes nothing). With `[process] touch_down = "moving"` the tool meets the face already moving at the run's
+first feed (the robot program's press start moves on at once): the force rises along the way, no spot is
+ground, and the rework can fill what the part lacks. The verifier replays the rise on both judgements."""),
+("code", """moving = dataclasses.replace(calibrated, process=dataclasses.replace(calibrated.process, touch_down="moving"))
 try:
-    report(rework(planned.plan, prior, calibrated), "hold")
+    report(rework(planned.plan, prior, moving), "moving")
 except InputError as exc:           # what `hubopt rework` prints as its one line
     print(f"rework refused: {exc}")"""),
-("md", """With the force rising over 0.25 s at every touch-down, each hold grinds a spot tens of um deep at a
-standstill, deeper than the room the face has left where it is short, and the first grind's own holds have
-already over-ground spots along the passes; so a rework whose touch-downs hold keeps little or nothing (then it
-says so in one line and writes nothing). With `[process] touch_down = "moving"` the tool meets the face already
-moving at the run's first feed (the robot program's press start moves on at once): the force rises along the
-way, no spot is ground, and the rework can fill what the part lacks. The verifier replays the rise on both
-judgements."""),
-("code", """moving = dataclasses.replace(calibrated, process=dataclasses.replace(calibrated.process, touch_down="moving"))
-report(rework(planned.plan, prior, moving), "moving")"""),
 ("md", """## Plan again with the calibrated model
 The part planned with the calibrated coefficients: the feed refinement plans with the K that each pose will
 have as the paper wears and with the depth of the touch-downs' holds. Both plans replayed with the true
