@@ -248,7 +248,7 @@ class ProcessParams(_TomlMixin):
                              "how the tool meets the face with a force rise (landing_rise_s > 0): 'hold' stays "
                              "where it touches down until the force reaches 95 % (3 tau), then moves on (a press "
                              "start, which grinds a spot); 'moving' meets the face already moving at the run's "
-                             "first feed, the force rising along the way (no spot; the run's first 3 tau of feed "
+                             "first feed, the force rising along the way (no spot; the run's first few tau of feed "
                              "ground less)")
 
     def __post_init__(self) -> None:
