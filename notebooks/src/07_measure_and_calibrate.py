@@ -10,7 +10,7 @@ The loop a process engineer runs: plan, grind, scan, calibrate the process model
 part still lacks, and plan the next parts with the calibrated model. Here the grinding and the scanner are simulated, so that the truth is known: a plate with
 an off-centre hole (150 x 110 mm) is planned with the paper's Preston coefficient, then "ground" by the
 verifier with a process that removes 12 % more, whose paper wears (K falling 0.3 % per second of grinding) and
-whose force rises over 0.25 s at every touch-down, and the paper is not changed. The scan is that surface every 0.3 mm with 5 um of noise,
+whose force rises over 0.25 s at every touch-down, and the paper is not changed. The scan is that surface every 0.5 mm with 5 um of noise,
 1 % outliers, turned by a few degrees and shifted by a few mm. On the command line the same steps are
 `hubopt measure OUTDIR after.ply --out DIR`, `hubopt calibrate OUTDIR DIR --json cal.json` and
 `hubopt rework OUTDIR DIR --config cal.toml --out FIX`."""),
@@ -48,7 +48,7 @@ face = planned.face
 truth_points = verify_points(face.region, face.mesh, Resolution(spacing_mm=0.8), seed=7)
 truth = verify(planned.plan.trajectory, true, face.part_mesh, truth_points,
                Resolution(elements=3200, step_mm=1.0, h_tol_mm=0.001, sub_mm=0.25))
-scan = synthetic_scan(face.part_mesh, truth_points.points_mm, truth.depth_um, noise_um=5.0, outliers=0.01,
+scan = synthetic_scan(face.part_mesh, truth_points.points_mm, truth.depth_um, spacing_mm=0.5, noise_um=5.0, outliers=0.01,
                       rotation_deg=(2.0, -1.5, 3.0), translation_mm=(3.0, -2.0, 4.0), seed=3)
 trimesh.PointCloud(scan).export(folder / "after.ply")
 print(f"scan: {len(scan)} points; true depth {truth.stats.within_tol:.1%} within tolerance")"""),
