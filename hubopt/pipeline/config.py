@@ -93,6 +93,10 @@ class PlanConfig(_TomlMixin):
                                         "depth between its points): about the RMS of the planner's depth against "
                                         "the verifier's (results/verify.json); the verify-and-tighten rounds hold "
                                         "the rest", lo=0.0, lo_open=False)
+    wear_rounds: int = spec(2, "1", "with paper wear ([process] wear_per_s > 0): the feed refinement is solved again "
+                            "this many times, each with the wear clock of the feed the previous solve refined (the "
+                            "first uses the spacing stage's feed); 0: once", lo=0, hi=10, lo_open=False,
+                            hi_open=False)
     tighten_rounds: int = spec(3, "1", "verify-and-tighten rounds after the feed refinement: the verifier (on its "
                                "own points, of another seed than the final verification's) finds where the depth "
                                "exceeds wanted + over-grind - verify_guard_um, the refinement lowers its limit at "
@@ -126,7 +130,7 @@ class PlanConfig(_TomlMixin):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("seed", "tighten_rounds", "mend_rounds"):
+        for name in ("seed", "wear_rounds", "tighten_rounds", "mend_rounds"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
                 raise InputError(f"PlanConfig.{name} = {v!r}: expected a whole number")

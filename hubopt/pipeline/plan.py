@@ -418,17 +418,33 @@ def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior |
     """The trajectory with its feed planned again for an even depth over the whole face
     (:func:`hubopt.motion.refine.refine_feed`), timed again.  With paper wear or a force rise at touch-down in the
     process, the refinement plans with the K that each pose has at the wear clock of the spacing stage's feed and
-    with the depth of the touch-downs' holds (:func:`hubopt.motion.refine.process_terms`).  prior : the depth the
-    face already has (a rework): the wanted depth and the limit at each point are what it leaves
-    (:func:`prior_terms`)."""
+    with the depth of the touch-downs' holds (:func:`hubopt.motion.refine.process_terms`); with paper wear it is
+    solved again ``[plan] wear_rounds`` times, each with the wear clock of the feed the previous solve refined.
+    prior : the depth the face already has (a rework): the wanted depth and the limit at each point are what it
+    leaves (:func:`prior_terms`)."""
     p, cfg = config.process, config.plan
+    if motion.removal is None:
+        motion = replace(motion, removal=face_removal(motion.trajectory, layout, config))
     removal, fixed = refinement_model(motion, layout, config)
     target, limit = prior_terms(removal.points_mm, prior, config)
     caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[removal.waypoints]
-    traj, refinement = refine_feed(motion.trajectory, motion.timing, removal, p, cfg.aim_um, cfg.refine_time_weight,
-                                   over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
-                                   knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), fixed_um=fixed,
-                                   target_um=target, limit_um=limit, v_max_mm_s=caps)
+
+    def solve(model: FeedModel, fixed_um: np.ndarray | None) -> tuple[Trajectory, FeedRefinement]:
+        return refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
+                           over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
+                           knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), fixed_um=fixed_um,
+                           target_um=target, limit_um=limit, v_max_mm_s=caps)
+    traj, refinement = solve(removal, fixed)
+    for k in range(cfg.wear_rounds if p.wear_per_s > 0 else 0):
+        # the wear clock of the feed just refined, not of the spacing stage's: each pose's K as it will be
+        clocked = replace(motion, timing=time_parameterise(traj, p))
+        traj, again = solve(*refinement_model(clocked, layout, config))
+        log.info("feed refinement with the wear clock of the refined feed, round %d: model RMS %.2f um, %.1f %% "
+                 "within tolerance", k + 1, again.after.rms_um, 100 * again.after.within_tol)
+        # "before" stays the spacing stage's feed (under the first solve's clock)
+        refinement = replace(again, depth_before_um=refinement.depth_before_um, before=refinement.before,
+                             iterations=refinement.iterations + again.iterations,
+                             wall_s=refinement.wall_s + again.wall_s)
     return Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
 
 

@@ -169,3 +169,30 @@ def test_bad_input_gives_one_line_and_writes_nothing(tmp_path, capsys):
         assert not out.exists(), name
     leftovers = [p for p in tmp_path.iterdir() if p.name.startswith("tmp")]
     assert leftovers == []
+
+
+def test_with_paper_wear_the_refinement_plans_with_the_clock_of_its_own_feed(tmp_path):
+    """A plate planned with paper wear (0.3 % per second, changed at every sub-region): refined once, each pose's
+    K is that of the spacing stage's wear clock; with the wear rounds, that of the refined feed's own clock.  The
+    refinement's own depth then agrees with the verifier's replay (which times the executed feed) at least 30 %
+    better in RMS, and no less of the face is within tolerance."""
+    import tomllib
+
+    from hubopt.batch.example import SMALL_CONFIG, write_plate
+    from hubopt.pipeline.config import Config
+    from hubopt.pipeline.plan import verify_trajectory
+    model = write_plate(tmp_path / "plate.stl")
+    cfg = Config.from_dict(tomllib.loads(SMALL_CONFIG)["config"])
+    cfg = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, refine="face", tighten_rounds=0),
+                              process=dataclasses.replace(cfg.process, wear_per_s=3e-3, paper_change="sub-region"))
+    agree, within = [], []
+    for rounds in (0, 2):
+        c = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, wear_rounds=rounds))
+        planned = plan_hub(model, c, axis=(0.0, 0.0, 1.0))
+        v = verify_trajectory(planned.plan.trajectory, planned.face, c, 5)
+        err = v.depth_um - planned.refinement.depth_at(v.points.points_mm[:, :2])
+        agree.append(float(np.sqrt(np.mean(err ** 2))))
+        within.append(v.stats.within_tol)
+        assert v.over_points == 0
+    assert agree[1] < 0.7 * agree[0], agree
+    assert within[1] >= within[0], within
