@@ -95,8 +95,17 @@ def wear_clock(step_s: np.ndarray, step_run: np.ndarray, run_cell: np.ndarray, p
         start[k] = clock
         clock += run_s[k]
     # Within a run: its start, its hold, then the steps one after another.
-    first = np.searchsorted(step_run, np.arange(r))
-    within = np.cumsum(step_s) - step_s
-    offset = within - within[first[step_run]]
-    mid = start[step_run] + hold[step_run] + offset + 0.5 * step_s
+    mid = start[step_run] + hold[step_run] + contact_since_touch_down(step_s, step_run)
     return mid, start
+
+
+def contact_since_touch_down(step_s: np.ndarray, step_run: np.ndarray) -> np.ndarray:
+    """Contact time [s] (m,) from each step's run's touch-down to the step's middle (its hold not counted).
+
+    step_s (m,) [s]: the duration of each contact step, in program order; step_run (m,) int: its contact run
+    (non-decreasing)."""
+    step_s = np.asarray(step_s, float)
+    step_run = np.asarray(step_run, int)
+    within = np.cumsum(step_s) - step_s
+    first = np.searchsorted(step_run, step_run)                   # each step's run's first step
+    return within - within[first] + 0.5 * step_s

@@ -751,10 +751,7 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     if dyn.rises_moving(p):
         # Touch-downs that meet the face moving: h at each step still in its run's force rise solved again at
         # the force F (1 - exp(-t / tau)) of its middle, t the contact time since the run's touch-down.
-        within = np.cumsum(dt) - dt
-        first_step = np.searchsorted(step_run, np.arange(len(runs.first)))
-        since = within - within[np.minimum(first_step, len(dt) - 1)[step_run]] + 0.5 * dt
-        share = dyn.rise_share(since, p)
+        share = dyn.rise_share(dyn.contact_since_touch_down(dt, step_run), p)
         sel = np.flatnonzero((share < 1.0) & np.isfinite(h))
         if len(sel):
             h[sel] = fb.solve(_Poses(poses.contact[sel], poses.axes[sel], poses.centre[sel]),
