@@ -70,7 +70,7 @@ class CellPlan:
 
 class DepthPrediction:
     """The optimisers' own depth prediction (each sub-region's cross-profile model) of planned sub-regions,
-    at any wheel-plane points."""
+    at any wheel-plane points; each sub-region in its own sweep family (``family``: that of those added)."""
 
     def __init__(self, family):
         self.family = family
@@ -81,24 +81,31 @@ class DepthPrediction:
         self.cells.append(cp)
         v = cp.profile.v_mm
         reach = float(np.max(np.abs(v[cp.profile.P.reshape(-1, len(v)).max(axis=0) > 0])))   # [mm] across the paths
-        self._fns.append((profile_function(cp.profile), reach))
+        self._fns.append((profile_function(cp.profile), reach, self.family))
+
+    def joined(self, other: "DepthPrediction") -> "DepthPrediction":
+        """A prediction of this one's sub-regions and ``other``'s (each keeps its family)."""
+        out = DepthPrediction(self.family)
+        out.cells = self.cells + other.cells
+        out._fns = self._fns + other._fns
+        return out
 
     def depth(self, xy: np.ndarray) -> np.ndarray:
         """Predicted depth (k,) [um] at wheel-plane points (k, 2)."""
         xy = np.atleast_2d(np.asarray(xy, float))
         out = np.zeros(len(xy))
-        for cp, (P, reach) in zip(self.cells, self._fns):
-            t, phi = self.family.strip_coords(xy, cp.t_ref)
+        for cp, (P, reach, family) in zip(self.cells, self._fns):
+            t, phi = family.strip_coords(xy, cp.t_ref)
             for L, q, ext in zip(cp.levels_mm, cp.dwell_per_mm, cp.t_extent):
                 near = np.abs(phi - L) < reach
                 if not near.any():
                     continue
                 tt = t[near]
                 if np.isnan(ext[0]):
-                    qq = np.interp(tt, cp.t_stations, q, period=self.family.period)
+                    qq = np.interp(tt, cp.t_stations, q, period=family.period)
                 else:
                     qq = np.where((tt >= ext[0]) & (tt <= ext[1]), np.interp(tt, cp.t_stations, q), 0.0)
-                out[near] += qq * P(L, phi[near] - L, tt) * self.family.jacobian(L, phi[near])
+                out[near] += qq * P(L, phi[near] - L, tt) * family.jacobian(L, phi[near])
         return out
 
 

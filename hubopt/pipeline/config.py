@@ -120,6 +120,10 @@ class PlanConfig(_TomlMixin):
                              "tolerance; below it, or with any verified point over the limit or any collision, "
                              "hubopt plan warns and exits with status 3", lo=0.0, hi=1.0, lo_open=False,
                              hi_open=False)
+    cross: str = choice("lines", ("lines", "off"), "cross passes: where the reachability map finds the tool "
+                        "clear of the part at a point, but not feeding along the sweep family's curves, the "
+                        "patches of such points are ground by straight passes in the direction (every 45 deg) "
+                        "that keeps the tool clear at most of them (hubopt.pipeline.cross), or off")
     reach_spacing_mm: float = spec(4.0, "mm", "spacing of the face points at which the reachability map tests "
                                    "whether a clear tool pose touches them", lo=1.0, hi=50.0, lo_open=False,
                                    hi_open=False)

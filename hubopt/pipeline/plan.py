@@ -3,7 +3,8 @@ stages, each with one typed result:
 
 1. :func:`layout_face` -> :class:`Layout`: the part, its face and the face's sub-regions;
 2. :func:`~hubopt.pipeline.cells.plan_cells` -> :class:`~hubopt.pipeline.cells.CellPlans`: every
-   sub-region's pass levels and dwell;
+   sub-region's pass levels and dwell; :func:`~hubopt.pipeline.cross.cross_cells`: straight cross passes where
+   the tool is clear of the part, but not along the sweep's passes;
 3. :func:`sequence_cells` -> :class:`Sequenced`: the sub-regions' order and path types;
 4. :func:`trajectory_of` -> :class:`Motion`: the waypoints and their timing; :func:`trim_motion`: less the moves
    that would grind a point past the limit even at the fastest feed (and, in a rework, those with nothing short);
@@ -62,6 +63,7 @@ from ..verify.simulate import simulate
 from ..verify.verifier import Verification, part_mesh, verify, verify_points
 from .cells import CellPlan, CellPlans, DepthPrediction, plan_cells
 from .config import Config
+from .cross import cross_cells
 from .reach import Reach, reach_map
 
 log = logging.getLogger(__name__)
@@ -106,7 +108,7 @@ class Planned:
     tightening : the verify-and-tighten rounds (:func:`tighten_motion`), one dict each; reach : the reachability
     map (:func:`~hubopt.pipeline.reach.reach_map`); clearance : what the tool clearance changed in the
     trajectory (:func:`~hubopt.motion.trajectory.clear_trajectory`); robot : the cell's arm against the
-    trajectory (:func:`~hubopt.cell.reach.cell_reach`)."""
+    trajectory (:func:`~hubopt.cell.reach.cell_reach`); cross : see below."""
 
     plan: Plan
     surface: Surface = field(repr=False)
@@ -122,6 +124,8 @@ class Planned:
     reach: Reach | None = field(default=None, repr=False)
     clearance: dict = field(default_factory=dict)
     robot: CellReach | None = field(default=None, repr=False)
+    cross: tuple = field(default=(), repr=False)
+    """The patches ground by cross passes (:class:`~hubopt.pipeline.cross.CrossPatch`)."""
 
 
 def progress_bar(enabled: bool, total: int, desc: str):
@@ -658,6 +662,8 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
                    model_to_wheel=model_to_wheel)
     reach = timed("reach_s", reach_map, layout.face, layout.lifter, config)
     cells = timed("spacing_s", plan_cells, layout.segmentation, layout.face, layout.lifter, config, progress, prior)
+    cross = timed("cross_s", cross_cells, layout, config, cells, reach, progress, prior)
+    cells, reach = cross.cells, cross.reach
     sequenced = timed("sequencing_and_trajectory_s", sequence_cells, cells.passes, layout, config)
     motion = timed("sequencing_and_trajectory_s", trajectory_of, sequenced, layout, config)
     motion = timed("sequencing_and_trajectory_s", trim_motion, motion, layout, config, prior)
@@ -681,7 +687,8 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
              sum(len(c.levels_mm) for c in plan.cells), sequenced.sequence.lifts, motion.timing.contact_s,
              motion.timing.air_s)
     return Planned(plan, layout.surface, layout.face, layout.segmentation, sequenced.paths, sequenced.sequence,
-                   motion.timing, cells.prediction, stage, motion.refinement, rounds, reach, motion.clearance, robot)
+                   motion.timing, cells.prediction, stage, motion.refinement, rounds, reach, motion.clearance, robot,
+                   cross.patches)
 
 
 def simulate_plan(planned: Planned, progress: bool = False, spacing_mm: float | None = None,

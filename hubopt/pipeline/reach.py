@@ -3,7 +3,8 @@ its contact edge there, feeding in each of eight directions (every 45 degrees in
 tilt side of a pass in any direction) and along the sweep family's curve through the point (either way); the
 point is reachable when one of these poses keeps the plate and the housing clear of the part
 (:class:`~hubopt.model.tool.Clearance`), and reachable along the passes when one of the last two does: the
-plan's passes feed along those curves, so the rest of the reachable face needs passes in another direction."""
+plan's passes feed along those curves, so the rest of the reachable face needs passes in another direction
+(:mod:`hubopt.pipeline.cross`)."""
 from __future__ import annotations
 
 import logging
@@ -25,12 +26,15 @@ DIRECTIONS = 8
 class Reach:
     """The reachability map: grid points (m, 3) [mm] on the face, reachable (m,) bool, the grid's spacing [mm]
     (each point stands for spacing^2 of projected area); along_passes (m,) bool: reachable feeding along the
-    sweep family's curves (a subset of reachable; None: not tested)."""
+    sweep family's curves or a cross patch's lines (:mod:`hubopt.pipeline.cross`; a subset of reachable; None:
+    not tested); normals: see below."""
 
     points_mm: np.ndarray = field(repr=False)
     reachable: np.ndarray = field(repr=False)
     spacing_mm: float
     along_passes: np.ndarray | None = field(default=None, repr=False)
+    normals: np.ndarray | None = field(default=None, repr=False)
+    """(m, 3) the face's outward normals at the points (None: not kept)."""
 
     @property
     def along_share(self) -> float | None:
@@ -81,7 +85,7 @@ def reach_map(face: Face, lifter: SurfaceLifter, config: Config) -> Reach:
     reachable = along.copy()
     angles = 2 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
     clear_in_turn(reachable, (np.tile([np.cos(a), np.sin(a), 0.0], (m, 1)) for a in angles))
-    out = Reach(cloud.points_mm, reachable, cloud.spacing_mm, along)
+    out = Reach(cloud.points_mm, reachable, cloud.spacing_mm, along, cloud.normals)
     log.info("reach: %.1f %% of the face reachable with the tool clear of the part, %.1f %% feeding along the %s "
              "(%d grid points, %g mm)", 100 * out.share, 100 * out.along_share, family.name, len(cloud),
              cloud.spacing_mm)

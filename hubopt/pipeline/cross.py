@@ -1,0 +1,138 @@
+"""Cross passes: straight passes in another direction where the sweep family's passes cannot feed with the tool
+clear of the part (:func:`cross_cells`).
+
+The plan's passes follow the sweep curves (arcs about the axis by default).  Where a spoke meets the rim or the
+hub ring, a tool feeding along the arc strikes a wall with its plate or housing on either tilt side, while a
+tool feeding across (along the spoke, say) stays clear: the reachability map (:mod:`hubopt.pipeline.reach`)
+finds these points as reachable, but not along the passes.  Those points are joined into patches; each patch
+gets the straight-line direction (every 45 degrees, either feed sense) that keeps the tool clear at most of its
+points, is segmented by lines in that direction and planned as sub-regions of their own
+(:func:`~hubopt.pipeline.cells.plan_cells`), topping up what the sweep's passes grind there: the base depth is
+the sweep's own prediction where the map finds the tool clear along the passes, and none elsewhere (there the
+sweep's passes strike the part and are left out, :func:`~hubopt.motion.trajectory.clear_trajectory`).  The
+cross sub-regions are numbered after the sweep's; the sequencing, the tool clearance, the feed refinement and
+the verifier treat them as any other.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+
+from ..errors import InputError
+from ..geometry.segmentation import Lines, Segmentation, segment
+from ..measure.prior import Prior
+from .cells import CellPlans, plan_cells
+from .config import Config
+from .reach import Reach
+
+log = logging.getLogger(__name__)
+
+CROSS_ANGLES_DEG = (0.0, 45.0, 90.0, 135.0)
+"""The directions [deg from x] of the lines a patch may be ground along (each in both feed senses)."""
+
+
+@dataclass(frozen=True)
+class CrossPatch:
+    """A patch of the face ground by cross passes: region (shapely, wheel plane, mm); angle_deg: the lines'
+    direction; clear_share: the share of the patch's reach points where the tool feeding along them (either
+    sense) is clear; segmentation: the patch's sub-regions (numbered after the sweep's)."""
+
+    region: shapely.Geometry = field(repr=False)
+    angle_deg: float
+    clear_share: float
+    segmentation: Segmentation = field(repr=False)
+
+
+@dataclass(frozen=True)
+class Cross:
+    """The cross passes' result: cells, the sweep's and the patches' sub-regions' plans together; patches;
+    reach: the map with ``along_passes`` also true where a patch's direction keeps the tool clear."""
+
+    cells: CellPlans
+    patches: tuple[CrossPatch, ...]
+    reach: Reach = field(repr=False)
+
+
+def _patch_regions(face_region: shapely.Geometry, points_xy: np.ndarray, spacing_mm: float, min_mm2: float
+                   ) -> list[shapely.Geometry]:
+    """The connected patches (polygons, mm) of the face covered by the squares of side ``spacing_mm`` around
+    ``points_xy`` (k, 2), each at least ``min_mm2``, largest first."""
+    if not len(points_xy):
+        return []
+    h = spacing_mm / 2
+    boxes = shapely.box(points_xy[:, 0] - h, points_xy[:, 1] - h, points_xy[:, 0] + h, points_xy[:, 1] + h)
+    # closed by half a square and simplified, so that the lines' segmentation does not cut the squares' steps
+    # into slivers
+    cover = shapely.unary_union(boxes).buffer(h).buffer(-h).simplify(h / 2)
+    cover = shapely.intersection(cover, face_region)
+    parts = [g for g in getattr(cover, "geoms", [cover]) if g.geom_type == "Polygon" and g.area >= min_mm2]
+    return sorted(parts, key=lambda g: (-g.area, g.centroid.x, g.centroid.y))
+
+
+def cross_cells(layout, config: Config, first: CellPlans, reach: Reach, progress: bool = False,
+                prior: Prior | None = None) -> Cross:
+    """The sweep's sub-region plans ``first`` with cross passes added where the reachability map ``reach``
+    finds the face reachable but not along the sweep's passes (see the module's docstring).  ``[plan] cross =
+    "off"``, or no such patch of at least ``min_cell_mm2``: ``first`` as it is.  prior : the depth the face
+    already has (a rework), counted in the patches' base depth."""
+    cfg, p = config.plan, config.process
+    if cfg.cross == "off" or reach.along_passes is None:
+        return Cross(first, (), reach)
+    todo = reach.reachable & ~reach.along_passes
+    regions = _patch_regions(layout.face.region, reach.points_mm[todo, :2], reach.spacing_mm, cfg.min_cell_mm2)
+    if not regions:
+        return Cross(first, (), reach)
+    clear = layout.face.clearance(config.tool, p)
+    # The sweep's passes grind where the tool is clear along them; elsewhere they are left out.
+    swept = first.prediction.depth(reach.points_mm[:, :2]) * reach.along_passes
+    if prior is not None:
+        swept = swept + prior.at(reach.points_mm)
+    base = Prior(reach.points_mm, swept)
+    along = reach.along_passes.copy()
+    plans, passes = dict(first.plans), dict(first.passes)
+    prediction = first.prediction
+    offset = 1 + max((c.index for c in layout.segmentation.cells), default=-1)
+    patches = []
+    for region in regions:
+        inside = np.flatnonzero(todo & shapely.contains_xy(region, reach.points_mm[:, 0], reach.points_mm[:, 1]))
+        pts, nrm = reach.points_mm[inside], reach.normals[inside]
+        best = None
+        for angle in CROSS_ANGLES_DEG:
+            d = np.tile([np.cos(np.radians(angle)), np.sin(np.radians(angle)), 0.0], (len(inside), 1))
+            ok = ~clear.collides(pts, nrm, d, p) | ~clear.collides(pts, nrm, -d, p)
+            if best is None or ok.sum() > best[1].sum():
+                best = (angle, ok)
+        angle, ok = best
+        if not ok.any():
+            continue
+        try:
+            seg = segment(region, Lines(float(np.radians(angle))), cfg.r_mm)
+        except InputError as exc:
+            log.info("cross passes: a patch of %.0f mm^2 is not segmented (%s)", region.area, exc)
+            continue
+        seg = dataclasses.replace(seg, cells=tuple(dataclasses.replace(c, index=c.index + offset)
+                                                   for c in seg.cells))
+        offset += len(seg.cells)
+        try:
+            planned = plan_cells(seg, layout.face, layout.lifter, config, progress, prior=base)
+        except InputError as exc:               # nothing short in the patch, or no sub-region big enough
+            log.info("cross passes: a patch of %.0f mm^2 at %g deg gets none (%s)", region.area, angle, exc)
+            continue
+        plans.update(planned.plans)
+        passes.update(planned.passes)
+        prediction = prediction.joined(planned.prediction)
+        along[inside[ok]] = True
+        patches.append(CrossPatch(region, float(angle), float(ok.mean()), seg))
+        log.info("cross passes: a patch of %.0f mm^2 along lines at %g deg (the tool clear at %.0f %% of its reach "
+                 "points): %d sub-regions, %d passes", region.area, angle, 100 * ok.mean(), len(planned.passes),
+                 sum(len(v) for v in planned.passes.values()))
+    if not patches:
+        return Cross(first, (), reach)
+    out = dataclasses.replace(reach, along_passes=along)
+    log.info("cross passes: %d patches; %.1f %% of the face reachable along the passes (%.1f %% along the sweep's "
+             "alone)", len(patches), 100 * out.along_share, 100 * reach.along_share)
+    return Cross(CellPlans(plans, passes, prediction), tuple(patches), out)
