@@ -233,10 +233,12 @@ def _publish_outcome(outcome, out: Path, force_control: bool) -> int:
     keys = ("sub_regions", "passes", "lifts", "grinding_s", "total_s", "planning_s")
     print(json.dumps({k: figures[k] for k in keys}, indent=2))
     _print_figures(figures["verify"], figures.get("planner"))
-    along = figures.get("reachable_along_passes_share")
+    along, sweep = figures.get("reachable_along_passes_share"), figures.get("reachable_along_sweep_share")
     if along is not None and along < figures["reachable_share"]:
-        print(f"reach: {along:.1%} of the face reachable feeding along the {figures['sweep']} of the passes; the "
-              f"other {figures['reachable_share'] - along:.1%} that the tool reaches needs passes in another direction")
+        cross = "" if sweep is None or sweep >= along else f", {along - sweep:.1%} of it along the cross passes"
+        print(f"reach: {along:.1%} of the face reachable feeding along the passes ({figures['sweep']}{cross}); the "
+              f"other {figures['reachable_share'] - along:.1%} that the tool reaches is clear along no pass of the "
+              "plan ([plan] cross, min_cell_mm2)")
     if "robot" in figures:
         _print_robot(figures["robot"])
     if figures.get("tighten_rounds"):

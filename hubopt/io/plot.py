@@ -27,20 +27,22 @@ def _fill(ax, geom, **kw):
         ax.add_patch(PathPatch(path, **kw))
 
 
-def plot_segmentation(seg, paths=None, lifts=None, title: str = "", ax=None):
+def plot_segmentation(seg, paths=None, lifts=None, title: str = "", ax=None, cross=()):
     """The projection with its cells (colours), passes (lines) and lifted moves (dashed), paper Fig. 4 style.
 
-    seg : Segmentation; paths : list of CellPath (or Pass lists) to draw; lifts : list of ((3,), (3,)) moves.
+    seg : Segmentation; paths : list of CellPath (or Pass lists) to draw; lifts : list of ((3,), (3,)) moves;
+    cross : the Segmentations of cross patches (:mod:`hubopt.pipeline.cross`), drawn over seg's cells, hatched.
     """
     fig = None
     if ax is None:
         fig, ax = plt.subplots(figsize=(8, 8))
     _fill(ax, seg.region, color="0.9")
     cmap = plt.get_cmap("tab20")
-    for c in seg.cells:
-        _fill(ax, c.polygon(seg.r_mm), color=cmap(c.index % 20), alpha=0.55, lw=0)
-        mid = c.segments[len(c.segments) // 2].line
-        ax.text(*mid[len(mid) // 2], str(c.index), fontsize=8, ha="center", va="center")
+    for k, s in enumerate([seg, *cross]):
+        for c in s.cells:
+            _fill(ax, c.polygon(s.r_mm), color=cmap(c.index % 20), alpha=0.55, lw=0, hatch="///" if k else None)
+            mid = c.segments[len(c.segments) // 2].line
+            ax.text(*mid[len(mid) // 2], str(c.index), fontsize=8, ha="center", va="center")
     for path in paths or []:
         passes = getattr(path, "passes", path)
         for p in passes:

@@ -63,7 +63,9 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
     seq = planned.sequence
     fig = plot_segmentation(planned.segmentation, list(planned.paths), [(m.a, m.b) for m in seq.moves[1:] if m.lifted],
                             title=f"{len(planned.plan.cells)} sub-regions, {summary['passes']} passes, "
-                                  f"{summary['lifts']} lifts")
+                                  f"{summary['lifts']} lifts" + (f"; {len(planned.cross)} patches of cross passes "
+                                                                 "(hatched)" if planned.cross else ""),
+                            cross=[c.segmentation for c in planned.cross])
     fig.savefig(out / "layout.png", dpi=100)
     plt.close(fig)
     names = ["layout.png"]
@@ -86,7 +88,7 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
     if planned.reach is not None:
         rc = planned.reach
         along = "" if rc.along_share is None else f" ({rc.along_share:.1%} feeding along the passes)"
-        fig = plot_reach(rc.points_mm, rc.reachable, along_passes=rc.along_passes,
+        fig = plot_reach(rc.points_mm, rc.reachable, along_passes=rc.fed,
                          title=f"{rc.share:.1%} of the face reachable with the tool clear of the part{along}")
         fig.savefig(out / "reach_map.png", dpi=100)
         plt.close(fig)

@@ -80,7 +80,8 @@ class DepthPrediction:
     def add(self, cp: CellPlan) -> None:
         self.cells.append(cp)
         v = cp.profile.v_mm
-        reach = float(np.max(np.abs(v[cp.profile.P.reshape(-1, len(v)).max(axis=0) > 0])))   # [mm] across the paths
+        # [mm] across the paths (0: a profile that grinds nothing anywhere)
+        reach = float(np.max(np.abs(v[cp.profile.P.reshape(-1, len(v)).max(axis=0) > 0]), initial=0.0))
         self._fns.append((profile_function(cp.profile), reach, self.family))
 
     def joined(self, other: "DepthPrediction") -> "DepthPrediction":

@@ -50,7 +50,7 @@ class CrossPatch:
 @dataclass(frozen=True)
 class Cross:
     """The cross passes' result: cells, the sweep's and the patches' sub-regions' plans together; patches;
-    reach: the map with ``along_passes`` also true where a patch's direction keeps the tool clear."""
+    reach: the map with ``along_cross`` true where a patch's direction keeps the tool clear."""
 
     cells: CellPlans
     patches: tuple[CrossPatch, ...]
@@ -67,7 +67,7 @@ def _patch_regions(face_region: shapely.Geometry, points_xy: np.ndarray, spacing
     boxes = shapely.box(points_xy[:, 0] - h, points_xy[:, 1] - h, points_xy[:, 0] + h, points_xy[:, 1] + h)
     # closed by half a square and simplified, so that the lines' segmentation does not cut the squares' steps
     # into slivers
-    cover = shapely.unary_union(boxes).buffer(h).buffer(-h).simplify(h / 2)
+    cover = shapely.unary_union(boxes).buffer(h).buffer(-h).simplify(spacing_mm)
     cover = shapely.intersection(cover, face_region)
     parts = [g for g in getattr(cover, "geoms", [cover]) if g.geom_type == "Polygon" and g.area >= min_mm2]
     return sorted(parts, key=lambda g: (-g.area, g.centroid.x, g.centroid.y))
@@ -76,63 +76,72 @@ def _patch_regions(face_region: shapely.Geometry, points_xy: np.ndarray, spacing
 def cross_cells(layout, config: Config, first: CellPlans, reach: Reach, progress: bool = False,
                 prior: Prior | None = None) -> Cross:
     """The sweep's sub-region plans ``first`` with cross passes added where the reachability map ``reach``
-    finds the face reachable but not along the sweep's passes (see the module's docstring).  ``[plan] cross =
-    "off"``, or no such patch of at least ``min_cell_mm2``: ``first`` as it is.  prior : the depth the face
-    already has (a rework), counted in the patches' base depth."""
+    finds the face reachable but not along the sweep's passes (see the module's docstring).  The directions
+    are taken greedily: the one that keeps the tool clear at most of the points still to cover first, its
+    points joined into patches (each of at least ``min_cell_mm2``), then the next for the points left.  Each
+    patch tops up the depth of the sweep's passes and the patches planned before it.  ``[plan] cross =
+    "off"``, or no such patch: ``first`` as it is.  prior : the depth the face already has (a rework), counted
+    in the patches' base depth."""
     cfg, p = config.plan, config.process
-    if cfg.cross == "off" or reach.along_passes is None:
+    if cfg.cross == "off" or reach.along_passes is None or reach.normals is None:
         return Cross(first, (), reach)
     todo = reach.reachable & ~reach.along_passes
-    regions = _patch_regions(layout.face.region, reach.points_mm[todo, :2], reach.spacing_mm, cfg.min_cell_mm2)
-    if not regions:
+    if not todo.any():
         return Cross(first, (), reach)
     clear = layout.face.clearance(config.tool, p)
+    idx = np.flatnonzero(todo)
+    pts, nrm = reach.points_mm[idx], reach.normals[idx]
+    ok = {}                                     # angle -> (k,) the tool clear feeding along it, either sense
+    for angle in CROSS_ANGLES_DEG:
+        d = np.tile([np.cos(np.radians(angle)), np.sin(np.radians(angle)), 0.0], (len(idx), 1))
+        ok[angle] = ~clear.collides(pts, nrm, d, p) | ~clear.collides(pts, nrm, -d, p)
     # The sweep's passes grind where the tool is clear along them; elsewhere they are left out.
     swept = first.prediction.depth(reach.points_mm[:, :2]) * reach.along_passes
     if prior is not None:
         swept = swept + prior.at(reach.points_mm)
-    base = Prior(reach.points_mm, swept)
-    along = reach.along_passes.copy()
+    along = np.zeros(len(reach.points_mm), bool)
     plans, passes = dict(first.plans), dict(first.passes)
-    prediction = first.prediction
+    prediction, crossed = first.prediction, None
     offset = 1 + max((c.index for c in layout.segmentation.cells), default=-1)
+    least = max(int(np.ceil(cfg.min_cell_mm2 / reach.spacing_mm ** 2)), 1)
+    left = np.ones(len(idx), bool)
     patches = []
-    for region in regions:
-        inside = np.flatnonzero(todo & shapely.contains_xy(region, reach.points_mm[:, 0], reach.points_mm[:, 1]))
-        pts, nrm = reach.points_mm[inside], reach.normals[inside]
-        best = None
-        for angle in CROSS_ANGLES_DEG:
-            d = np.tile([np.cos(np.radians(angle)), np.sin(np.radians(angle)), 0.0], (len(inside), 1))
-            ok = ~clear.collides(pts, nrm, d, p) | ~clear.collides(pts, nrm, -d, p)
-            if best is None or ok.sum() > best[1].sum():
-                best = (angle, ok)
-        angle, ok = best
-        if not ok.any():
-            continue
-        try:
-            seg = segment(region, Lines(float(np.radians(angle))), cfg.r_mm)
-        except InputError as exc:
-            log.info("cross passes: a patch of %.0f mm^2 is not segmented (%s)", region.area, exc)
-            continue
-        seg = dataclasses.replace(seg, cells=tuple(dataclasses.replace(c, index=c.index + offset)
-                                                   for c in seg.cells))
-        offset += len(seg.cells)
-        try:
-            planned = plan_cells(seg, layout.face, layout.lifter, config, progress, prior=base)
-        except InputError as exc:               # nothing short in the patch, or no sub-region big enough
-            log.info("cross passes: a patch of %.0f mm^2 at %g deg gets none (%s)", region.area, angle, exc)
-            continue
-        plans.update(planned.plans)
-        passes.update(planned.passes)
-        prediction = prediction.joined(planned.prediction)
-        along[inside[ok]] = True
-        patches.append(CrossPatch(region, float(angle), float(ok.mean()), seg))
-        log.info("cross passes: a patch of %.0f mm^2 along lines at %g deg (the tool clear at %.0f %% of its reach "
-                 "points): %d sub-regions, %d passes", region.area, angle, 100 * ok.mean(), len(planned.passes),
-                 sum(len(v) for v in planned.passes.values()))
+    while True:
+        angle = max(CROSS_ANGLES_DEG, key=lambda a: (int(np.sum(ok[a] & left)), -a))
+        mine = ok[angle] & left
+        if mine.sum() < least:
+            break
+        left &= ~mine
+        regions = _patch_regions(layout.face.region, pts[mine, :2], reach.spacing_mm, cfg.min_cell_mm2)
+        for region in regions:
+            inside = mine & shapely.contains_xy(region, pts[:, 0], pts[:, 1])
+            try:
+                seg = segment(region, Lines(float(np.radians(angle))), cfg.r_mm)
+            except InputError as exc:
+                log.info("cross passes: a patch of %.0f mm^2 is not segmented (%s)", region.area, exc)
+                continue
+            seg = dataclasses.replace(seg, cells=tuple(dataclasses.replace(c, index=c.index + offset)
+                                                       for c in seg.cells))
+            offset += len(seg.cells)
+            base = swept if crossed is None else swept + crossed.depth(reach.points_mm[:, :2])
+            try:
+                planned = plan_cells(seg, layout.face, layout.lifter, config, progress,
+                                     prior=Prior(reach.points_mm, base))
+            except InputError as exc:           # nothing short in the patch, or no sub-region big enough
+                log.info("cross passes: a patch of %.0f mm^2 at %g deg gets none (%s)", region.area, angle, exc)
+                continue
+            plans.update(planned.plans)
+            passes.update(planned.passes)
+            prediction = prediction.joined(planned.prediction)
+            crossed = planned.prediction if crossed is None else crossed.joined(planned.prediction)
+            along[idx[inside]] = True
+            patches.append(CrossPatch(region, float(angle), float(inside.sum() / max(
+                shapely.contains_xy(region, pts[:, 0], pts[:, 1]).sum(), 1)), seg))
+            log.info("cross passes: a patch of %.0f mm^2 along lines at %g deg: %d sub-regions, %d passes",
+                     region.area, angle, len(planned.passes), sum(len(v) for v in planned.passes.values()))
     if not patches:
         return Cross(first, (), reach)
-    out = dataclasses.replace(reach, along_passes=along)
+    out = dataclasses.replace(reach, along_cross=along)
     log.info("cross passes: %d patches; %.1f %% of the face reachable along the passes (%.1f %% along the sweep's "
-             "alone)", len(patches), 100 * out.along_share, 100 * reach.along_share)
+             "alone)", len(patches), 100 * out.along_share, 100 * reach.sweep_share)
     return Cross(CellPlans(plans, passes, prediction), tuple(patches), out)

@@ -26,19 +26,37 @@ DIRECTIONS = 8
 class Reach:
     """The reachability map: grid points (m, 3) [mm] on the face, reachable (m,) bool, the grid's spacing [mm]
     (each point stands for spacing^2 of projected area); along_passes (m,) bool: reachable feeding along the
-    sweep family's curves or a cross patch's lines (:mod:`hubopt.pipeline.cross`; a subset of reachable; None:
-    not tested); normals: see below."""
+    sweep family's curves (a subset of reachable; None: not tested); normals (m, 3): the face's outward normals
+    at the points (None: not kept); along_cross (m,) bool: reachable feeding along the lines of a cross patch
+    that the plan grinds (:mod:`hubopt.pipeline.cross`; None: no cross passes)."""
 
     points_mm: np.ndarray = field(repr=False)
     reachable: np.ndarray = field(repr=False)
     spacing_mm: float
     along_passes: np.ndarray | None = field(default=None, repr=False)
     normals: np.ndarray | None = field(default=None, repr=False)
-    """(m, 3) the face's outward normals at the points (None: not kept)."""
+    along_cross: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def fed(self) -> np.ndarray | None:
+        """(m,) bool: reachable feeding along the plan's passes, the sweep's or a cross patch's (None: not
+        tested)."""
+        if self.along_passes is None or self.along_cross is None:
+            return self.along_passes
+        return self.along_passes | self.along_cross
 
     @property
     def along_share(self) -> float | None:
-        """Share of the face's projected area reachable feeding along the passes (None: not tested)."""
+        """Share of the face's projected area reachable feeding along the plan's passes, the sweep's and the
+        cross patches' (None: not tested)."""
+        if self.along_passes is None:
+            return None
+        return float(self.fed.mean()) if len(self.along_passes) else 1.0
+
+    @property
+    def sweep_share(self) -> float | None:
+        """Share of the face's projected area reachable feeding along the sweep family's curves (None: not
+        tested)."""
         if self.along_passes is None:
             return None
         return float(self.along_passes.mean()) if len(self.along_passes) else 1.0

@@ -62,6 +62,7 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
     if planned.reach is not None:
         out["reachable_share"] = planned.reach.share
         out["reachable_along_passes_share"] = planned.reach.along_share
+        out["reachable_along_sweep_share"] = planned.reach.sweep_share
     if verified is not None:
         v = verified.to_dict()
         out["verify"] = v

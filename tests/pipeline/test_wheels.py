@@ -170,6 +170,54 @@ def test_reach_along_the_passes_is_the_clear_feed_along_the_sweep_curves(deep_pl
     assert 0.0 < rc.along_share <= rc.share
 
 
+def rimmed_plate() -> trimesh.Trimesh:
+    """An annular plate (radii 40-120 mm, its face at z = 0) with a rim wall at radii 110-120 mm standing 30 mm
+    above it: next to the wall, a tool feeding along the arcs meets the wall with its plate or housing on either
+    tilt side, while one feeding across the wall, its disc away from it, is clear."""
+    rim = trimesh.creation.annulus(r_min=110.0, r_max=120.0, height=30.0, sections=256)
+    rim.apply_translation([0.0, 0.0, 15.0])
+    return trimesh.util.concatenate([plate(40.0, 120.0, sections=256), rim])
+
+
+def test_cross_passes_grind_what_the_sweep_s_passes_cannot_reach_clear():
+    """Where the tool is clear feeding across the arcs but not along them, straight cross passes grind the face:
+    the share of the reachable face within tolerance rises by more than 30 points from what the sweep's passes
+    alone feed along, no pose strikes the part, each cross pass runs straight in its patch's direction, and its cells are numbered after the sweep's."""
+    face_rule = dataclasses.replace(FAST.face, r_max_mm=108.0, part="any")          # not the rim's top
+    cfg = dataclasses.replace(FAST, face=face_rule, plan=dataclasses.replace(
+        FAST.plan, profile_station_mm=16.0, profile_step_mm=6.0))
+    surface = surface_from_mesh(rimmed_plate(), "rimmed")
+    off = plan_hub(surface=surface, config=dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, cross="off")))
+    crossed = plan_hub(surface=surface, config=cfg)
+    assert off.cross == () and off.reach.along_cross is None
+    rc = crossed.reach
+    assert rc.sweep_share == pytest.approx(off.reach.sweep_share) and rc.sweep_share < 0.3 < 0.6 < rc.share
+    # the cross patches feed the tool clear at points the sweep's passes do not
+    assert not np.any(rc.along_cross & (rc.along_passes | ~rc.reachable))
+    assert rc.along_share > rc.sweep_share + 0.3
+    angles = {pa.angle_deg for pa in crossed.cross}
+    assert len(angles) >= 2                               # a ring round the wall needs more than one direction
+    sweep_cells = {c.index for c in crossed.segmentation.cells}
+    cross_cells = [c.index for pa in crossed.cross for c in pa.segmentation.cells]
+    assert len(set(cross_cells)) == len(cross_cells) and min(cross_cells) > max(sweep_cells)
+    for pa in crossed.cross:
+        d = np.array([np.cos(np.radians(pa.angle_deg)), np.sin(np.radians(pa.angle_deg))])
+        mine = {c.index for c in pa.segmentation.cells}
+        for path in crossed.paths:
+            for pas in path.passes:
+                if pas.cell in mine:
+                    step = np.diff(pas.points_mm[:, :2], axis=0)
+                    along = np.abs(step @ d) / np.linalg.norm(step, axis=1)
+                    assert along.min() > 0.999
+    v_off, v = verify_planned(off).verification, verify_planned(crossed).verification
+    assert v_off.collisions == 0 and v.collisions == 0
+    # without them, no more of the reachable face than the sweep's passes feed along is within tolerance
+    assert v_off.reach_stats.within_tol < rc.sweep_share / rc.share + 0.05
+    assert v.reach_stats.within_tol > v_off.reach_stats.within_tol + 0.3, (v_off.reach_stats, v.reach_stats)
+    # nothing gross: FAST has no verify-and-tighten rounds, which hold the last micrometres
+    assert v.stats.max_over_um < cfg.process.max_over_um
+
+
 def test_quality_gate_reasons():
     ok = {"within_tol_reachable": 0.9, "over_points": 0, "max_over_um": 0.0, "collisions": 0, "collision_poses": 9,
           "max_depth_um": 95.0}
