@@ -5,8 +5,8 @@ The plan's passes follow the sweep curves (arcs about the axis by default).  Whe
 hub ring, a tool feeding along the arc strikes a wall with its plate or housing on either tilt side, while a
 tool feeding across (along the spoke, say) stays clear: the reachability map (:mod:`hubopt.pipeline.reach`)
 finds these points as reachable, but not along the passes.  Those points are joined into patches; each patch
-gets the straight-line direction (every 45 degrees, either feed sense) that keeps the tool clear at most of its
-points, is segmented by lines in that direction and planned as sub-regions of their own
+gets the straight feed direction (every 45 degrees; the sense sets the disc's side) that keeps the tool clear at
+most of its points, is segmented by lines in that direction and planned as sub-regions of their own
 (:func:`~hubopt.pipeline.cells.plan_cells`), topping up what the sweep's passes grind there: the base depth is
 the sweep's own prediction where the map finds the tool clear along the passes, and none elsewhere (there the
 sweep's passes strike the part and are left out, :func:`~hubopt.motion.trajectory.clear_trajectory`).  The
@@ -31,15 +31,17 @@ from .reach import Reach
 
 log = logging.getLogger(__name__)
 
-CROSS_ANGLES_DEG = (0.0, 45.0, 90.0, 135.0)
-"""The directions [deg from x] of the lines a patch may be ground along (each in both feed senses)."""
+CROSS_ANGLES_DEG = tuple(45.0 * k for k in range(8))
+"""The feed directions [deg from x] a patch may be ground along: the sense counts, since the tilted disc lies
+ahead of its contact edge or behind it, and the spacing stage's profiles are measured with the disc where the
+direction puts it."""
 
 
 @dataclass(frozen=True)
 class CrossPatch:
     """A patch of the face ground by cross passes: region (shapely, wheel plane, mm); angle_deg: the lines'
-    direction; clear_share: the share of the patch's reach points where the tool feeding along them (either
-    sense) is clear; segmentation: the patch's sub-regions (numbered after the sweep's)."""
+    feed direction [deg from x, 0-315]; clear_share: the share of the patch's reach points still to cover where
+    the tool feeding that way is clear; segmentation: the patch's sub-regions (numbered after the sweep's)."""
 
     region: shapely.Geometry = field(repr=False)
     angle_deg: float
@@ -91,10 +93,10 @@ def cross_cells(layout, config: Config, first: CellPlans, reach: Reach, progress
     clear = layout.face.clearance(config.tool, p)
     idx = np.flatnonzero(todo)
     pts, nrm = reach.points_mm[idx], reach.normals[idx]
-    ok = {}                                     # angle -> (k,) the tool clear feeding along it, either sense
+    ok = {}                                     # angle -> (k,) the tool clear feeding that way
     for angle in CROSS_ANGLES_DEG:
         d = np.tile([np.cos(np.radians(angle)), np.sin(np.radians(angle)), 0.0], (len(idx), 1))
-        ok[angle] = ~clear.collides(pts, nrm, d, p) | ~clear.collides(pts, nrm, -d, p)
+        ok[angle] = ~clear.collides(pts, nrm, d, p)
     # The sweep's passes grind where the tool is clear along them; elsewhere they are left out.
     swept = first.prediction.depth(reach.points_mm[:, :2]) * reach.along_passes
     if prior is not None:
