@@ -182,7 +182,8 @@ def rimmed_plate() -> trimesh.Trimesh:
 def test_cross_passes_grind_what_the_sweep_s_passes_cannot_reach_clear():
     """Where the tool is clear feeding across the arcs but not along them, straight cross passes grind the face:
     the share of the reachable face within tolerance rises by more than 30 points from what the sweep's passes
-    alone feed along, no pose strikes the part, each cross pass runs straight in its patch's direction, and its cells are numbered after the sweep's."""
+    alone feed along, no pose strikes the part, each cross pass runs straight in its patch's direction, and its
+    cells are numbered after the sweep's."""
     face_rule = dataclasses.replace(FAST.face, r_max_mm=108.0, part="any")          # not the rim's top
     cfg = dataclasses.replace(FAST, face=face_rule, plan=dataclasses.replace(
         FAST.plan, profile_station_mm=16.0, profile_step_mm=6.0))
