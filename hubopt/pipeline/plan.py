@@ -502,8 +502,9 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     trajectory on its own points (seed ``seed + 1 + round``, never those of the final verification); where its
     depth exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit at each of its own points
     within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less e, and the feed is
-    refined again from the last one.  Stops when no verified point exceeds.  When the last round solved again,
-    its feed is verified and mended, at most ``mend_rounds`` times: the limit is lowered the same way and the
+    refined again from the last one.  Stops when no verified point exceeds.  When the last round solved again
+    (or with ``tighten_rounds = 0``, the refined feed), its feed is verified and mended, at most ``mend_rounds``
+    times: the limit is lowered the same way and the
     feed only sped up where it grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so
     that no other point is ground deeper.  Where a lowered limit is below what the fastest feed grinds there
     (no feed holds it), the moves that grind most there are left out first (:func:`trim_motion` with the lowered
@@ -514,7 +515,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     (verified within tolerance, points over, largest excess [um], model points tightened, contact waypoints left
     out; a mend round has ``"mend": True`` and whether a feed held the model's points)."""
     cfg, p = config.plan, config.process
-    if motion.refinement is None or cfg.tighten_rounds == 0:
+    if motion.refinement is None or cfg.tighten_rounds + cfg.mend_rounds == 0:
         return motion, ()
     from scipy.spatial import cKDTree
     tree = cKDTree(motion.refinement.model.points_mm)     # the model's points: the same for every trajectory
@@ -533,7 +534,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         return caps, least + (0.0 if fixed is None else fixed)
     caps, least = bounds(motion)
     rounds = []
-    mend = False
+    mend = cfg.tighten_rounds == 0             # no tighten round: the refined feed is verified and mended at once
     for r in range(cfg.tighten_rounds + cfg.mend_rounds):
         if r >= cfg.tighten_rounds and not mend:
             break
