@@ -103,7 +103,7 @@ class PlanConfig(_TomlMixin):
                                "its own points there by the excess and solves again (0: none)", lo=0, hi=20,
                                lo_open=False, hi_open=False)
     mend_rounds: int = spec(2, "1", "verify-and-mend rounds after the last tighten round's solve, which no round "
-                            "verified: where the verifier finds the depth past wanted + over-grind - "
+                            "verified (with tighten_rounds = 0, after the feed refinement): where the verifier finds the depth past wanted + over-grind - "
                             "verify_guard_um, the limit is lowered as in a tighten round and the feed is only sped "
                             "up, at the moves that grind the points past it, so no other point is ground deeper "
                             "(0: none)", lo=0, hi=20, lo_open=False, hi_open=False)
@@ -122,8 +122,9 @@ class PlanConfig(_TomlMixin):
                              hi_open=False)
     cross: str = choice("lines", ("lines", "off"), "cross passes: where the reachability map finds the tool "
                         "clear of the part at a point, but not feeding along the sweep family's curves, the "
-                        "patches of such points are ground by straight passes in the direction (every 45 deg) "
-                        "that keeps the tool clear at most of them (hubopt.pipeline.cross), or off")
+                        "patches of such points are ground by straight passes in the feed direction (every 45 deg, "
+                        "its sense setting the disc's side) that keeps the tool clear at most of them "
+                        "(hubopt.pipeline.cross), or off")
     reach_spacing_mm: float = spec(4.0, "mm", "spacing of the face points at which the reachability map tests "
                                    "whether a clear tool pose touches them", lo=1.0, hi=50.0, lo_open=False,
                                    hi_open=False)
