@@ -106,7 +106,8 @@ class PlanConfig(_TomlMixin):
                             "verified (with tighten_rounds = 0, after the feed refinement): where the verifier "
                             "finds the depth past wanted + over-grind - verify_guard_um, the limit is lowered as "
                             "in a tighten round and the feed is only sped up, at the moves that grind the points "
-                            "past it, so no other point is ground deeper (0: none)", lo=0, hi=20, lo_open=False, hi_open=False)
+                            "past it, so no other point is ground deeper (0: none)", lo=0, hi=20, lo_open=False,
+                            hi_open=False)
     verify_guard_um: float = spec(1.4, "um", "the rounds hold the verified depth this far under wanted + "
                                   "over-grind: at least twice the RMS change of the verifier's depth when its "
                                   "resolution is halved (benchmarks/verify.py --converge)", lo=0.0, lo_open=False,
