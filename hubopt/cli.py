@@ -235,7 +235,7 @@ def _publish_outcome(outcome, out: Path, force_control: bool) -> int:
     _print_figures(figures["verify"], figures.get("planner"))
     along, sweep = figures.get("reachable_along_passes_share"), figures.get("reachable_along_sweep_share")
     if along is not None and along < figures["reachable_share"]:
-        cross = "" if sweep is None or sweep >= along else f", {along - sweep:.1%} of it along the cross passes"
+        cross = "" if sweep is None or sweep >= along else f"; {along - sweep:.1%} of the face along the cross passes"
         print(f"reach: {along:.1%} of the face reachable feeding along the passes ({figures['sweep']}{cross}); the "
               f"other {figures['reachable_share'] - along:.1%} that the tool reaches is clear along no pass of the "
               "plan ([plan] cross, min_cell_mm2)")
