@@ -97,13 +97,18 @@ class PlanConfig(_TomlMixin):
                             "this many times, each with the wear clock of the feed the previous solve refined (the "
                             "first uses the spacing stage's feed); 0: once", lo=0, hi=10, lo_open=False,
                             hi_open=False)
-    tighten_rounds: int = spec(3, "1", "verify-and-tighten rounds after the feed refinement: the verifier (on its "
+    tighten_rounds: int = spec(3, "1", "with tighten = 'solve': verify-and-tighten rounds after the feed "
+                               "refinement: the verifier (on its "
                                "own points, of another seed than the final verification's) finds where the depth "
                                "exceeds wanted + over-grind - verify_guard_um, the refinement lowers its limit at "
                                "its own points there by the excess and solves again (0: none)", lo=0, hi=20,
                                lo_open=False, hi_open=False)
-    mend_rounds: int = spec(2, "1", "verify-and-mend rounds after the last tighten round's solve, which no round "
-                            "verified (with tighten_rounds = 0, after the feed refinement): where the verifier "
+    tighten: str = choice("mend", ("mend", "solve"), "what the verified excess after the feed refinement is met "
+                          "with: 'mend', only the moves that grind the points past the limit sped up "
+                          "(mend_rounds times), or 'solve', the refinement solved again with its limits lowered "
+                          "there (tighten_rounds times), its last solve then mended")
+    mend_rounds: int = spec(5, "1", "verify-and-mend rounds after the last tighten round's solve, which no round "
+                            "verified (with tighten = 'mend', after the feed refinement): where the verifier "
                             "finds the depth past wanted + over-grind - verify_guard_um, the limit is lowered as "
                             "in a tighten round and the feed is only sped up, at the moves that grind the points "
                             "past it, so no other point is ground deeper (0: none)", lo=0, hi=20, lo_open=False,

@@ -498,24 +498,25 @@ def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, p
 
 def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: bool = False,
                    prior: Prior | None = None) -> tuple[Motion, tuple[dict, ...]]:
-    """Verify and tighten, at most ``[plan] tighten_rounds`` times: the verifier replays the refined
-    trajectory on its own points (seed ``seed + 1 + round``, never those of the final verification); where its
-    depth exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit at each of its own points
-    within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less e, and the feed is
-    refined again from the last one.  Stops when no verified point exceeds.  When the last round solved again
-    (or with ``tighten_rounds = 0``, the refined feed), its feed is verified and mended, at most ``mend_rounds``
-    times: the limit is lowered the same way and the
-    feed only sped up where it grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so
-    that no other point is ground deeper.  Where a lowered limit is below what the fastest feed grinds there
-    (no feed holds it), the moves that grind most there are left out first (:func:`trim_motion` with the lowered
-    limits; the kept moves keep their feed, so without paper wear or a landing transient no point is ground
-    deeper) before the round solves or mends.
+    """With ``[plan] tighten = "solve"``, verify and tighten, at most ``tighten_rounds`` times: the verifier
+    replays the refined trajectory on its own points (seed ``seed + 1 + round``, never those of the final
+    verification); where its depth exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit
+    at each of its own points within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less
+    e, and the feed is refined again from the last one.  Stops when no verified point exceeds.  When the last
+    round solved again (with ``tighten = "mend"`` or no tighten round: the refined feed), its feed is verified and
+    mended, at most ``mend_rounds`` times: the limit is lowered the same way and the feed only sped up where it
+    grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so that no other point is ground
+    deeper.  Where a lowered limit is below what the fastest feed grinds there (no feed holds it), the moves that
+    grind most there are left out first (:func:`trim_motion` with the lowered limits; the kept moves keep their
+    feed, so without paper wear or a landing transient no point is ground deeper) before the round solves or
+    mends.
     prior : the depth the face already has (a rework): counted in the verified depth; points that it alone puts
     past the guard are not tightened for (no feed mends them).  Returns the motion and one dict per round
     (verified within tolerance, points over, largest excess [um], model points tightened, contact waypoints left
     out; a mend round has ``"mend": True`` and whether a feed held the model's points)."""
     cfg, p = config.plan, config.process
-    if motion.refinement is None or cfg.tighten_rounds + cfg.mend_rounds == 0:
+    solves = cfg.tighten_rounds if cfg.tighten == "solve" else 0
+    if motion.refinement is None or solves + cfg.mend_rounds == 0:
         return motion, ()
     from scipy.spatial import cKDTree
     tree = cKDTree(motion.refinement.model.points_mm)     # the model's points: the same for every trajectory
@@ -534,9 +535,9 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         return caps, least + (0.0 if fixed is None else fixed)
     caps, least = bounds(motion)
     rounds = []
-    mend = cfg.tighten_rounds == 0             # no tighten round: the refined feed is verified and mended at once
-    for r in range(cfg.tighten_rounds + cfg.mend_rounds):
-        if r >= cfg.tighten_rounds and not mend:
+    mend = solves == 0                        # no tighten round: the refined feed is verified and mended at once
+    for r in range(solves + cfg.mend_rounds):
+        if r >= solves and not mend:
             break
         v = verify_trajectory(motion.trajectory, layout.face, config, cfg.seed + 1 + r, progress,
                               f"verify and {'mend' if mend else 'tighten'} {r + 1}", prior=prior)
@@ -596,7 +597,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
                              iterations=first.iterations + refinement.iterations,
                              wall_s=first.wall_s + refinement.wall_s)
         motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
-        mend = r + 1 >= cfg.tighten_rounds                  # the last solve: no tighten round verifies it
+        mend = r + 1 >= solves                              # the last solve: no tighten round verifies it
         log.info("verify and tighten, round %d: %d verified points over wanted + over-grind - %g um (largest excess "
                  "%.2f um); %d model points tightened, %d contact waypoints left out", r + 1, bad.size,
                  cfg.verify_guard_um, row["largest_excess_um"], row["model_points_tightened"],
