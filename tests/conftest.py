@@ -61,6 +61,7 @@ def small_hub() -> trimesh.Trimesh:
 def planned(small_hub):
     """The small hub planned with the default verify-and-mend rounds."""
     import dataclasses
+
     from hubopt.pipeline.config import PlanConfig
     return plan_hub(surface=surface_from_mesh(small_hub, "small_hub"),
                     config=dataclasses.replace(FAST, plan=dataclasses.replace(
