@@ -59,13 +59,11 @@ def small_hub() -> trimesh.Trimesh:
 
 @pytest.fixture(scope="session")
 def planned(small_hub):
-    """The small hub planned with the default verify-and-mend rounds."""
+    """The small hub planned with the verify-and-tighten rounds."""
     import dataclasses
-
-    from hubopt.pipeline.config import PlanConfig
     return plan_hub(surface=surface_from_mesh(small_hub, "small_hub"),
-                    config=dataclasses.replace(FAST, plan=dataclasses.replace(
-                        FAST.plan, tighten=PlanConfig.tighten, mend_rounds=PlanConfig.mend_rounds)))
+                    config=dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, tighten_rounds=3,
+                                                                              mend_rounds=2)))
 
 
 @pytest.fixture(scope="session")

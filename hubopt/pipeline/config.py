@@ -103,11 +103,11 @@ class PlanConfig(_TomlMixin):
                                "exceeds wanted + over-grind - verify_guard_um, the refinement lowers its limit at "
                                "its own points there by the excess and solves again (0: none)", lo=0, hi=20,
                                lo_open=False, hi_open=False)
-    tighten: str = choice("mend", ("mend", "solve"), "what the verified excess after the feed refinement is met "
+    tighten: str = choice("solve", ("solve", "mend"), "what the verified excess after the feed refinement is met "
                           "with: 'mend', only the moves that grind the points past the limit sped up "
                           "(mend_rounds times), or 'solve', the refinement solved again with its limits lowered "
                           "there (tighten_rounds times), its last solve then mended")
-    mend_rounds: int = spec(5, "1", "verify-and-mend rounds after the last tighten round's solve, which no round "
+    mend_rounds: int = spec(2, "1", "verify-and-mend rounds after the last tighten round's solve, which no round "
                             "verified (with tighten = 'mend', after the feed refinement): where the verifier "
                             "finds the depth past wanted + over-grind - verify_guard_um, the limit is lowered as "
                             "in a tighten round and the feed is only sped up, at the moves that grind the points "
@@ -126,7 +126,7 @@ class PlanConfig(_TomlMixin):
                              "tolerance; below it, or with any verified point over the limit or any collision, "
                              "hubopt plan warns and exits with status 3", lo=0.0, hi=1.0, lo_open=False,
                              hi_open=False)
-    cross: str = choice("lines", ("lines", "off"), "cross passes: where the reachability map finds the tool "
+    cross: str = choice("off", ("off", "lines"), "cross passes: where the reachability map finds the tool "
                         "clear of the part at a point, but not feeding along the sweep family's curves, the "
                         "patches of such points are ground by straight passes in the feed direction (every 45 deg, "
                         "its sense setting the disc's side) that keeps the tool clear at most of them "

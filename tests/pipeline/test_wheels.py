@@ -186,7 +186,7 @@ def test_cross_passes_grind_what_the_sweep_s_passes_cannot_reach_clear():
     cells are numbered after the sweep's."""
     face_rule = dataclasses.replace(FAST.face, r_max_mm=108.0, part="any")          # not the rim's top
     cfg = dataclasses.replace(FAST, face=face_rule, plan=dataclasses.replace(
-        FAST.plan, profile_station_mm=16.0, profile_step_mm=6.0))
+        FAST.plan, cross="lines", profile_station_mm=16.0, profile_step_mm=6.0))
     surface = surface_from_mesh(rimmed_plate(), "rimmed")
     off = plan_hub(surface=surface, config=dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, cross="off")))
     crossed = plan_hub(surface=surface, config=cfg)

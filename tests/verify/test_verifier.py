@@ -240,15 +240,15 @@ def test_verify_command_reverifies_a_written_plan(planned, small_hub, tmp_path, 
     assert not (folder / "verify.json").exists()
 
 
-def test_verify_and_mend_leaves_no_point_over_at_points_it_never_saw(planned):
-    """The small hub, planned with the default rounds (``tighten = "mend"``: up to 5 verify-and-mend rounds, their
-    verifier points drawn with seeds 1-5, the feed only sped up): the final verification, on the points of seed 0,
-    finds no point above wanted + over-grind; the rounds are bounded and reported, and none solves again."""
+def test_verify_and_tighten_leaves_no_point_over_at_points_it_never_saw(planned):
+    """The small hub, planned with up to 3 verify-and-tighten rounds and 2 verify-and-mend rounds (their verifier
+    points drawn with seeds 1-5): the final verification, on the points of seed 0, finds no point above wanted +
+    over-grind; the rounds are bounded and reported."""
     from hubopt.pipeline.verification import verify_planned
     rounds = planned.tightening
     cfg = planned.plan.config.plan
-    assert cfg.tighten == "mend" and 1 <= len(rounds) <= cfg.mend_rounds
-    assert all(r.get("mend", False) for r in rounds)
+    assert 1 <= len(rounds) <= cfg.tighten_rounds + cfg.mend_rounds
+    assert all(r.get("mend", False) == (r["round"] > cfg.tighten_rounds) for r in rounds)
     assert rounds[0]["points_over_guard"] > 0            # the refinement alone leaves spots over (a real check)
     v = verify_planned(planned).verification
     assert v.points.seed == planned.plan.config.plan.seed == 0
