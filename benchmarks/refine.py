@@ -34,10 +34,10 @@ def captured_refinement(model: str):
     coarse = dict(r_mm=2.0, station_mm=12.0, row_mm=3.0, sim_spacing_mm=2.5, sim_step_mm=1.0)
     if model == "small_hub":
         kw = {"surface": surface_from_mesh(build_hub(HubSpec(**SMALL_HUB)), "small hub")}
-        cfg = Config(plan=PlanConfig(**coarse, tighten_rounds=0, mend_rounds=0))
+        cfg = Config(plan=PlanConfig(**coarse, tighten_rounds=0))
     else:
         kw = {"model": shipped_model_path(model)}
-        cfg = Config(plan=dataclasses.replace(Config().plan, tighten_rounds=0, mend_rounds=0))
+        cfg = Config(plan=dataclasses.replace(Config().plan, tighten_rounds=0))
     calls = []
     real = plan_mod.refine_feed
 

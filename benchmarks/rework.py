@@ -48,8 +48,7 @@ def case(row) -> dict:
     name, kind, kf, wear, rise, noise, outliers, rot, shift, seed, touch_down = row
     mesh, axis = _part(kind)
     cfg = _config(kind)
-    cfg = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, refine="face", tighten="solve", tighten_rounds=2,
-                                                            mend_rounds=2))
+    cfg = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, refine="face", tighten_rounds=2))
     model = Path(tempfile.mkdtemp()) / f"{kind}.stl"            # a rework plans on the plan's model file
     mesh.export(model)
     first = plan_and_verify(model, cfg, axis=(0.0, 0.0, 1.0) if axis == "z" else axis)

@@ -62,8 +62,7 @@ def planned(small_hub):
     """The small hub planned with the verify-and-tighten rounds."""
     import dataclasses
     return plan_hub(surface=surface_from_mesh(small_hub, "small_hub"),
-                    config=dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, tighten_rounds=3,
-                                                                              mend_rounds=2)))
+                    config=dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, tighten_rounds=3)))
 
 
 @pytest.fixture(scope="session")

@@ -14,9 +14,9 @@ SMALL = HubSpec(outer_radius_mm=120, flange_width_mm=25, hub_radius_mm=50, bore_
 
 
 FAST = Config(plan=PlanConfig(r_mm=2.0, station_mm=12.0, row_mm=3.0, sim_spacing_mm=2.5, sim_step_mm=1.0,
-                              tighten_rounds=0, mend_rounds=0, spacing="greedy"))
-"""The tests' fast configuration: coarse planning grids, the greedy spacing, no verify-and-tighten or -mend rounds
-(the ``planned`` fixture runs them)."""
+                              tighten_rounds=0, spacing="greedy"))
+"""The tests' fast configuration: coarse planning grids, the greedy spacing, no verify-and-tighten rounds (the
+``planned`` fixture runs them)."""
 
 
 def plate(r_in: float = 40.0, r_out: float = 100.0, sections: int = 256, top_only: bool = False) -> trimesh.Trimesh:

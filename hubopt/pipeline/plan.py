@@ -503,20 +503,24 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     verification); where its depth exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit
     at each of its own points within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less
     e, and the feed is refined again from the last one.  Stops when no verified point exceeds.  When the last
-    round solved again (with ``tighten = "mend"`` or no tighten round: the refined feed), its feed is verified and
-    mended, at most ``mend_rounds`` times: the limit is lowered the same way and the feed only sped up where it
-    grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so that no other point is ground
-    deeper.  Where a lowered limit is below what the fastest feed grinds there (no feed holds it), the moves that
-    grind most there are left out first (:func:`trim_motion` with the lowered limits; the kept moves keep their
-    feed, so without paper wear or a landing transient no point is ground deeper) before the round solves or
-    mends.
+    round solved again (with ``tighten = "mend"``: the refined feed; with no tighten round, nothing), its feed
+    is verified and mended, at most ``mend_rounds`` times: the limit is lowered the same way and the feed only
+    sped up where it grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so that no
+    other point is ground deeper.  Where a lowered limit is below what the fastest feed grinds there (no feed
+    holds it), the moves that grind most there are left out first (:func:`trim_motion` with the lowered limits;
+    the kept moves keep their feed, so without paper wear or a landing transient no point is ground deeper)
+    before the round solves or mends.
     prior : the depth the face already has (a rework): counted in the verified depth; points that it alone puts
     past the guard are not tightened for (no feed mends them).  Returns the motion and one dict per round
     (verified within tolerance, points over, largest excess [um], model points tightened, contact waypoints left
     out; a mend round has ``"mend": True`` and whether a feed held the model's points)."""
     cfg, p = config.plan, config.process
-    solves = cfg.tighten_rounds if cfg.tighten == "solve" else 0
-    if motion.refinement is None or solves + cfg.mend_rounds == 0:
+    if cfg.tighten == "mend":                   # mend rounds on the refined feed
+        solves, most = 0, cfg.mend_rounds
+    else:                                       # tighten rounds, then mend rounds after the last solve
+        solves = cfg.tighten_rounds
+        most = solves + cfg.mend_rounds if solves else 0
+    if motion.refinement is None or most == 0:
         return motion, ()
     from scipy.spatial import cKDTree
     tree = cKDTree(motion.refinement.model.points_mm)     # the model's points: the same for every trajectory
@@ -535,8 +539,8 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         return caps, least + (0.0 if fixed is None else fixed)
     caps, least = bounds(motion)
     rounds = []
-    mend = solves == 0                        # no tighten round: the refined feed is verified and mended at once
-    for r in range(solves + cfg.mend_rounds):
+    mend = cfg.tighten == "mend"                # the refined feed is verified and mended at once
+    for r in range(most):
         if r >= solves and not mend:
             break
         v = verify_trajectory(motion.trajectory, layout.face, config, cfg.seed + 1 + r, progress,

@@ -27,8 +27,7 @@ spec = HubSpec(outer_radius_mm=120, flange_width_mm=25, hub_radius_mm=50, bore_r
                window_corner_mm=6, lug_holes=0, lug_circle_mm=35, lug_radius_mm=5, sections=128)
 surface = surface_from_mesh(build_hub(spec), "small hub")
 config = Config(plan=PlanConfig(r_mm=2.0, station_mm=12.0, row_mm=3.0, sim_spacing_mm=2.5, sim_step_mm=1.0,
-                                spacing="greedy", tighten="solve", tighten_rounds=1,
-                                mend_rounds=2))
+                                spacing="greedy", tighten_rounds=1))
 p = config.process
 print(p)"""),
 ("md", """## Plan

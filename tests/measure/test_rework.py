@@ -31,8 +31,7 @@ SHORT = 0.75
 
 
 def _config() -> Config:
-    text = SMALL_CONFIG.replace("tighten_rounds = 0", 'tighten_rounds = 2\ntighten = "solve"\nmend_rounds = 2')
-    text = text.replace('refine = "off"', 'refine = "face"')
+    text = SMALL_CONFIG.replace("tighten_rounds = 0", "tighten_rounds = 2").replace('refine = "off"', 'refine = "face"')
     return Config.from_dict(tomllib.loads(text)["config"])
 
 
