@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -27,14 +28,17 @@ from ..geometry.segmentation import Lines, Segmentation, segment
 from ..measure.prior import Prior
 from .cells import CellPlans, plan_cells
 from .config import Config
-from .reach import Reach
+from .reach import DIRECTIONS, Reach
+
+if TYPE_CHECKING:
+    from .plan import Layout
 
 log = logging.getLogger(__name__)
 
-CROSS_ANGLES_DEG = tuple(45.0 * k for k in range(8))
-"""The feed directions [deg from x] a patch may be ground along: the sense counts, since the tilted disc lies
-ahead of its contact edge or behind it, and the spacing stage's profiles are measured with the disc where the
-direction puts it."""
+CROSS_ANGLES_DEG = tuple(360.0 * k / DIRECTIONS for k in range(DIRECTIONS))
+"""The feed directions [deg from x] a patch may be ground along, the reachability map's: the sense counts, since
+the tilted disc lies ahead of its contact edge or behind it, and the spacing stage's profiles are measured with
+the disc where the direction puts it."""
 
 
 @dataclass(frozen=True)
@@ -75,7 +79,7 @@ def _patch_regions(face_region: shapely.Geometry, points_xy: np.ndarray, spacing
     return sorted(parts, key=lambda g: (-g.area, g.centroid.x, g.centroid.y))
 
 
-def cross_cells(layout, config: Config, first: CellPlans, reach: Reach, progress: bool = False,
+def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, progress: bool = False,
                 prior: Prior | None = None) -> Cross:
     """The sweep's sub-region plans ``first`` with cross passes added where the reachability map ``reach``
     finds the face reachable but not along the sweep's passes (see the module's docstring).  The directions
@@ -97,13 +101,14 @@ def cross_cells(layout, config: Config, first: CellPlans, reach: Reach, progress
     for angle in CROSS_ANGLES_DEG:
         d = np.tile([np.cos(np.radians(angle)), np.sin(np.radians(angle)), 0.0], (len(idx), 1))
         ok[angle] = ~clear.collides(pts, nrm, d, p)
-    # The sweep's passes grind where the tool is clear along them; elsewhere they are left out.
-    swept = first.prediction.depth(reach.points_mm[:, :2]) * reach.along_passes
+    # The base depth at the map's points: the sweep's passes grind where the tool is clear along them (elsewhere
+    # they are left out), then each patch planned adds its own.
+    base = first.prediction.depth(reach.points_mm[:, :2]) * reach.along_passes
     if prior is not None:
-        swept = swept + prior.at(reach.points_mm)
+        base = base + prior.at(reach.points_mm)
     along = np.zeros(len(reach.points_mm), bool)
     plans, passes = dict(first.plans), dict(first.passes)
-    prediction, crossed = first.prediction, None
+    prediction = first.prediction
     offset = 1 + max((c.index for c in layout.segmentation.cells), default=-1)
     least = max(int(np.ceil(cfg.min_cell_mm2 / reach.spacing_mm ** 2)), 1)
     left = np.ones(len(idx), bool)
@@ -116,7 +121,8 @@ def cross_cells(layout, config: Config, first: CellPlans, reach: Reach, progress
         left &= ~mine
         regions = _patch_regions(layout.face.region, pts[mine, :2], reach.spacing_mm, cfg.min_cell_mm2)
         for region in regions:
-            inside = mine & shapely.contains_xy(region, pts[:, 0], pts[:, 1])
+            in_region = shapely.contains_xy(region, pts[:, 0], pts[:, 1])
+            inside = mine & in_region
             try:
                 seg = segment(region, Lines(float(np.radians(angle))), cfg.r_mm)
             except InputError as exc:
@@ -125,7 +131,6 @@ def cross_cells(layout, config: Config, first: CellPlans, reach: Reach, progress
             seg = dataclasses.replace(seg, cells=tuple(dataclasses.replace(c, index=c.index + offset)
                                                        for c in seg.cells))
             offset += len(seg.cells)
-            base = swept if crossed is None else swept + crossed.depth(reach.points_mm[:, :2])
             try:
                 planned = plan_cells(seg, layout.face, layout.lifter, config, progress,
                                      prior=Prior(reach.points_mm, base))
@@ -135,10 +140,9 @@ def cross_cells(layout, config: Config, first: CellPlans, reach: Reach, progress
             plans.update(planned.plans)
             passes.update(planned.passes)
             prediction = prediction.joined(planned.prediction)
-            crossed = planned.prediction if crossed is None else crossed.joined(planned.prediction)
+            base = base + planned.prediction.depth(reach.points_mm[:, :2])
             along[idx[inside]] = True
-            patches.append(CrossPatch(region, float(angle), float(inside.sum() / max(
-                shapely.contains_xy(region, pts[:, 0], pts[:, 1]).sum(), 1)), seg))
+            patches.append(CrossPatch(region, float(angle), float(inside.sum() / max(in_region.sum(), 1)), seg))
             log.info("cross passes: a patch of %.0f mm^2 along lines at %g deg: %d sub-regions, %d passes",
                      region.area, angle, len(planned.passes), sum(len(v) for v in planned.passes.values()))
     if not patches:

@@ -49,22 +49,18 @@ class Reach:
     def along_share(self) -> float | None:
         """Share of the face's projected area reachable feeding along the plan's passes, the sweep's and the
         cross patches' (None: not tested)."""
-        if self.along_passes is None:
-            return None
-        return float(self.fed.mean()) if len(self.along_passes) else 1.0
+        return _area_share(self.fed)
 
     @property
     def sweep_share(self) -> float | None:
         """Share of the face's projected area reachable feeding along the sweep family's curves (None: not
         tested)."""
-        if self.along_passes is None:
-            return None
-        return float(self.along_passes.mean()) if len(self.along_passes) else 1.0
+        return _area_share(self.along_passes)
 
     @property
     def share(self) -> float:
         """Reachable share of the face's projected area."""
-        return float(self.reachable.mean()) if len(self.reachable) else 1.0
+        return _area_share(self.reachable)
 
     def at(self, points_mm: np.ndarray) -> np.ndarray:
         """(k,) bool: reachable at the grid point nearest each point (k, 3) in the wheel plane."""
@@ -73,6 +69,14 @@ class Reach:
             return np.ones(len(points_mm), bool)
         _, j = cKDTree(self.points_mm[:, :2]).query(np.asarray(points_mm, float)[:, :2])
         return self.reachable[j]
+
+
+def _area_share(points: np.ndarray | None) -> float | None:
+    """The share of the map's points (each the same area) where ``points`` (m,) bool holds; 1 on an empty map;
+    None for None."""
+    if points is None:
+        return None
+    return float(points.mean()) if len(points) else 1.0
 
 
 def reach_map(face: Face, lifter: SurfaceLifter, config: Config) -> Reach:
