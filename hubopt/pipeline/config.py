@@ -93,6 +93,10 @@ class PlanConfig(_TomlMixin):
                                         "depth between its points): about the RMS of the planner's depth against "
                                         "the verifier's (results/verify.json); the verify-and-tighten rounds hold "
                                         "the rest", lo=0.0, lo_open=False)
+    refine_max_iter: int = spec(300, "1", "Ipopt's iteration cap for each solve of the feed refinement (its "
+                                "monotone barrier starts from the spacing stage's feed; a plan far from it, many "
+                                "sub-regions of cross passes say, may need more)", lo=10, hi=100000,
+                                lo_open=False, hi_open=False)
     wear_rounds: int = spec(2, "1", "with paper wear ([process] wear_per_s > 0): the feed refinement is solved again "
                             "this many times, each with the wear clock of the feed the previous solve refined (the "
                             "first uses the spacing stage's feed); 0: once", lo=0, hi=10, lo_open=False,
@@ -131,6 +135,10 @@ class PlanConfig(_TomlMixin):
                         "patches of such points are ground by straight passes in the feed direction (every 45 deg, "
                         "its sense setting the disc's side) that keeps the tool clear at most of them "
                         "(hubopt.pipeline.cross), or off")
+    cross_tile_mm: float = spec(150.0, "mm", "cross patches are cut by the sweep's sub-regions and into squares of "
+                                "this side, each with its own feed direction: the lines then run across a ring "
+                                "within a square's turn of its radius, and each spacing NLP stays small", lo=20.0,
+                                hi=5000.0, lo_open=False, hi_open=False)
     reach_spacing_mm: float = spec(4.0, "mm", "spacing of the face points at which the reachability map tests "
                                    "whether a clear tool pose touches them", lo=1.0, hi=50.0, lo_open=False,
                                    hi_open=False)

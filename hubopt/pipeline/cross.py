@@ -79,6 +79,33 @@ def _patch_regions(face_region: shapely.Geometry, points_xy: np.ndarray, spacing
     return sorted(parts, key=lambda g: (-g.area, g.centroid.x, g.centroid.y))
 
 
+def _tiles(layout: Layout, points_xy: np.ndarray, tile_mm: float
+           ) -> list[tuple[np.ndarray, shapely.Geometry]]:
+    """The points (k, 2) [mm] grouped by the sweep's sub-region they lie in (the first in the segmentation's
+    order, where two overlap) and by squares of side ``tile_mm`` (a grid from the origin): [(indices into the
+    points, the group's region: the square, within the sub-region and the face)], in the order of (sub-region,
+    square).  A point of no sub-region is grouped by its square alone."""
+    seg = layout.segmentation
+    polygons = [cell.polygon(seg.r_mm) for cell in seg.cells]
+    cell_of = np.full(len(points_xy), -1)           # the first sub-region (in the segmentation's order) holding it
+    for j, polygon in enumerate(polygons):
+        cell_of[(cell_of < 0) & shapely.contains_xy(polygon, points_xy[:, 0], points_xy[:, 1])] = j
+    square = np.floor(points_xy / tile_mm).astype(int)
+    keys = np.column_stack([cell_of, square])
+    out = []
+    for key in np.unique(keys, axis=0):
+        group = np.flatnonzero(np.all(keys == key, axis=1))
+        box = shapely.box(key[1] * tile_mm, key[2] * tile_mm, (key[1] + 1) * tile_mm, (key[2] + 1) * tile_mm)
+        region = shapely.intersection(box, layout.face.region)
+        if key[0] >= 0:
+            # the union of the sub-region's bands has pinholes where neighbouring curves' polylines part: closed
+            # by a sweep spacing, so that the lines' segmentation does not cut them into slivers
+            outline = polygons[key[0]].buffer(seg.r_mm).buffer(-seg.r_mm).simplify(seg.r_mm / 2)
+            region = shapely.intersection(region, outline)
+        out.append((group, region))
+    return out
+
+
 def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, progress: bool = False,
                 prior: Prior | None = None) -> Cross:
     """The sweep's sub-region plans ``first`` with cross passes added where the reachability map ``reach``
@@ -111,40 +138,42 @@ def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, 
     prediction = first.prediction
     offset = 1 + max((c.index for c in layout.segmentation.cells), default=-1)
     least = max(int(np.ceil(cfg.min_cell_mm2 / reach.spacing_mm ** 2)), 1)
-    left = np.ones(len(idx), bool)
     patches = []
-    while True:
-        angle = max(CROSS_ANGLES_DEG, key=lambda a: (int(np.sum(ok[a] & left)), -a))
-        mine = ok[angle] & left
-        if mine.sum() < least:
-            break
-        left &= ~mine
-        regions = _patch_regions(layout.face.region, pts[mine, :2], reach.spacing_mm, cfg.min_cell_mm2)
-        for region in regions:
-            in_region = shapely.contains_xy(region, pts[:, 0], pts[:, 1])
-            inside = mine & in_region
-            try:
-                seg = segment(region, Lines(float(np.radians(angle))), cfg.r_mm)
-            except InputError as exc:
-                log.info("cross passes: a patch of %.0f mm^2 is not segmented (%s)", region.area, exc)
-                continue
-            seg = dataclasses.replace(seg, cells=tuple(dataclasses.replace(c, index=c.index + offset)
-                                                       for c in seg.cells))
-            offset += len(seg.cells)
-            try:
-                planned = plan_cells(seg, layout.face, layout.lifter, config, progress,
-                                     prior=Prior(reach.points_mm, base))
-            except InputError as exc:           # nothing short in the patch, or no sub-region big enough
-                log.info("cross passes: a patch of %.0f mm^2 at %g deg gets none (%s)", region.area, angle, exc)
-                continue
-            plans.update(planned.plans)
-            passes.update(planned.passes)
-            prediction = prediction.joined(planned.prediction)
-            base = base + planned.prediction.depth(reach.points_mm[:, :2])
-            along[idx[inside]] = True
-            patches.append(CrossPatch(region, float(angle), float(inside.sum() / max(in_region.sum(), 1)), seg))
-            log.info("cross passes: a patch of %.0f mm^2 along lines at %g deg: %d sub-regions, %d passes",
-                     region.area, angle, len(planned.passes), sum(len(v) for v in planned.passes.values()))
+    for group, region_of in _tiles(layout, pts[:, :2], cfg.cross_tile_mm):
+        left = np.zeros(len(idx), bool)
+        left[group] = True
+        while True:
+            angle = max(CROSS_ANGLES_DEG, key=lambda a: (int(np.sum(ok[a] & left)), -a))
+            mine = ok[angle] & left
+            if mine.sum() < least:
+                break
+            left &= ~mine
+            for region in _patch_regions(region_of, pts[mine, :2], reach.spacing_mm, cfg.min_cell_mm2):
+                in_region = shapely.contains_xy(region, pts[:, 0], pts[:, 1])
+                inside = mine & in_region
+                try:
+                    seg = segment(region, Lines(float(np.radians(angle))), cfg.r_mm)
+                except InputError as exc:
+                    log.info("cross passes: a patch of %.0f mm^2 is not segmented (%s)", region.area, exc)
+                    continue
+                seg = dataclasses.replace(seg, cells=tuple(dataclasses.replace(c, index=c.index + offset)
+                                                           for c in seg.cells))
+                offset += len(seg.cells)
+                try:
+                    planned = plan_cells(seg, layout.face, layout.lifter, config, progress,
+                                         prior=Prior(reach.points_mm, base))
+                except InputError as exc:       # nothing short in the patch, or no sub-region big enough
+                    log.info("cross passes: a patch of %.0f mm^2 at %g deg gets none (%s)", region.area, angle, exc)
+                    continue
+                plans.update(planned.plans)
+                passes.update(planned.passes)
+                prediction = prediction.joined(planned.prediction)
+                base = base + planned.prediction.depth(reach.points_mm[:, :2])
+                along[idx[inside]] = True
+                patches.append(CrossPatch(region, float(angle), float(inside.sum() / max(in_region.sum(), 1)),
+                                          seg))
+                log.info("cross passes: a patch of %.0f mm^2 along lines at %g deg: %d sub-regions, %d passes",
+                         region.area, angle, len(planned.passes), sum(len(v) for v in planned.passes.values()))
     if not patches:
         return Cross(first, (), reach)
     out = dataclasses.replace(reach, along_cross=along)

@@ -437,7 +437,7 @@ def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior |
         return refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
                            over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
                            knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), fixed_um=fixed_um,
-                           target_um=target, limit_um=limit, v_max_mm_s=caps)
+                           target_um=target, limit_um=limit, v_max_mm_s=caps, max_iter=cfg.refine_max_iter)
     traj, refinement = solve(removal, fixed)
     for k in range(cfg.wear_rounds if p.wear_per_s > 0 else 0):
         # the wear clock of the feed just refined, not of the spacing stage's: each pose's K as it will be
@@ -594,7 +594,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
                                        over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
                                        knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit,
                                        fixed_um=motion.refinement.fixed_um, target_um=motion.refinement.target_um,
-                                       v_max_mm_s=caps)
+                                       v_max_mm_s=caps, max_iter=cfg.refine_max_iter)
         # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
         first = motion.refinement
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,
