@@ -91,6 +91,18 @@ class DepthPrediction:
         out._fns = self._fns + other._fns
         return out
 
+    def kept(self, keep_at) -> "DepthPrediction":
+        """The prediction of the passes where they are ground only: each sub-region's dwell is 0 at the stations
+        of its passes where ``keep_at(points (k, 2) [mm]) -> (k,) bool`` does not hold (those of a sweep pass
+        that the tool clearance leaves out, say)."""
+        out = DepthPrediction(self.family)
+        out._fns = list(self._fns)
+        for cp, (_, _, family) in zip(self.cells, self._fns):
+            T, L = np.meshgrid(cp.t_stations, cp.levels_mm)
+            keep = np.asarray(keep_at(family.strip_xy(T.ravel(), L.ravel())), bool).reshape(T.shape)
+            out.cells.append(dataclasses.replace(cp, dwell_per_mm=np.where(keep, cp.dwell_per_mm, 0.0)))
+        return out
+
     def depth(self, xy: np.ndarray) -> np.ndarray:
         """Predicted depth (k,) [um] at wheel-plane points (k, 2)."""
         xy = np.atleast_2d(np.asarray(xy, float))

@@ -4,12 +4,15 @@ clear of the part (:func:`cross_cells`).
 The plan's passes follow the sweep curves (arcs about the axis by default).  Where a spoke meets the rim or the
 hub ring, a tool feeding along the arc strikes a wall with its plate or housing on either tilt side, while a
 tool feeding across (along the spoke, say) stays clear: the reachability map (:mod:`hubopt.pipeline.reach`)
-finds these points as reachable, but not along the passes.  Those points are joined into patches; each patch
-gets the straight feed direction (every 45 degrees; the sense sets the disc's side) that keeps the tool clear at
-most of its points, is segmented by lines in that direction and planned as sub-regions of their own
+finds these points as reachable, but not along the passes.  Those points are grouped by the sweep's sub-region
+and by squares of ``[plan] cross_tile_mm`` (across a ring, the lines of a square then run within its turn of the
+radius, and each spacing NLP stays the size of a square), and joined into patches; each patch gets the straight
+feed direction (every 45 degrees; the sense sets the disc's side) that keeps the tool clear at most of its
+group's points, is segmented by lines in that direction and planned as sub-regions of their own
 (:func:`~hubopt.pipeline.cells.plan_cells`), topping up what the sweep's passes grind there: the base depth is
-the sweep's own prediction where the map finds the tool clear along the passes, and none elsewhere (there the
-sweep's passes strike the part and are left out, :func:`~hubopt.motion.trajectory.clear_trajectory`).  The
+the sweep's own prediction of its passes' stations where the map finds the tool posed there clear feeding along
+them (at the others the sweep's passes strike the part and are left out,
+:func:`~hubopt.motion.trajectory.clear_trajectory`).  The
 cross sub-regions are numbered after the sweep's; the sequencing, the tool clearance, the feed refinement and
 the verifier treat them as any other.
 """
@@ -22,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
+from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..geometry.segmentation import Lines, Segmentation, segment
@@ -109,10 +113,12 @@ def _tiles(layout: Layout, points_xy: np.ndarray, tile_mm: float
 def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, progress: bool = False,
                 prior: Prior | None = None) -> Cross:
     """The sweep's sub-region plans ``first`` with cross passes added where the reachability map ``reach``
-    finds the face reachable but not along the sweep's passes (see the module's docstring).  The directions
-    are taken greedily: the one that keeps the tool clear at most of the points still to cover first, its
-    points joined into patches (each of at least ``min_cell_mm2``), then the next for the points left.  Each
-    patch tops up the depth of the sweep's passes and the patches planned before it.  ``[plan] cross =
+    finds the face reachable but not along the sweep's passes (see the module's docstring).  The points are
+    grouped by the sweep's sub-region they lie in and by squares of side ``[plan] cross_tile_mm``
+    (:func:`_tiles`); in each group the directions are taken greedily: the one that keeps the tool clear at
+    most of the group's points still to cover first, its points joined into patches (each of at least
+    ``min_cell_mm2``), then the next for the points left.  Each patch tops up the depth of the sweep's passes
+    and the patches planned before it.  ``[plan] cross =
     "off"``, or no such patch: ``first`` as it is.  prior : the depth the face already has (a rework), counted
     in the patches' base depth."""
     cfg, p = config.plan, config.process
@@ -128,9 +134,10 @@ def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, 
     for angle in CROSS_ANGLES_DEG:
         d = np.tile([np.cos(np.radians(angle)), np.sin(np.radians(angle)), 0.0], (len(idx), 1))
         ok[angle] = ~clear.collides(pts, nrm, d, p)
-    # The base depth at the map's points: the sweep's passes grind where the tool is clear along them (elsewhere
-    # they are left out), then each patch planned adds its own.
-    base = first.prediction.depth(reach.points_mm[:, :2]) * reach.along_passes
+    # The base depth at the map's points: the sweep's passes grind where the tool posed on them is clear feeding
+    # along them (elsewhere they are left out), then each patch planned adds its own.
+    tree = cKDTree(reach.points_mm[:, :2])
+    base = first.prediction.kept(lambda xy: reach.along_passes[tree.query(xy)[1]]).depth(reach.points_mm[:, :2])
     if prior is not None:
         base = base + prior.at(reach.points_mm)
     along = np.zeros(len(reach.points_mm), bool)

@@ -201,7 +201,14 @@ def test_cross_passes_grind_what_the_sweep_s_passes_cannot_reach_clear():
     sweep_cells = {c.index for c in crossed.segmentation.cells}
     cross_cells = [c.index for pa in crossed.cross for c in pa.segmentation.cells]
     assert len(set(cross_cells)) == len(cross_cells) and min(cross_cells) > max(sweep_cells)
+    tile = cfg.plan.cross_tile_mm
     for pa in crossed.cross:
+        # each patch lies in one square of the tile grid, and is not shattered into sub-regions too small to grind
+        x0, y0, x1, y1 = pa.region.bounds
+        assert np.array_equal(np.floor(np.array([x0, y0]) / tile), np.floor((np.array([x1, y1]) - 1e-6) / tile))
+        big = sum(a for a in (c.polygon(pa.segmentation.r_mm).area for c in pa.segmentation.cells)
+                  if a >= cfg.plan.min_cell_mm2)
+        assert big > 0.9 * pa.region.area
         d = np.array([np.cos(np.radians(pa.angle_deg)), np.sin(np.radians(pa.angle_deg))])
         mine = {c.index for c in pa.segmentation.cells}
         for path in crossed.paths:
