@@ -12,9 +12,8 @@ group's points, is segmented by lines in that direction and planned as sub-regio
 (:func:`~hubopt.pipeline.cells.plan_cells`), topping up what the sweep's passes grind there: the base depth is
 the sweep's own prediction of its passes' stations where the map finds the tool posed there clear feeding along
 them (at the others the sweep's passes strike the part and are left out,
-:func:`~hubopt.motion.trajectory.clear_trajectory`).  The
-cross sub-regions are numbered after the sweep's; the sequencing, the tool clearance, the feed refinement and
-the verifier treat them as any other.
+:func:`~hubopt.motion.trajectory.clear_trajectory`).  The cross sub-regions are numbered after the sweep's; the
+sequencing, the tool clearance, the feed refinement and the verifier treat them as any other.
 """
 from __future__ import annotations
 

@@ -196,3 +196,21 @@ def test_with_paper_wear_the_refinement_plans_with_the_clock_of_its_own_feed(tmp
         assert v.over_points == 0
     assert agree[1] < 0.7 * agree[0], agree
     assert within[1] >= within[0], within
+
+
+def test_a_prediction_kept_where_its_passes_are_ground_drops_the_rest(planned):
+    """``DepthPrediction.kept``: all stations kept is the prediction itself, none is no depth, and keeping the
+    passes' stations on one side of a line keeps the depth far on that side and none far on the other."""
+    pred = planned.prediction
+    rng = np.random.default_rng(3)
+    x0, y0, x1, y1 = planned.face.region.bounds
+    xy = rng.uniform([x0, y0], [x1, y1], (4000, 2))
+    full = pred.depth(xy)
+    assert full.max() > FAST.process.target_depth_um / 2
+    assert np.allclose(pred.kept(lambda q: np.ones(len(q), bool)).depth(xy), full)
+    assert not np.any(pred.kept(lambda q: np.zeros(len(q), bool)).depth(xy))
+    left = pred.kept(lambda q: q[:, 0] < 0.0).depth(xy)
+    # beyond the disc's diameter and a station's spacing from the line, the stations of the other side do not reach
+    far = 2 * FAST.process.disc_radius_mm + FAST.plan.station_mm
+    assert np.allclose(left[xy[:, 0] < -far], full[xy[:, 0] < -far])
+    assert not np.any(left[xy[:, 0] > far]) and np.any(full[xy[:, 0] > far] > 0)
