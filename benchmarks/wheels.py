@@ -12,6 +12,7 @@ is planned at scale 1.  The folder is optional: without it only the shipped mode
 
     python benchmarks/wheels.py --json results/wheels.json [--models hub5 deepdish_12spoke_rcscale_mm]
     python benchmarks/wheels.py --merge a.json b.json --models --json results/wheels.json   # join runs
+    python benchmarks/wheels.py --config cross.toml --json cross.json     # another configuration
 """
 from __future__ import annotations
 
@@ -51,19 +52,22 @@ def all_models() -> dict[str, tuple[Path, float]]:
     return out
 
 
-def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float) -> dict:
-    """Plan one model with ``hubopt plan`` (its own process) and read what it wrote."""
+def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float, config: str | None = None) -> dict:
+    """Plan one model with ``hubopt plan`` (its own process; ``config``: a TOML file for its ``--config``) and read
+    what it wrote."""
     folder = out / f"wheels_{name}"
     t0 = time.perf_counter()
     cmd = [sys.executable, "-m", "hubopt.cli", "--quiet", "plan", str(path), "--out", str(folder), "--overwrite"]
     if scale != 1.0:
         cmd += ["--scale", f"{scale:g}"]
+    if config:
+        cmd += ["--config", config]
     try:
         run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
         code, err = run.returncode, run.stderr.strip().splitlines()
     except subprocess.TimeoutExpired:
         code, err = None, [f"timed out after {timeout_s:.0f} s"]
-    row = {"model": name, "commit": commit(), "file": path.name, "scale": scale, "exit": code,
+    row = {"model": name, "commit": commit(), "file": path.name, "scale": scale, "config": config, "exit": code,
            "planned": code in (0, 3),
            "error": err[-1] if (err and code not in (0,)) else None, "wall_s": time.perf_counter() - t0,
            "axis": None, "reachable_share": None, "within_tol_reachable": None, "within_tol_face": None,
@@ -86,6 +90,7 @@ def main() -> None:
     ap.add_argument("--out", default="results", help="where the plans are written")
     ap.add_argument("--timeout", type=float, default=5400.0, help="wall-time limit of one plan [s]")
     ap.add_argument("--merge", nargs="*", default=[], help="JSON files of other runs whose rows to add")
+    ap.add_argument("--config", help="TOML file passed to every plan's --config (default: none, the defaults)")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     models = all_models()
@@ -99,7 +104,7 @@ def main() -> None:
         rows = [r for r in rows if r["model"] not in {n["model"] for n in new}] + new
     for name in names:
         path, scale = models[name]
-        row = plan_one(name, path, scale, Path(args.out), args.timeout)
+        row = plan_one(name, path, scale, Path(args.out), args.timeout, args.config)
         rows = [r for r in rows if r["model"] != name] + [row]
         write_json(args.json, {"rows": rows, "partial": True})
         if row["planned"] and row["within_tol_reachable"] is not None:
