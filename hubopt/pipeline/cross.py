@@ -93,6 +93,10 @@ def _tiles(layout: Layout, points_xy: np.ndarray, tile_mm: float
     cell_of = np.full(len(points_xy), -1)           # the first sub-region (in the segmentation's order) holding it
     for j, polygon in enumerate(polygons):
         cell_of[(cell_of < 0) & shapely.contains_xy(polygon, points_xy[:, 0], points_xy[:, 1])] = j
+    # the union of a sub-region's bands has pinholes where neighbouring curves' polylines part: closed by a sweep
+    # spacing (once per sub-region), so that the lines' segmentation does not cut them into slivers
+    outlines = {j: polygons[j].buffer(seg.r_mm).buffer(-seg.r_mm).simplify(seg.r_mm / 2)
+                for j in np.unique(cell_of[cell_of >= 0])}
     square = np.floor(points_xy / tile_mm).astype(int)
     keys = np.column_stack([cell_of, square])
     out = []
@@ -101,10 +105,7 @@ def _tiles(layout: Layout, points_xy: np.ndarray, tile_mm: float
         box = shapely.box(key[1] * tile_mm, key[2] * tile_mm, (key[1] + 1) * tile_mm, (key[2] + 1) * tile_mm)
         region = shapely.intersection(box, layout.face.region)
         if key[0] >= 0:
-            # the union of the sub-region's bands has pinholes where neighbouring curves' polylines part: closed
-            # by a sweep spacing, so that the lines' segmentation does not cut them into slivers
-            outline = polygons[key[0]].buffer(seg.r_mm).buffer(-seg.r_mm).simplify(seg.r_mm / 2)
-            region = shapely.intersection(region, outline)
+            region = shapely.intersection(region, outlines[key[0]])
         out.append((group, region))
     return out
 

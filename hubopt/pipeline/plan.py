@@ -418,6 +418,16 @@ def refinement_model(motion: Motion, layout: Layout, config: Config) -> tuple[Fe
     return replace(removal, A=sp.csr_matrix(removal.A @ sp.diags(pose_k))), fixed
 
 
+def refine_settings(config: Config) -> dict:
+    """The keywords of :func:`~hubopt.motion.refine.refine_feed` that come from the config's ``[plan]`` table (the
+    aim [um], the time and over-grind weights, the over-grind margin [um], the knots' spacing in path steps and
+    Ipopt's iteration cap)."""
+    cfg = config.plan
+    return {"aim_um": cfg.aim_um, "time_weight": cfg.refine_time_weight, "over_weight": cfg.refine_over_weight,
+            "over_margin_um": cfg.refine_over_margin_um,
+            "knot_every": max(1, round(cfg.refine_knot_mm / config.process.ds_mm)), "max_iter": cfg.refine_max_iter}
+
+
 def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None) -> Motion:
     """The trajectory with its feed planned again for an even depth over the whole face
     (:func:`hubopt.motion.refine.refine_feed`), timed again.  With paper wear or a force rise at touch-down in the
@@ -434,10 +444,8 @@ def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior |
     caps = turn_speed_caps(motion.trajectory, p, config.moves.max_turn_deg_s)[removal.waypoints]
 
     def solve(model: FeedModel, fixed_um: np.ndarray | None) -> tuple[Trajectory, FeedRefinement]:
-        return refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
-                           over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
-                           knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), fixed_um=fixed_um,
-                           target_um=target, limit_um=limit, v_max_mm_s=caps, max_iter=cfg.refine_max_iter)
+        return refine_feed(motion.trajectory, motion.timing, model, p, fixed_um=fixed_um, target_um=target,
+                           limit_um=limit, v_max_mm_s=caps, **refine_settings(config))
     traj, refinement = solve(removal, fixed)
     for k in range(cfg.wear_rounds if p.wear_per_s > 0 else 0):
         # the wear clock of the feed just refined, not of the spacing stage's: each pose's K as it will be
@@ -590,11 +598,9 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
             motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
             continue
         model = motion.refinement.model
-        traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, cfg.aim_um, cfg.refine_time_weight,
-                                       over_weight=cfg.refine_over_weight, over_margin_um=cfg.refine_over_margin_um,
-                                       knot_every=max(1, round(cfg.refine_knot_mm / p.ds_mm)), limit_um=limit,
+        traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, limit_um=limit,
                                        fixed_um=motion.refinement.fixed_um, target_um=motion.refinement.target_um,
-                                       v_max_mm_s=caps, max_iter=cfg.refine_max_iter)
+                                       v_max_mm_s=caps, **refine_settings(config))
         # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
         first = motion.refinement
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,
