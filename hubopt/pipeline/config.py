@@ -93,7 +93,7 @@ class PlanConfig(_TomlMixin):
                                         "depth between its points): about the RMS of the planner's depth against "
                                         "the verifier's (results/verify.json); the verify-and-tighten rounds hold "
                                         "the rest", lo=0.0, lo_open=False)
-    refine_max_iter: int = spec(300, "1", "Ipopt's iteration cap for each solve of the feed refinement (its "
+    refine_max_iter: int = spec(1500, "1", "Ipopt's iteration cap for each solve of the feed refinement (its "
                                 "monotone barrier starts from the spacing stage's feed; a plan far from it, many "
                                 "sub-regions of cross passes say, may need more)", lo=10, hi=100000,
                                 lo_open=False, hi_open=False)
@@ -130,7 +130,7 @@ class PlanConfig(_TomlMixin):
                              "tolerance; below it, or with any verified point over the limit or any collision, "
                              "hubopt plan warns and exits with status 3", lo=0.0, hi=1.0, lo_open=False,
                              hi_open=False)
-    cross: str = choice("off", ("off", "lines"), "cross passes: where the reachability map finds the tool "
+    cross: str = choice("lines", ("off", "lines"), "cross passes: where the reachability map finds the tool "
                         "clear of the part at a point, but not feeding along the sweep family's curves, the "
                         "patches of such points are ground by straight passes in the feed direction (every 45 deg, "
                         "its sense setting the disc's side) that keeps the tool clear at most of them "
