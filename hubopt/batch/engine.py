@@ -6,8 +6,11 @@ Without a client, a ``LocalCluster`` of worker processes, one thread each (the l
 threads set to one in each worker); with one (``client=`` or ``hubopt batch --scheduler ADDRESS``), an existing
 cluster, for example one that dask-jobqueue started on a cluster's queue.  A plan that fails is recorded with
 its error (one line) and the rest go on; a worker that dies is replaced and its plan run again by the
-scheduler (at most ``distributed.scheduler.allowed-failures`` times); a plan whose inputs are unchanged since
-it was done (:attr:`~hubopt.batch.manifest.PlanJob.key`, kept in ``DIR/<name>/batch.json``) is not run again.
+scheduler.  The scheduler gives up on a plan after ``distributed.scheduler.allowed-failures`` deaths of the
+workers it was on, which counts deaths that plans queued beside it caused; such a plan is submitted once more
+(:data:`RESUBMITS`), so that only a plan that kills its own workers again fails.  A plan whose inputs are
+unchanged since it was done (:attr:`~hubopt.batch.manifest.PlanJob.key`, kept in ``DIR/<name>/batch.json``) is
+not run again.
 """
 from __future__ import annotations
 
@@ -125,6 +128,9 @@ NO_WORKER_S = 600.0
 failed (a cluster that lost every worker, or a scheduler that none joined, would otherwise be waited on
 forever)."""
 
+RESUBMITS = 1
+"""How many times a plan is submitted again after the scheduler gave up on it (``KilledWorker``)."""
+
 _POLL_S = 2.0
 """How often the batch looks at the cluster's workers while plans are running [s]."""
 
@@ -140,7 +146,7 @@ def run(manifest: str | Path | list[PlanJob], out: str | Path | None = None, cli
     :func:`plan_task`; the tests give lighter ones).  Temporary folders that a dead worker left are removed.
     When the cluster has had no worker for ``no_worker_s`` seconds, the plans not finished are recorded as failed
     (a run of the same manifest plans them again)."""
-    from dask.distributed import Client, wait
+    from dask.distributed import Client, KilledWorker, wait
     from tqdm.auto import tqdm
     t0 = time.perf_counter()
     jobs = read_manifest(manifest) if not isinstance(manifest, list) else manifest
@@ -171,8 +177,12 @@ def run(manifest: str | Path | list[PlanJob], out: str | Path | None = None, cli
         on_start(dashboard)
     try:
         if todo:
-            futures = {client.submit(task, job.to_dict(), str(out), key=f"plan-{job.name}-{job.key[:12]}",
-                                     pure=False): job for job in todo}
+            def submit(job: PlanJob, attempt: int = 0):
+                again = f"-again{attempt}" if attempt else ""
+                return client.submit(task, job.to_dict(), str(out), key=f"plan-{job.name}-{job.key[:12]}{again}",
+                                     pure=False)
+            futures = {submit(job): job for job in todo}
+            submits = {job.name: 0 for job in todo}
             bar = tqdm(total=len(futures), desc="plans", disable=not progress)
             pending = set(futures)
             alone_since = None                             # since when the cluster has had no worker
@@ -186,6 +196,12 @@ def run(manifest: str | Path | list[PlanJob], out: str | Path | None = None, cli
                     try:
                         rows[job.name] = fut.result()
                     except Exception as exc:           # the task itself could not run (e.g. its worker died too often)
+                        if isinstance(exc, KilledWorker) and submits[job.name] < RESUBMITS:
+                            submits[job.name] += 1     # the deaths may have been the plans' queued beside it
+                            again = submit(job, submits[job.name])
+                            futures[again] = job
+                            pending.add(again)
+                            continue
                         rows[job.name] = _row(job.to_dict(), "failed", None, 0.0,
                                               f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500])
                     bar.update(1)

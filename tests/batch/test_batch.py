@@ -11,7 +11,7 @@ import cloudpickle
 import pytest
 
 from hubopt.batch import run
-from hubopt.batch.engine import plan_task
+from hubopt.batch.engine import RESUBMITS, plan_task
 from hubopt.batch.example import SMALL_CONFIG, write_example, write_plate
 from hubopt.batch.manifest import read_manifest
 from hubopt.cli import main
@@ -177,6 +177,31 @@ def test_a_killed_worker_s_plan_still_completes(tmp_path, client):
         first = int((out / f"{r['name']}.attempted").read_text())
         assert r["pid"] != first                # the second attempt ran in another (or a restarted) worker
     client.wait_for_workers(2, timeout=300)     # the killed workers restarted (slow when the cores are busy)
+
+
+def die_always(job, out):
+    """A plan that kills its worker at every attempt, counting them."""
+    with open(Path(out) / f"{job['name']}.attempts", "a") as fh:
+        fh.write("x")
+    os._exit(1)
+
+
+def test_a_plan_the_scheduler_gave_up_on_is_run_once_more(tmp_path):
+    """A scheduler that gives up on a plan at the first death of a worker it was on (``allowed-failures`` 0;
+    deaths that plans queued beside it cause count too): the plan is submitted once more and completes; a plan
+    that kills every worker it runs on fails with KilledWorker after that one more attempt."""
+    import dask
+    from dask.distributed import Client, LocalCluster
+    once_dir, always_dir = tmp_path / "once", tmp_path / "always"
+    once_dir.mkdir(), always_dir.mkdir()
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster) as c:
+        once = run(_manifest(once_dir, '[[models]]\nname = "a"\n'), client=c, task=die_once)
+        always = run(_manifest(always_dir, '[[models]]\nname = "b"\n'), client=c, task=die_always)
+    assert [r["status"] for r in once.rows] == ["done"]
+    assert [r["status"] for r in always.rows] == ["failed"] and always.rows[0]["error"].startswith("KilledWorker")
+    assert (always_dir / "batch_plans" / "b.attempts").read_text() == "x" * (1 + RESUBMITS)
 
 
 def test_a_cluster_without_workers_fails_the_plans_in_time(tmp_path):
