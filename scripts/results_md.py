@@ -171,7 +171,7 @@ def wheels(d: dict) -> list[str]:
     rows = []
     for r in d["rows"]:
         rows.append([r["model"], r.get("commit") or "-", _f(r["scale"], 4), "yes" if r["planned"] else "no",
-                     str(r["exit"]), _pct(r["reachable_share"]), _pct(r.get("reachable_along_passes_share")),
+                     _f(r["exit"]), _pct(r["reachable_share"]), _pct(r.get("reachable_along_passes_share")),
                      _pct(r["within_tol_reachable"]),
                      _pct(r["within_tol_face"]), _f(r["max_over_um"], 2), _f(r["over_points"]), _f(r["collisions"]),
                      _f(r["wall_s"], 0), (r["error"] or "").replace("|", "/")[:160]])
