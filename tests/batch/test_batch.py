@@ -193,7 +193,8 @@ def test_a_plan_the_scheduler_gave_up_on_is_run_once_more(tmp_path):
     import dask
     from dask.distributed import Client, LocalCluster
     once_dir, always_dir = tmp_path / "once", tmp_path / "always"
-    once_dir.mkdir(), always_dir.mkdir()
+    once_dir.mkdir()
+    always_dir.mkdir()
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
             LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as c:
