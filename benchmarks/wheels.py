@@ -67,7 +67,8 @@ def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float, c
         code, err = run.returncode, run.stderr.strip().splitlines()
     except subprocess.TimeoutExpired:
         code, err = None, [f"timed out after {timeout_s:.0f} s"]
-    row = {"model": name, "commit": commit(), "file": path.name, "scale": scale, "config": config, "exit": code,
+    settings = Path(config).read_text().strip() if config else None      # its text: a path says nothing later
+    row = {"model": name, "commit": commit(), "file": path.name, "scale": scale, "config": settings, "exit": code,
            "planned": code in (0, 3),
            "error": err[-1] if (err and code not in (0,)) else None, "wall_s": time.perf_counter() - t0,
            "axis": None, "reachable_share": None, "within_tol_reachable": None, "within_tol_face": None,

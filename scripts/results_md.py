@@ -187,6 +187,12 @@ def wheels(d: dict) -> list[str]:
     return out
 
 
+def wheels_with_config(d: dict) -> list[str]:
+    configs = sorted({json.dumps(r.get("config")) for r in d["rows"]})
+    return [f"The same benchmark with the configuration {', '.join(configs)} (each row's `config`); the rows of "
+            "`results/wheels.json` are the defaults'.", ""] + wheels(d)[2:]
+
+
 def cell(d: dict) -> list[str]:
     out = [f"The robot cell against the plan of {d['plan']} ({d['waypoints']} waypoints): each arm in the default "
            "cell, then the default arm with the wheel at other distances from its base (the rotation searched "
@@ -271,6 +277,8 @@ SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("refine", "Feed refinement", "benchmarks/refine.py", refine),
     ("verify", "Verification", "benchmarks/verify.py", verify),
     ("wheels", "Real wheels", "benchmarks/wheels.py", wheels),
+    ("wheels_beside", "Real wheels with the disc beside the passes (`[plan] cross = \"beside\"`)",
+     "benchmarks/wheels.py --config", wheels_with_config),
     ("cell", "The robot cell", "benchmarks/cell.py", cell),
     ("batch", "Batches on Dask", "benchmarks/batch.py", batch),
     ("calibrate", "Measurement and calibration", "benchmarks/calibrate.py", calibrate),

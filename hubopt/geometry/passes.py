@@ -3,6 +3,7 @@ spaced ds, with surface normals), the four zig-zag path types of the paper's Fig
 without segmentation (the paper's case A) for comparison."""
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 
@@ -22,8 +23,11 @@ pass; 4: at the end of the last pass (passes ordered by level; start/end in the 
 
 @dataclass(frozen=True)
 class Pass:
-    """One pass: points (n, 3) [mm] on the surface spaced ds along it, outward unit normals (n, 3), and the
-    planned feed at each point (n,) [mm/s] once a dwell plan is attached (None before)."""
+    """One pass: points (n, 3) [mm] on the surface spaced ds along it, outward unit normals (n, 3), the
+    planned feed at each point (n,) [mm/s] once a dwell plan is attached (None before), and the disc's tilt
+    direction at each point (n, 3) (unit, in the tangent plane, from the disc's centre towards its contact
+    edge: :func:`hubopt.model.contact.tilt_direction`), or None where the disc tilts along the travel (the
+    paper's pose).  A tilt direction is the pass's own: run backwards, the disc stays on the same side."""
 
     cell: int
     level: float
@@ -31,13 +35,22 @@ class Pass:
     normals: np.ndarray
     closed: bool = False
     feed_mm_s: np.ndarray | None = None
+    tilt_dir: np.ndarray | None = None
 
     def with_feed(self, feed_mm_s: np.ndarray) -> "Pass":
         """The pass with a planned feed (n,) [mm/s] at its points; InputError unless n positive numbers."""
         f = np.asarray(feed_mm_s, float)
         if f.shape != (len(self.points_mm),) or not (np.isfinite(f).all() and (f > 0).all()):
             raise InputError(f"pass at level {self.level:.3f}: feed must be {len(self.points_mm)} positive numbers")
-        return Pass(self.cell, self.level, self.points_mm, self.normals, self.closed, f)
+        return dataclasses.replace(self, feed_mm_s=f)
+
+    def with_tilt(self, tilt_dir: np.ndarray) -> "Pass":
+        """The pass with the disc's tilt direction (n, 3) at its points."""
+        t = np.asarray(tilt_dir, float)
+        if t.shape != self.points_mm.shape or not np.isfinite(t).all():
+            raise InputError(f"pass at level {self.level:.3f}: tilt directions must be {len(self.points_mm)} "
+                             "finite 3-vectors")
+        return dataclasses.replace(self, tilt_dir=t)
 
     @property
     def start(self) -> np.ndarray:
@@ -52,8 +65,10 @@ class Pass:
         return float(np.linalg.norm(np.diff(self.points_mm, axis=0), axis=1).sum())
 
     def reversed(self) -> "Pass":
-        feed = None if self.feed_mm_s is None else self.feed_mm_s[::-1].copy()
-        return Pass(self.cell, self.level, self.points_mm[::-1].copy(), self.normals[::-1].copy(), self.closed, feed)
+        def back(a):
+            return None if a is None else a[::-1].copy()
+        return dataclasses.replace(self, points_mm=back(self.points_mm), normals=back(self.normals),
+                                   feed_mm_s=back(self.feed_mm_s), tilt_dir=back(self.tilt_dir))
 
 
 class SurfaceLifter:

@@ -7,6 +7,10 @@ Frames (paper Fig. 1), all given in the world frame {w}:
 * {d}: the disc frame, origin at the centre of the disc's bottom face, ``z_d`` the disc axis; {d} is {c}
   rotated by the tilt omega about ``y_c`` and placed so that the rim touches c, with ``x_d`` pointing at c:
   ``x_d = cos(w) x_c - sin(w) z_c``, ``z_d = sin(w) x_c + cos(w) z_c``, centre ``o_d = c - R_d x_d``.
+  With a tilt azimuth a (the disc tilted about another axis of the tangent plane), ``x_c`` in these is replaced
+  by the tilt direction ``t = cos(a) x_c + sin(a) y_c``: a = 0 is the paper's pose (the disc's body behind
+  the contact point along the feed), a = +-pi/2 puts it beside the pass, to the right or the left of the
+  feed (:func:`tilt_direction`).  {c} stays the feed's frame, so the footprint is still swept along ``x_c``.
 
 The disc's bottom face is cut into N = rings x sectors polar area elements dS_i.  The *gap* g_i >= 0 is the
 distance along ``-z_d`` from element i to the workpiece at zero force (the paper's h_i^0 = -g_i).  After the
@@ -98,17 +102,32 @@ class ToolFrames:
         return self.contact + np.asarray(local, float) @ self.c_axes.T
 
 
-def tool_axes(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params: ProcessParams
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def tool_axes(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params: ProcessParams,
+              azimuth_rad: float | np.ndarray = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The axes of {c} and {d} of k poses: contact points, outward surface normals and feed directions (k, 3)
     -> c_axes (k, 3, 3) and d_axes (k, 3, 3) (columns x, y, z) and the disc centres (k, 3) [mm].
 
     ``x_c`` is the tangent vector whose projection on the x_w-y_w plane is the horizontal part of ``feed``
     (the paper's definition); where the normal is horizontal that projection is undefined and ``x_c`` is the
-    orthogonal projection of ``feed`` on the tangent plane.
+    orthogonal projection of ``feed`` on the tangent plane.  azimuth_rad (scalar or (k,)) [rad]: the disc's
+    tilt direction from ``x_c`` towards ``y_c`` (0: the paper's pose; see the module).
     """
     c = np.asarray(contact, float).reshape(-1, 3)
     z_c = _units(normal, "surface normal")
+    x_c = _feed_axis(z_c, feed)
+    y_c = np.cross(z_c, x_c)
+    a = np.asarray(azimuth_rad, float).reshape(-1, 1)
+    t = x_c if not np.any(a) else np.cos(a) * x_c + np.sin(a) * y_c
+    w = params.tilt_rad
+    x_d = np.cos(w) * t - np.sin(w) * z_c
+    z_d = np.sin(w) * t + np.cos(w) * z_c
+    y_d = np.cross(z_d, x_d)
+    return (np.stack([x_c, y_c, z_c], axis=2), np.stack([x_d, y_d, z_d], axis=2),
+            c - params.disc_radius_mm * x_d)
+
+
+def _feed_axis(z_c: np.ndarray, feed: np.ndarray) -> np.ndarray:
+    """``x_c`` (k, 3) for unit normals z_c (k, 3) and feed directions (k, 3) (see :func:`tool_axes`)."""
     f = np.asarray(feed, float).reshape(-1, 3)
     f_h = f * np.array([1.0, 1.0, 0.0])
     plain = (np.abs(z_c[:, 2]) > 1e-9) & (np.linalg.norm(f_h, axis=1) > 1e-12)
@@ -116,14 +135,18 @@ def tool_axes(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params:
     lam = -np.einsum("ij,ij->i", f_h, z_c) / np.where(plain, z_c[:, 2], 1.0)
     x_c = np.where(plain[:, None], f_h + lam[:, None] * np.array([0.0, 0.0, 1.0]),
                    f - np.einsum("ij,ij->i", f, z_c)[:, None] * z_c)
-    x_c = _units(x_c, "feed direction projected on the tangent plane")
-    y_c = np.cross(z_c, x_c)
-    w = params.tilt_rad
-    x_d = np.cos(w) * x_c - np.sin(w) * z_c
-    z_d = np.sin(w) * x_c + np.cos(w) * z_c
-    y_d = np.cross(z_d, x_d)
-    return (np.stack([x_c, y_c, z_c], axis=2), np.stack([x_d, y_d, z_d], axis=2),
-            c - params.disc_radius_mm * x_d)
+    return _units(x_c, "feed direction projected on the tangent plane")
+
+
+def tilt_direction(normal: np.ndarray, feed: np.ndarray, azimuth_rad: float | np.ndarray) -> np.ndarray:
+    """The disc's tilt directions t (k, 3) (unit, in the tangent plane, from the disc's centre towards its contact
+    edge) for outward normals and feed directions (k, 3) and the tilt azimuth [rad] (scalar or (k,)): the
+    ``x_c`` of :func:`tool_axes` turned by the azimuth towards ``y_c``.  The pose of tilt azimuth a about
+    ``feed`` is the pose of azimuth 0 about t: a tool posed with t as its feed is that pose."""
+    z_c = _units(normal, "surface normal")
+    x_c = _feed_axis(z_c, feed)
+    a = np.asarray(azimuth_rad, float).reshape(-1, 1)
+    return np.cos(a) * x_c + np.sin(a) * np.cross(z_c, x_c)
 
 
 def _units(v: np.ndarray, what: str) -> np.ndarray:
@@ -136,16 +159,18 @@ def _units(v: np.ndarray, what: str) -> np.ndarray:
     return v / n[:, None]
 
 
-def tool_frames(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params: ProcessParams) -> ToolFrames:
-    """The frames {c} and {d} for a contact point, its outward surface normal and a feed direction (each (3,);
-    see :func:`tool_axes`)."""
-    c_axes, d_axes, centre = tool_axes(contact, normal, feed, params)
+def tool_frames(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params: ProcessParams,
+                azimuth_rad: float = 0.0) -> ToolFrames:
+    """The frames {c} and {d} for a contact point, its outward surface normal and a feed direction (each (3,))
+    and the disc's tilt azimuth [rad] (see :func:`tool_axes`)."""
+    c_axes, d_axes, centre = tool_axes(contact, normal, feed, params, azimuth_rad)
     return ToolFrames(np.asarray(contact, float).reshape(3), c_axes[0], d_axes[0], centre[0])
 
 
-def plane_frames(params: ProcessParams) -> ToolFrames:
-    """The frames for a contact at the origin of the plane z = 0, feeding along +x."""
-    return tool_frames(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), params)
+def plane_frames(params: ProcessParams, azimuth_rad: float = 0.0) -> ToolFrames:
+    """The frames for a contact at the origin of the plane z = 0, feeding along +x, the disc tilted at
+    ``azimuth_rad`` [rad] (see :func:`tool_axes`)."""
+    return tool_frames(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), params, azimuth_rad)
 
 
 @dataclass(frozen=True)

@@ -163,21 +163,22 @@ def footprint(contact: Contact, params: ProcessParams, spacing_mm: float = 0.25,
     oversampling) find where the rate is positive, and only the fine cells within one such cell of them are
     evaluated; the others are 0.  So a contact area that falls between the search samples (narrower than
     ``search_mm / oversample`` both along and across the feed) is left out; ``search_mm = 0`` evaluates every
-    fine cell.  The grid spans u in [-2 R_d, 0], v in [-R_d, R_d].
+    fine cell.  The grid spans u in [-2 R_d, 0], v in [-R_d, R_d] (the disc's shadow on the tangent plane in the
+    paper's pose), widened to the shadow where the tilt azimuth puts the disc beside the pass.
     """
     if not spacing_mm > 0 or oversample < 1 or not search_mm >= 0:
         raise InputError(f"footprint spacing = {spacing_mm!r} mm, oversample = {oversample!r}, search = "
                          f"{search_mm!r} mm: expected spacing > 0, oversample >= 1 and search >= 0")
-    R = params.disc_radius_mm
-    u = np.arange(-2 * R, spacing_mm + 1e-9, spacing_mm)
-    v = np.linspace(-R, R, int(np.ceil(2 * R / spacing_mm)) + 1)
+    (u0, u1), (v0, v1) = _shadow(contact.frames, params.disc_radius_mm)
+    u = np.arange(u0, u1 + spacing_mm + 1e-9, spacing_mm)
+    v = np.linspace(v0, v1, int(np.ceil((v1 - v0) / spacing_mm)) + 1)
     uu, vv = np.meshgrid(u, v, indexing="ij")
     rate = np.zeros(uu.shape)
     todo = np.ones(uu.shape, bool)
     if search_mm > spacing_mm:
         from scipy.ndimage import binary_dilation
-        us = np.arange(-2 * R, search_mm + 1e-9, search_mm)
-        vs = np.linspace(-R, R, int(np.ceil(2 * R / search_mm)) + 1)
+        us = np.arange(u0, u1 + search_mm + 1e-9, search_mm)
+        vs = np.linspace(v0, v1, int(np.ceil((v1 - v0) / search_mm)) + 1)
         hit = _cell_rates(contact, params, *np.meshgrid(us, vs, indexing="ij"), search_mm, oversample,
                           surface) > 0
         near = binary_dilation(hit, np.ones((3, 3), bool))
@@ -187,6 +188,18 @@ def footprint(contact: Contact, params: ProcessParams, spacing_mm: float = 0.25,
     if todo.any():
         rate[todo] = _cell_rates(contact, params, uu[todo], vv[todo], spacing_mm, oversample, surface)
     return Footprint(u, v, rate)
+
+
+def _shadow(frames: ToolFrames, radius_mm: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((u0, u1), (v0, v1)) [mm]: the range in {c} of the footprint grid, [-2 R, 0] x [-R, R] widened to hold
+    the disc's shadow (its bottom face projected along z_c), each end a whole number of R / 2 [mm]."""
+    centre = frames.to_c(frames.disc_centre[None])[0]
+    z_d = frames.d_axes[:, 2] @ frames.c_axes                   # the disc axis in {c}
+    half = radius_mm * np.sqrt(np.clip(1.0 - z_d[:2] ** 2, 0.0, 1.0))
+    step = radius_mm / 2
+    lo = np.minimum([-2 * radius_mm, -radius_mm], np.floor((centre[:2] - half) / step + 1e-9) * step)
+    hi = np.maximum([0.0, radius_mm], np.ceil((centre[:2] + half) / step - 1e-9) * step)
+    return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
 
 
 def _cell_rates(contact: Contact, params: ProcessParams, uc: np.ndarray, vc: np.ndarray, spacing_mm: float,

@@ -128,7 +128,7 @@ def feed_model(traj: Trajectory, surface: GapSurface, points_mm: np.ndarray, par
     where its solved neighbours differ by at most ``jump_mm`` [mm]
     (:func:`~hubopt.model.contact.approach_along`)."""
     ps = contact_poses(traj, step_mm)
-    frames = [tool_frames(p, n, d, params) for p, n, d in zip(ps.points_mm, ps.normals, ps.dirs)]
+    frames = ps.frames(params)
     h = approach_along(frames, surface, params, grid, h_every, what="feed model", jump_mm=jump_mm)
     ok = np.isfinite(h)
     area = np.asarray(points_mm, float).reshape(-1, 3)

@@ -37,9 +37,11 @@ log = logging.getLogger(__name__)
 class Trajectory:
     """Waypoints of a whole plan.
 
-    points_mm (n, 3); normals (n, 3): the surface normal under each waypoint; feed_dir (n, 3): unit direction
-    of travel along the surface, or its reverse where the disc tilts to the other side (its contact edge
-    trailing, :func:`clear_trajectory`); it sets the tool's orientation only; speed_mm_s (n,): speed of the
+    points_mm (n, 3); normals (n, 3): the surface normal under each waypoint; feed_dir (n, 3): the disc's tilt
+    direction (from its centre towards its contact edge): the unit direction of travel along the surface, its
+    reverse where the disc tilts to the other side (its contact edge trailing, :func:`clear_trajectory`), or a
+    direction across the travel where a pass tilts the disc beside it (``Pass.tilt_dir``); it sets the tool's
+    orientation only; speed_mm_s (n,): speed of the
     move arriving at each waypoint; contact (n,)
     bool: the tool presses on the face at the waypoint; cell (n,) int: the sub-region (-1 for moves between
     sub-regions).  The force while in contact is the process parameters' ``force_n``.
@@ -98,6 +100,11 @@ def _directions(points: np.ndarray) -> np.ndarray:
     return d / np.where(n > 0, n, 1.0)
 
 
+def _tilt(pas: Pass) -> np.ndarray:
+    """The disc's tilt direction (n, 3) at the points of a pass: its own, else along the travel."""
+    return _directions(pas.points_mm) if pas.tilt_dir is None else pas.tilt_dir
+
+
 def build_trajectory(paths: list[CellPath], seq: Sequence, params: ProcessParams, moves: MoveParams,
                      lifter: SurfaceLifter, connector_mm_s: float | None = None) -> Trajectory:
     """The waypoints of cell paths in their sequence: passes at their planned feed (``Pass.feed_mm_s``, or
@@ -128,9 +135,10 @@ def build_trajectory(paths: list[CellPath], seq: Sequence, params: ProcessParams
             da, db = _directions(a.points_mm)[-1], _directions(b.points_mm)[0]
             h = moves.hop_mm
             fa = a.feed_mm_s[-1] if a.feed_mm_s is not None else moves.contact_feed_mm_s
-            add(a.end + [0.0, 0.0, h] + h * np.array([da[0], da[1], 0.0]), a.normals[-1], fa, False, cell, da)
+            add(a.end + [0.0, 0.0, h] + h * np.array([da[0], da[1], 0.0]), a.normals[-1], fa, False, cell,
+                _tilt(a)[-1])
             add(b.start + [0.0, 0.0, h] - h * np.array([db[0], db[1], 0.0]), b.normals[0], moves.travel_mm_s, False,
-                cell, db)
+                cell, _tilt(b)[0])
             return
         pas = polyline_on_surface(np.vstack([a.end[:2], b.start[:2]]), lifter, params.ds_mm, cell)
         if len(pas.points_mm) > 2:
@@ -143,20 +151,21 @@ def build_trajectory(paths: list[CellPath], seq: Sequence, params: ProcessParams
         if k == 0 or seq.moves[k].lifted:
             above = first.start + up - moves.lift_mm * np.array([d0[0], d0[1], 0.0])
             if k == 0:
-                add(np.asarray(moves.start_mm, float), first.normals[0], moves.travel_mm_s, False, -1, d0)
-            add(above, first.normals[0], moves.travel_mm_s, False, -1, d0)
+                add(np.asarray(moves.start_mm, float), first.normals[0], moves.travel_mm_s, False, -1, _tilt(first)[0])
+            add(above, first.normals[0], moves.travel_mm_s, False, -1, _tilt(first)[0])
         else:
             connect(paths[k - 1].passes[-1], first, -1)      # a neighbour: no lift
         for j, pas in enumerate(cp.passes):
             feed = pas.feed_mm_s if pas.feed_mm_s is not None else np.full(len(pas.points_mm), moves.contact_feed_mm_s)
-            add(pas.points_mm, pas.normals, feed, True, cp.cell)
+            add(pas.points_mm, pas.normals, feed, True, cp.cell, pas.tilt_dir)
             if j + 1 < len(cp.passes):
                 connect(pas, cp.passes[j + 1], cp.cell)
         last = cp.passes[-1]
         dl = _directions(last.points_mm)[-1]
         fl = last.feed_mm_s[-1] if last.feed_mm_s is not None else moves.contact_feed_mm_s
         if k + 1 == len(paths) or seq.moves[k + 1].lifted:
-            add(last.end + up + moves.lift_mm * np.array([dl[0], dl[1], 0.0]), last.normals[-1], fl, False, -1, dl)
+            add(last.end + up + moves.lift_mm * np.array([dl[0], dl[1], 0.0]), last.normals[-1], fl, False, -1,
+                _tilt(last)[-1])
     pts = np.vstack(P)
     return Trajectory(pts, np.vstack(N), np.vstack(D), np.concatenate(V), np.concatenate(C), np.concatenate(K))
 
@@ -637,7 +646,9 @@ class PoseSamples:
     points_mm (k, 3), normals (k, 3) (interpolated between the move's ends), dirs (k, 3): the move's unit
     direction, reversed where the waypoint's ``feed_dir`` opposes it (the disc tilted to the other side); move
     (k,) int: the index k of the move k -> k + 1 that holds the pose; u (k,): its place along
-    the move (0 at waypoint k, 1 at k + 1); length_mm (k,): the length of the move that the pose stands for.
+    the move (0 at waypoint k, 1 at k + 1); length_mm (k,): the length of the move that the pose stands for;
+    azimuth_rad (k,): the waypoint's tilt direction from ``dirs`` [rad] (0 but where the disc tilts beside the
+    pass, :func:`hubopt.model.contact.tool_axes`).
     """
 
     points_mm: np.ndarray = field(repr=False)
@@ -646,6 +657,13 @@ class PoseSamples:
     move: np.ndarray = field(repr=False)
     u: np.ndarray = field(repr=False)
     length_mm: np.ndarray = field(repr=False)
+    azimuth_rad: np.ndarray = field(repr=False)
+
+    def frames(self, params: ProcessParams) -> list:
+        """The tool's frames (:class:`~hubopt.model.contact.ToolFrames`) at the poses: {c} along ``dirs``, the
+        disc tilted at ``azimuth_rad``."""
+        return [tool_frames(p, n, d, params, a)
+                for p, n, d, a in zip(self.points_mm, self.normals, self.dirs, self.azimuth_rad)]
 
     def ends(self, traj: "Trajectory") -> tuple[np.ndarray, np.ndarray]:
         """The fractions (ua, ub) of its move at which each pose's share begins and ends."""
@@ -680,8 +698,12 @@ def contact_poses(traj: Trajectory, step_mm: float) -> PoseSamples:
     u = (np.arange(len(move)) - first + 0.5) / np.repeat(m, m)
     n = traj.normals[move] * (1 - u)[:, None] + traj.normals[move + 1] * u[:, None]
     d = np.repeat(seg / L[:, None], m, axis=0)
-    # The disc tilts to the side its waypoint's feed_dir says (reversed where clear_trajectory turned a run).
-    side = np.where(np.einsum("ij,ij->i", traj.feed_dir[move], d) < 0, -1.0, 1.0)
+    # The disc tilts to the side its waypoint's feed_dir says (reversed where clear_trajectory turned a run, across
+    # the move where its pass tilts the disc beside it).
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    t = traj.feed_dir[move]
+    side = np.where(np.einsum("ij,ij->i", t, d) < 0, -1.0, 1.0)
     d = d * side[:, None]
-    return PoseSamples(a[move] + u[:, None] * (a[move + 1] - a[move]), n / np.linalg.norm(n, axis=1, keepdims=True),
-                       d, move, u, np.repeat(L / m, m))
+    azimuth = np.arctan2(np.einsum("ij,ij->i", t, np.cross(n, d)), np.einsum("ij,ij->i", t, d))
+    azimuth = np.where(np.abs(azimuth) < np.radians(10.0), 0.0, azimuth)     # along the travel, up to slerp
+    return PoseSamples(a[move] + u[:, None] * (a[move + 1] - a[move]), n, d, move, u, np.repeat(L / m, m), azimuth)

@@ -28,7 +28,7 @@ from ..geometry.face import Face
 from ..geometry.passes import Pass, SurfaceLifter, cell_levels, cell_passes
 from ..geometry.segmentation import Cell, Segmentation
 from ..measure.prior import Prior
-from ..model.contact import Plane, plane_frames, solve_contact
+from ..model.contact import Plane, plane_frames, solve_contact, tilt_direction
 from ..model.figures import BELOW_TOL_UM, DepthStats
 from ..model.removal import footprint
 from ..params import ProcessParams
@@ -180,10 +180,10 @@ def cell_run(family, seg: Segmentation, cell: Cell, region: shapely.Geometry, pr
 
 
 def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: SurfaceLifter, prediction: DepthPrediction,
-              params: ProcessParams, cfg: PlanConfig, plane_profile, reach_mm: float, prior: Prior | None = None
-              ) -> tuple[CellPlan, bool]:
+              params: ProcessParams, cfg: PlanConfig, plane_profile, reach_mm: float, prior: Prior | None = None,
+              azimuth_rad: float = 0.0) -> tuple[CellPlan, bool]:
     """Spacing and dwell of one sub-region by the configured planner; and whether its passes are closed
-    (prior: see :func:`cell_run`)."""
+    (prior: see :func:`cell_run`; azimuth_rad: the disc's tilt azimuth, :func:`plan_cells`)."""
     # The NLPs aim at wanted + aim; the over-grind limit stays at wanted + over-grind.
     aimed = dataclasses.replace(params, target_depth_um=params.target_depth_um + cfg.aim_um,
                                 max_over_um=max(params.max_over_um - cfg.aim_um, 0.0))
@@ -194,7 +194,8 @@ def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: Surface
     # stations a ring, and the NLP's graph one B-spline per sample).
     stations = t_mid if closed else profile_stations(run, cfg)
     table = profile_table(family, stations, lo, hi, lifter, face.contact_surface(params.pad_thickness_mm), params,
-                          plane_profile, cfg.profile_step_mm)
+                          plane_profile, cfg.profile_step_mm, azimuth_rad=azimuth_rad,
+                          spacing_mm=float(np.clip(cfg.profile_step_mm / 4.0, 0.25, 1.0)))
     model = SpacingModel(run, table, aimed)
     try:
         if closed and cfg.level_search != "off":
@@ -309,17 +310,20 @@ class CellPlans:
 
 
 def plan_cells(seg: Segmentation, face: Face, lifter: SurfaceLifter, config: Config,
-               progress: bool = False, prior: Prior | None = None) -> CellPlans:
+               progress: bool = False, prior: Prior | None = None, azimuth_rad: float = 0.0) -> CellPlans:
     """Plan the spacing and dwell of every sub-region, inner levels first: where the face curves across the
     feed the patch lies outward of the path (the dish of a hub), so a sub-region tops up what the one inside
     it left (see the module's docstring).  prior : the depth the face already has (a rework): each sub-region
     tops it up, and one where no face point of its own is short of wanted by more than the tolerance below
-    (``BELOW_TOL_UM``) gets no passes."""
+    (``BELOW_TOL_UM``) gets no passes.  azimuth_rad : the disc's tilt azimuth [rad] from the sweep curves'
+    direction (:func:`~hubopt.model.contact.tool_axes`): 0, the paper's pose, or +-pi/2, the disc beside the
+    passes; the profiles are measured with it and the passes carry its tilt direction (``Pass.tilt_dir``)."""
     from tqdm.auto import tqdm
     p, cfg = config.process, config.plan
     family = seg.family
-    contact = solve_contact(plane_frames(p), Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), p)
-    profile = cross_profile(footprint(contact, p, 0.25))
+    profile = _plane_profile(p, azimuth_rad)
+    if azimuth_rad:
+        cfg = scaled(cfg, _width_mm(profile) / _width_mm(_plane_profile(p, 0.0)))
     v, P = profile
     reach = float(np.max(np.abs(v[P > 1e-9 * P.max()]))) + cfg.row_mm
     prediction = DepthPrediction(family)
@@ -335,9 +339,11 @@ def plan_cells(seg: Segmentation, face: Face, lifter: SurfaceLifter, config: Con
             log.info("sub-region %d: no face point of it is short of wanted by more than %g um: no passes", cell.index,
                      BELOW_TOL_UM)
             continue
-        cp, closed = plan_cell(family, seg, cell, face, lifter, prediction, p, cfg, profile, reach, prior)
+        cp, closed = plan_cell(family, seg, cell, face, lifter, prediction, p, cfg, profile, reach, prior, azimuth_rad)
         if len(cp.levels_mm):
             passes = cell_passes(seg, cell, cp.levels_mm, lifter, p.ds_mm)
+            if azimuth_rad:
+                passes = [tilted(pas, family, azimuth_rad) for pas in passes]
             passes, cp = attach_feed(cp, passes, family, p, closed)
             prediction.add(cp)
             passes_of[cell.index] = passes
@@ -350,6 +356,44 @@ def plan_cells(seg: Segmentation, face: Face, lifter: SurfaceLifter, config: Con
         raise InputError(f"no sub-region of the face gets passes: the largest of the {len(seg.cells)} sub-regions is "
                          f"{largest:.0f} mm^2 ([plan] min_cell_mm2 = {cfg.min_cell_mm2:g} mm^2)")
     return CellPlans(plans, passes_of, prediction)
+
+
+def _plane_profile(params: ProcessParams, azimuth_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """The cross profile (v [mm], P [um mm/s]) of one pass on a plane, the disc at ``azimuth_rad``."""
+    contact = solve_contact(plane_frames(params, azimuth_rad), Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), params)
+    return cross_profile(footprint(contact, params, 0.25))
+
+
+def _width_mm(profile: tuple[np.ndarray, np.ndarray]) -> float:
+    """The width [mm] of a cross profile where it grinds."""
+    v, P = profile
+    v = v[P > 1e-9 * P.max()]
+    return float(v.max() - v.min())
+
+
+_SCALED = ("pass_gap_mm", "gap_min_mm", "gap_max_mm", "row_mm", "level_grid_mm", "profile_step_mm")
+"""The lengths of ``[plan]`` that are set for the paper's footprint across the pass, and scale with its width."""
+
+
+def scaled(cfg: PlanConfig, ratio: float) -> PlanConfig:
+    """``cfg`` with the lengths of :data:`_SCALED` times ``ratio`` (a footprint ``ratio`` times as wide across the
+    pass as the paper's pose's: the disc beside the passes), each held within its setting's bounds."""
+    fields = {f.name: f for f in dataclasses.fields(cfg)}
+    out = {}
+    for name in _SCALED:
+        meta = fields[name].metadata
+        lo, hi = meta.get("lo"), meta.get("hi")
+        value = getattr(cfg, name) * ratio
+        out[name] = float(np.clip(value, lo if lo is not None else -np.inf, hi if hi is not None else np.inf))
+    return dataclasses.replace(cfg, **out)
+
+
+def tilted(pas: Pass, family, azimuth_rad: float) -> Pass:
+    """The pass with the disc tilted at ``azimuth_rad`` [rad] from its sweep family's direction at each point
+    (:func:`~hubopt.model.contact.tilt_direction`), whichever way the pass is run."""
+    t, _ = family.strip_coords(pas.points_mm[:, :2])
+    along, _ = family.directions(t)
+    return pas.with_tilt(tilt_direction(pas.normals, np.column_stack([along, np.zeros(len(along))]), azimuth_rad))
 
 
 def _short(cell: Cell, seg: Segmentation, face: Face, prior: Prior, params: ProcessParams, cfg: PlanConfig) -> bool:

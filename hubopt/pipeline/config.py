@@ -130,11 +130,12 @@ class PlanConfig(_TomlMixin):
                              "tolerance; below it, or with any verified point over the limit or any collision, "
                              "hubopt plan warns and exits with status 3", lo=0.0, hi=1.0, lo_open=False,
                              hi_open=False)
-    cross: str = choice("lines", ("off", "lines"), "cross passes: where the reachability map finds the tool "
-                        "clear of the part at a point, but not feeding along the sweep family's curves, the "
+    cross: str = choice("lines", ("off", "lines", "beside"), "cross passes: where the reachability map finds the "
+                        "tool clear of the part at a point, but not feeding along the sweep family's curves, the "
                         "patches of such points are ground by straight passes in the feed direction (every 45 deg, "
                         "its sense setting the disc's side) that keeps the tool clear at most of them "
-                        "(hubopt.pipeline.cross), or off")
+                        "(hubopt.pipeline.cross); beside: first by passes along the sweep curves with the disc "
+                        "tilted beside them (to the side that keeps it clear), then by straight passes; or off")
     cross_tile_mm: float = spec(150.0, "mm", "cross patches are cut by the sweep's sub-regions and into squares of "
                                 "this side, each with its own feed direction: the lines then run across a ring "
                                 "within a square's turn of its radius, and each spacing NLP stays small", lo=20.0,

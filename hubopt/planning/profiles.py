@@ -19,11 +19,12 @@ from ..params import ProcessParams
 
 def zero_tails(v: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Profiles on offsets v (n,) [mm] (P (n,) or (k, n)) with four zero points on each side out to
-    +-400 mm, so that their B-splines stay 0 beyond the footprint instead of swinging."""
+    +-400 mm (or further), so that their B-splines stay 0 beyond the footprint instead of swinging."""
     v = np.asarray(v, float)
-    tail = np.array([v[-1] + 2.0, v[-1] + 10.0, 100.0, 400.0])
+    right = np.array([v[-1] + 2.0, v[-1] + 10.0, max(100.0, v[-1] + 20.0), max(400.0, v[-1] + 100.0)])
+    left = np.array([v[0] - 2.0, v[0] - 10.0, min(-100.0, v[0] - 20.0), min(-400.0, v[0] - 100.0)])
     pad = [(0, 0)] * (np.ndim(P) - 1) + [(4, 4)]
-    return np.concatenate([-tail[::-1], v, tail]), np.pad(np.asarray(P, float), pad)
+    return np.concatenate([left[::-1], v, right]), np.pad(np.asarray(P, float), pad)
 
 
 def cross_profile(fp: Footprint) -> tuple[np.ndarray, np.ndarray]:
@@ -178,8 +179,8 @@ def profile_function(profile, fn=None):
 
 
 def profile_table(family, t_samples, lo: float, hi: float, lifter: SurfaceLifter, surface, params: ProcessParams,
-                  plane_profile: tuple[np.ndarray, np.ndarray], step_mm: float = 4.0, period: float = 0.0
-                  ) -> ProfileTable:
+                  plane_profile: tuple[np.ndarray, np.ndarray], step_mm: float = 4.0, period: float = 0.0,
+                  azimuth_rad: float = 0.0, spacing_mm: float = 1.0) -> ProfileTable:
     """Cross profiles P(t, L, v) [um mm/s] measured on the face: at levels every ``step_mm`` from lo - 2 to
     hi + 2 mm and at each station of ``t_samples`` (a number: one station, and a table without t), the tool
     is posed (lifted point, face normal, feed along the sweep curve), h solved against ``surface`` and the
@@ -187,11 +188,13 @@ def profile_table(family, t_samples, lo: float, hi: float, lifter: SurfaceLifter
     wheel plane.  So curvature across the feed (which shifts the tilted disc's patch, some 20 mm on a hub's
     dish), and a rim, window or bore under part of the patch (which raises the pressure on
     what is left), enter the plan where they are.  Where the tool cannot be posed, the plane's profile
-    stands in.  ``period``: 2 pi for the stations of a closed arc."""
+    stands in.  ``period``: 2 pi for the stations of a closed arc; ``azimuth_rad``: the disc's tilt azimuth
+    from the feed (:func:`~hubopt.model.contact.tool_axes`); ``spacing_mm``: the footprints' grid [mm] (the
+    profiles' offsets are half of it apart)."""
     from ..model.contact import DiscGrid, tool_frames
     v_pl, P_pl = plane_profile
     inner = v_pl[np.abs(v_pl) < 60]
-    v = np.arange(np.floor(inner.min()) - 20.0, np.ceil(inner.max()) + 20.0 + 1e-9, 0.5)
+    v = np.arange(np.floor(inner.min()) - 20.0, np.ceil(inner.max()) + 20.0 + 1e-9, spacing_mm / 2)
     levels = np.linspace(lo - 2.0, hi + 2.0, max(int(np.ceil((hi - lo + 4.0) / step_mm)) + 1, 4))
     ts = np.atleast_1d(np.asarray(t_samples, float))
     T, LV = np.meshgrid(ts, levels, indexing="ij")
@@ -203,9 +206,9 @@ def profile_table(family, t_samples, lo: float, hi: float, lifter: SurfaceLifter
         if L <= family.min_level_mm or not hit[k]:
             continue
         try:
-            fr = tool_frames(pts[k], nrm[k], np.array([along[k, 0], along[k, 1], 0.0]), params)
+            fr = tool_frames(pts[k], nrm[k], np.array([along[k, 0], along[k, 1], 0.0]), params, azimuth_rad)
             c = solve_contact(fr, surface, params, DiscGrid(30, 180))
-            fp = footprint(c, params, 1.0, surface, oversample=2)
+            fp = footprint(c, params, spacing_mm, surface, oversample=2)
         except (InputError, SolveError):
             continue
         dphi = fp.v_mm * float(fr.c_axes[:2, 1] @ across[k])

@@ -20,10 +20,10 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..geometry.cloud import FaceCloud
-from ..model.contact import DiscGrid, GapSurface, Plane, ToolFrames, approach_along, approach_many, tool_frames
+from ..model.contact import DiscGrid, GapSurface, Plane, ToolFrames, approach_along, approach_many
 from ..model.figures import DepthStats, depth_stats
 from ..model.removal import patch_reach_mm, swept_rate
-from ..motion.trajectory import Timing, Trajectory, contact_poses
+from ..motion.trajectory import PoseSamples, Timing, Trajectory, contact_poses
 from ..params import ProcessParams
 
 log = logging.getLogger(__name__)
@@ -43,12 +43,11 @@ class DepthMap:
     bottomed_poses: int = 0
 
 
-def _poses(traj: Trajectory, timing: Timing, step_mm: float):
-    """Pose samples of the contact moves: (points, normals, directions, share of the move [mm], dt [s]), the
-    time over each pose's share exact for constant acceleration along its move (v^2 linear in the arc
-    length)."""
+def _poses(traj: Trajectory, timing: Timing, step_mm: float) -> tuple[PoseSamples, np.ndarray]:
+    """Pose samples of the contact moves (:class:`~hubopt.motion.trajectory.PoseSamples`) and the time [s] over
+    each pose's share, exact for constant acceleration along its move (v^2 linear in the arc length)."""
     ps = contact_poses(traj, step_mm)
-    return ps.points_mm, ps.normals, ps.dirs, ps.length_mm, ps.dwell_s(traj, timing.speed_mm_s)
+    return ps, ps.dwell_s(traj, timing.speed_mm_s)
 
 
 def simulate(traj: Trajectory, timing: Timing, cloud: FaceCloud, params: ProcessParams,
@@ -65,8 +64,9 @@ def simulate(traj: Trajectory, timing: Timing, cloud: FaceCloud, params: Process
     """
     if not step_mm > 0:
         raise InputError(f"simulation step = {step_mm!r} mm: expected a positive step")
-    P, N, D, L, dt = _poses(traj, timing, step_mm)
-    frames: list[ToolFrames] = [tool_frames(p, n, d, params) for p, n, d in zip(P, N, D)]
+    ps, dt = _poses(traj, timing, step_mm)
+    P, N, L = ps.points_mm, ps.normals, ps.length_mm
+    frames: list[ToolFrames] = ps.frames(params)
     if surface is None:
         h_plane = approach_many(frames[:1], Plane(P[0], N[0]), params, grid)[0] if len(P) else 0.0
         h = np.full(len(P), h_plane)

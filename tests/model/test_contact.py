@@ -20,8 +20,11 @@ from hubopt.model.contact import (
     fit_quadric,
     force_exact,
     force_function,
+    plane_frames,
     solve_contact,
     solve_h,
+    tilt_direction,
+    tool_axes,
     tool_frames,
 )
 from hubopt.model.removal import footprint
@@ -55,6 +58,51 @@ def test_frames_on_a_slope_project_feed_vertically(params):
     assert abs(x_c @ n) < 1e-12
     horiz = x_c[:2] / np.linalg.norm(x_c[:2])
     assert np.allclose(horiz, [2 ** -0.5, 2 ** -0.5])
+
+
+unit3 = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array).filter(lambda v: np.linalg.norm(v) > 0.2)
+
+
+@settings(max_examples=40, deadline=None)
+@given(normal=unit3.filter(lambda v: abs(v[2]) / np.linalg.norm(v) > 0.3), feed=unit3,
+       azimuth=st.floats(-np.pi, np.pi))
+def test_a_tilt_azimuth_turns_the_disc_about_the_normal(params, normal, feed, azimuth):
+    """The disc tilted at azimuth a about the feed is the paper's pose about the feed turned by a about the
+    normal: the same {c}, the tilt direction t the pose's own x_c (so a pose fed along t is the same pose), the
+    disc frame rotated by a about z_c, the rim still on the contact point."""
+    f = feed - (feed @ normal) * normal / (normal @ normal)
+    if np.linalg.norm(f[:2]) < 0.2:
+        return
+    c = np.array([3.0, -2.0, 1.0])
+    c0, d0, _ = tool_axes(c, normal, feed, params)
+    c1, d1, centre = tool_axes(c, normal, feed, params, azimuth)
+    assert np.allclose(c0, c1)
+    t = tilt_direction(normal, feed, azimuth)[0]
+    z = c0[0][:, 2]
+    assert abs(t @ z) < 1e-9 and np.isclose(np.linalg.norm(t), 1.0)
+    _, d_t, _ = tool_axes(c, normal, t, params)
+    assert np.allclose(d_t, d1, atol=1e-9)
+    cz, sz = np.cos(azimuth), np.sin(azimuth)
+    turn = cz * np.eye(3) + sz * np.cross(np.eye(3), z) + (1 - cz) * np.outer(z, z)          # Rodrigues, about z_c
+    assert np.allclose(turn @ d0[0], d1[0], atol=1e-9)
+    assert np.allclose(centre[0] + params.disc_radius_mm * d1[0][:, 0], c)
+    assert np.allclose(d1[0].T @ d1[0], np.eye(3))
+
+
+def test_the_disc_beside_the_pass_swaps_the_footprint_s_length_and_width(params, plane):
+    """On a plane the pose at azimuth pi/2 is the paper's turned a quarter turn: the same h(F) and the same
+    removal rate over the footprint, its length along the feed and width across swapped, and so a pass's
+    profile as narrow as the paper's footprint is short."""
+    c0 = solve_contact(plane_frames(params), plane, params, GRID)
+    c1 = solve_contact(plane_frames(params, np.pi / 2), plane, params, GRID)
+    assert c1.h_mm == pytest.approx(c0.h_mm, rel=1e-9)
+    f0, f1 = footprint(c0, params, 0.25), footprint(c1, params, 0.25)
+    cell = 0.25 * (f0.v_mm[1] - f0.v_mm[0]), 0.25 * (f1.v_mm[1] - f1.v_mm[0])
+    assert f1.rate_um_s.sum() * cell[1] == pytest.approx(f0.rate_um_s.sum() * cell[0], rel=2e-3)
+    (l0, w0), (l1, w1) = f0.extent(), f1.extent()
+    assert l1 == pytest.approx(w0, abs=0.5) and w1 == pytest.approx(l0, abs=0.5) and w1 < 0.25 * w0
+    # the disc's body lies beside the pass, to the side opposite its tilt direction (+y_c at a = pi/2)
+    assert c1.frames.disc_centre[1] < -0.9 * params.disc_radius_mm * np.cos(params.tilt_rad)
 
 
 def test_bad_directions_are_refused(params):

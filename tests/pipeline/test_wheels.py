@@ -170,13 +170,13 @@ def test_reach_along_the_passes_is_the_clear_feed_along_the_sweep_curves(deep_pl
     assert 0.0 < rc.along_share <= rc.share
 
 
-def rimmed_plate() -> trimesh.Trimesh:
-    """An annular plate (radii 40-120 mm, its face at z = 0) with a rim wall at radii 110-120 mm standing 30 mm
+def rimmed_plate(r_in: float = 40.0) -> trimesh.Trimesh:
+    """An annular plate (radii r_in-120 mm, its face at z = 0) with a rim wall at radii 110-120 mm standing 30 mm
     above it: next to the wall, a tool feeding along the arcs meets the wall with its plate or housing on either
     tilt side, while one feeding across the wall, its disc away from it, is clear."""
     rim = trimesh.creation.annulus(r_min=110.0, r_max=120.0, height=30.0, sections=256)
     rim.apply_translation([0.0, 0.0, 15.0])
-    return trimesh.util.concatenate([plate(40.0, 120.0, sections=256), rim])
+    return trimesh.util.concatenate([plate(r_in, 120.0, sections=256), rim])
 
 
 def test_cross_passes_grind_what_the_sweep_s_passes_cannot_reach_clear():
@@ -224,6 +224,43 @@ def test_cross_passes_grind_what_the_sweep_s_passes_cannot_reach_clear():
     assert v.reach_stats.within_tol > v_off.reach_stats.within_tol + 0.3, (v_off.reach_stats, v.reach_stats)
     # nothing gross: FAST has no verify-and-tighten rounds, which hold the last micrometres
     assert v.stats.max_over_um < cfg.process.max_over_um
+
+
+def test_passes_beside_the_arcs_grind_a_ring_that_no_pose_along_them_reaches():
+    """A ring beside a wall where no pose along the arcs is clear: with cross = "beside" it is ground by passes
+    along the arcs with the disc turned beside them.  Every such pass runs along its arc, each waypoint's tilt
+    direction makes the patch's azimuth with the travel and points to one side of the arcs throughout a
+    sub-region (a zig-zag runs passes both ways), no pose strikes the part, and more than half of the reachable
+    face is within tolerance (the sweep's own passes grind none of it)."""
+    face_rule = dataclasses.replace(FAST.face, r_max_mm=108.0, part="any")
+    cfg = dataclasses.replace(FAST, face=face_rule, plan=dataclasses.replace(
+        FAST.plan, cross="beside", profile_station_mm=30.0, profile_step_mm=10.0))
+    planned = plan_hub(surface=surface_from_mesh(rimmed_plate(70.0), "rimmed"), config=cfg)
+    assert planned.reach.sweep_share == 0.0 and planned.reach.share > 0.4
+    beside = [pa for pa in planned.cross if pa.angle_deg is None]
+    assert beside and all(abs(pa.azimuth_deg) in (45.0, 90.0) for pa in beside)
+    azimuth = {c.index: np.radians(pa.azimuth_deg) for pa in beside for c in pa.segmentation.cells}
+    tr = planned.plan.trajectory
+    both_ways = False
+    for cell, a in azimuth.items():
+        ks = np.flatnonzero(tr.contact & (tr.cell == cell))[:-1]
+        ks = ks[tr.contact[ks + 1] & (tr.cell[ks + 1] == cell)]
+        if not len(ks):
+            continue
+        travel = tr.points_mm[ks + 1] - tr.points_mm[ks]
+        travel /= np.linalg.norm(travel, axis=1, keepdims=True)
+        radial = tr.points_mm[ks, :2] / np.linalg.norm(tr.points_mm[ks, :2], axis=1, keepdims=True)
+        assert np.abs(np.einsum("ij,ij->i", travel[:, :2], radial)).max() < 0.2           # along the arcs
+        t = tr.feed_dir[ks]
+        assert np.allclose(np.abs(np.einsum("ij,ij->i", t, travel)), abs(np.cos(a)), atol=0.05)
+        side = np.sign(np.einsum("ij,ij->i", t[:, :2], radial))
+        assert len(set(side)) == 1
+        ccw = np.sign(travel[:, 1] * radial[:, 0] - travel[:, 0] * radial[:, 1])
+        both_ways |= len(set(ccw)) == 2
+    assert both_ways
+    v = verify_planned(planned).verification
+    assert v.collisions == 0
+    assert v.reach_stats.within_tol > 0.5, v.reach_stats
 
 
 def test_quality_gate_reasons():

@@ -8,7 +8,7 @@ import numpy as np
 
 from hubopt.geometry.cloud import FaceCloud
 from hubopt.geometry.surface import surface_from_mesh
-from hubopt.model.contact import DiscGrid, MeshSurface, Plane, approach_along, approach_many, tool_frames
+from hubopt.model.contact import DiscGrid, MeshSurface, Plane, approach_along, approach_many
 from hubopt.model.removal import rate_at, swept_rate
 from hubopt.motion.trajectory import Trajectory, time_parameterise
 from hubopt.params import ProcessParams
@@ -79,8 +79,8 @@ def test_simulator_counts_the_whole_patch_on_a_curved_face():
     cloud = FaceCloud(np.column_stack([cx, cy, z(cx, cy)]), cn / np.linalg.norm(cn, axis=1, keepdims=True), 2.0)
     timing = time_parameterise(traj, P)
     dm = simulate(traj, timing, cloud, P, surf, step_mm=0.5, h_every=1)
-    Pp, N, D, L, dt = _poses(traj, timing, 0.5)
-    frames = [tool_frames(p, nn, d, P) for p, nn, d in zip(Pp, N, D)]
+    ps, dt = _poses(traj, timing, 0.5)
+    Pp, L, frames = ps.points_mm, ps.length_mm, ps.frames(P)
     h = approach_along(frames, surf, P, DiscGrid(20, 90), 1)
     rates = np.array([swept_rate(cloud.points_mm, fr, hh, P, ll) for fr, hh, ll in zip(frames, h, L)])
     full = dt @ rates
@@ -104,8 +104,8 @@ def test_simulator_depth_does_not_depend_on_its_pose_step():
     peak = fine.max()
     assert peak > 10.0
     np.testing.assert_allclose(coarse, fine, atol=0.002 * peak)
-    Pp, N, D, _, dt = _poses(traj, timing, 0.5)
-    frames = [tool_frames(p, nn, d, P) for p, nn, d in zip(Pp, N, D)]
+    ps, dt = _poses(traj, timing, 0.5)
+    frames = ps.frames(P)
     h = approach_many(frames[:1], PLANE, P)[0]
     sampled = dt @ np.array([rate_at(pts, fr, h, P) for fr in frames])
     assert np.abs(sampled - fine).max() > 0.02 * peak

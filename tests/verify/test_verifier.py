@@ -129,6 +129,39 @@ def test_plate_pass_peak_depth_agrees_with_quadrature():
     assert abs(np.ptp(ground) - width_ref) < 1.0
 
 
+def test_a_pass_with_the_disc_beside_it_grinds_the_turned_footprint_s_profile():
+    """A straight pass whose waypoints tilt the disc across the travel (feed_dir along +y, the disc's body on -y):
+    the verifier, replaying the program on the plate, and the simulator on the face cloud both give the depth
+    across the pass of the planner's model, the plane footprint at azimuth pi/2 integrated along the feed, to
+    1.5 % of its peak away from its ends and 2 % in total; it is narrow (under a quarter of the paper's pose's
+    width) and lies on the body's side; the feed refinement's pose samples carry the azimuth."""
+    from hubopt.model.contact import Plane, plane_frames, solve_contact
+    from hubopt.model.removal import footprint
+    from hubopt.motion.trajectory import contact_poses
+
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    traj = dataclasses.replace(traj, feed_dir=np.tile([0.0, 1.0, 0.0], (len(traj), 1)))
+    assert np.allclose(contact_poses(traj, 1.0).azimuth_rad, np.pi / 2)
+    pts = _across(0.0, half_mm=20.0, n=321)
+    v = verify(traj, P, PLATE, pts)
+    plane = Plane(np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    fp = footprint(solve_contact(plane_frames(P, np.pi / 2), plane, P), P, 0.1)
+    y = pts.points_mm[:, 1]
+    model = np.interp(y, fp.v_mm, fp.pass_profile(10.0))
+    peak = model.max()
+    # away from the profile's ends, where the depth jumps (the rim leaves the pressed patch) within a grid cell
+    profile = fp.pass_profile(10.0)
+    inner = (np.interp(y - 0.3, fp.v_mm, profile) > 0) & (np.interp(y + 0.3, fp.v_mm, profile) > 0)
+    cloud = FaceCloud(pts.points_mm, np.tile([0.0, 0.0, 1.0], (len(pts.points_mm), 1)), 0.125)
+    sim = simulate(traj, time_parameterise(traj, P), cloud, P)
+    for depth in (v.depth_um, sim.depth_um):
+        assert np.max(np.abs(depth - model)[inner]) < 0.015 * peak
+        assert depth.sum() == pytest.approx(model.sum(), rel=0.02)
+    ground = pts.points_mm[v.depth_um > 0.01 * peak, 1]
+    wide = footprint(solve_contact(plane_frames(P), plane, P), P, 0.25).extent()[1]
+    assert np.ptp(ground) < 0.25 * wide and ground.max() < 0.5
+
+
 @pytest.mark.parametrize("convex", [True, False])
 def test_cylinders_across_the_feed_agree_with_the_converged_planner_model(convex):
     """On a cylinder of radius 150 mm curving along the feed, convex and concave, the verifier's depth across
