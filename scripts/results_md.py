@@ -188,7 +188,7 @@ def wheels(d: dict) -> list[str]:
 
 
 def wheels_with_config(d: dict) -> list[str]:
-    configs = sorted({json.dumps(r.get("config")) for r in d["rows"]})
+    configs = sorted({"`" + " ".join((r.get("config") or "the defaults").split()) + "`" for r in d["rows"]})
     return [f"The same benchmark with the configuration {', '.join(configs)} (each row's `config`); the rows of "
             "`results/wheels.json` are the defaults'.", ""] + wheels(d)[2:]
 
