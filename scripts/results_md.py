@@ -165,9 +165,9 @@ def verify(d: dict) -> list[str]:
     return out
 
 
-def wheels(d: dict) -> list[str]:
-    out = ["Every shipped model and the real wheels of `../shared/wheels/`, planned with the units' scale alone (the "
-           "wheel frame found by `--axis auto`), judged by the verifier:", ""]
+def wheels(d: dict, intro: str = "Every shipped model and the real wheels of `../shared/wheels/`, planned with the "
+           "units' scale alone (the wheel frame found by `--axis auto`), judged by the verifier:") -> list[str]:
+    out = [intro, ""]
     rows = []
     for r in d["rows"]:
         rows.append([r["model"], r.get("commit") or "-", _f(r["scale"], 4), "yes" if r["planned"] else "no",
@@ -189,8 +189,8 @@ def wheels(d: dict) -> list[str]:
 
 def wheels_with_config(d: dict) -> list[str]:
     configs = sorted({"`" + " ".join((r.get("config") or "the defaults").split()) + "`" for r in d["rows"]})
-    return [f"The same benchmark with the configuration {', '.join(configs)} (each row's `config`); the rows of "
-            "`results/wheels.json` are the defaults'.", ""] + wheels(d)[2:]
+    return wheels(d, f"The same benchmark with the configuration {', '.join(configs)} (each row's `config`); the "
+                     "rows of `results/wheels.json` are the defaults'.")
 
 
 def cell(d: dict) -> list[str]:

@@ -193,6 +193,7 @@ def plan_cell(family, seg: Segmentation, cell: Cell, face: Face, lifter: Surface
     # profiles are measured along the passes.  A closed one's at its middle station (the cost would be ~150
     # stations a ring, and the NLP's graph one B-spline per sample).
     stations = t_mid if closed else profile_stations(run, cfg)
+    # the footprints' grid a quarter of the level step (1 mm for the paper's footprint, finer for a narrow one)
     table = profile_table(family, stations, lo, hi, lifter, face.contact_surface(params.pad_thickness_mm), params,
                           plane_profile, cfg.profile_step_mm, azimuth_rad=azimuth_rad,
                           spacing_mm=float(np.clip(cfg.profile_step_mm / 4.0, 0.25, 1.0)))

@@ -167,31 +167,33 @@ def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, 
     base = first.prediction.kept(lambda xy: reach.along_passes[tree.query(xy)[1]]).depth(reach.points_mm[:, :2])
     if prior is not None:
         base = base + prior.at(reach.points_mm)
-    state = _Growing(layout, config, first, reach, base, progress)
+    state = _Growing(layout, config, first, reach, base, progress, idx)
     least = max(int(np.ceil(cfg.min_cell_mm2 / reach.spacing_mm ** 2)), 1)
-    left = np.ones(len(idx), bool)
+    left = np.ones(len(idx), bool)              # the points no patch has taken yet
+
+    def still_left(group: np.ndarray) -> np.ndarray:
+        rest = np.zeros(len(idx), bool)
+        rest[group] = True
+        return rest & left
+
     for group, region_of in (_tiles(layout, pts[:, :2], None) if beside else ()):
         for sides in BESIDE_RAD:
-            rest = np.zeros(len(idx), bool)
-            rest[group] = True
-            rest &= left
+            rest = still_left(group)
             az = max(sides, key=lambda a: (int(np.sum(beside[a] & rest)), a))
             mine = rest & beside[az]
             if mine.sum() < least:
                 continue
             left &= ~mine
-            state.add(idx, pts, mine, region_of, family, None, az)
+            state.add(mine, region_of, family, None, az)
     for group, region_of in _tiles(layout, pts[:, :2], cfg.cross_tile_mm):
-        rest = np.zeros(len(idx), bool)
-        rest[group] = True
-        rest &= left
+        rest = still_left(group)
         while True:
             angle = max(CROSS_ANGLES_DEG, key=lambda a: (int(np.sum(ok[a] & rest)), -a))
             mine = ok[angle] & rest
             if mine.sum() < least:
                 break
             rest &= ~mine
-            state.add(idx, pts, mine, region_of, Lines(float(np.radians(angle))), float(angle), 0.0)
+            state.add(mine, region_of, Lines(float(np.radians(angle))), float(angle), 0.0)
     if not state.patches:
         return Cross(first, (), reach)
     out = dataclasses.replace(reach, along_cross=state.along)
@@ -202,22 +204,24 @@ def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, 
 
 class _Growing:
     """The cross stage's plans as its patches are added: the plans and passes by cell index, the prediction,
-    the base depth at the reach map's points, which of them a patch grinds clear, the patches."""
+    the base depth at the reach map's points, which of them a patch grinds clear, the patches.  ``idx``: the map's
+    indices of the points to cover, which :meth:`add` selects from."""
 
     def __init__(self, layout: Layout, config: Config, first: CellPlans, reach: Reach, base: np.ndarray,
-                 progress: bool):
+                 progress: bool, idx: np.ndarray):
         self.layout, self.config, self.reach, self.base, self.progress = layout, config, reach, base, progress
+        self.idx, self.pts = idx, reach.points_mm[idx]
         self.plans, self.passes = dict(first.plans), dict(first.passes)
         self.prediction = first.prediction
         self.offset = 1 + max((c.index for c in layout.segmentation.cells), default=-1)
         self.along = np.zeros(len(reach.points_mm), bool)
         self.patches: list[CrossPatch] = []
 
-    def add(self, idx: np.ndarray, pts: np.ndarray, mine: np.ndarray, region_of: shapely.Geometry, family,
-            angle_deg: float | None, azimuth_rad: float) -> None:
-        """Plan the patches of the points ``mine`` (of ``pts``, map indices ``idx``) within ``region_of``: passes
-        of ``family`` (lines at ``angle_deg``, or the sweep's curves for None), the disc at ``azimuth_rad``."""
-        cfg, reach = self.config.plan, self.reach
+    def add(self, mine: np.ndarray, region_of: shapely.Geometry, family, angle_deg: float | None,
+            azimuth_rad: float) -> None:
+        """Plan the patches of the points ``mine`` (a mask over ``idx``) within ``region_of``: passes of
+        ``family`` (lines at ``angle_deg``, or the sweep's curves for None), the disc at ``azimuth_rad``."""
+        cfg, reach, idx, pts = self.config.plan, self.reach, self.idx, self.pts
         way = f"lines at {angle_deg:g} deg" if angle_deg is not None else \
             f"the sweep curves, the disc beside them ({np.degrees(azimuth_rad):+.0f} deg)"
         for region in _patch_regions(region_of, pts[mine, :2], reach.spacing_mm, cfg.min_cell_mm2):
