@@ -171,7 +171,8 @@ def _trajectory_from_dict(tr: Any) -> Trajectory:
     dirs = {}
     for key in ("normals", "feed_dir"):
         a = _array(_get(tr, key, "trajectory"), f"trajectory.{key}", (n, 3))
-        norm = np.linalg.norm(a, axis=1)
+        with np.errstate(over="ignore"):            # a huge component gives an inf length: refused below
+            norm = np.linalg.norm(a, axis=1)
         if (np.abs(norm - 1.0) > 1e-3).any():
             i = int(np.argmax(np.abs(norm - 1.0)))
             raise InputError(f"trajectory.{key}[{i}] has length {norm[i]:.4g}, expected unit vectors")

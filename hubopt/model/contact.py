@@ -116,8 +116,7 @@ def tool_axes(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params:
     z_c = _units(normal, "surface normal")
     x_c = _feed_axis(z_c, feed)
     y_c = np.cross(z_c, x_c)
-    a = np.asarray(azimuth_rad, float).reshape(-1, 1)
-    t = x_c if not np.any(a) else np.cos(a) * x_c + np.sin(a) * y_c
+    t = _turned(x_c, y_c, azimuth_rad)
     w = params.tilt_rad
     x_d = np.cos(w) * t - np.sin(w) * z_c
     z_d = np.sin(w) * t + np.cos(w) * z_c
@@ -145,8 +144,14 @@ def tilt_direction(normal: np.ndarray, feed: np.ndarray, azimuth_rad: float | np
     ``feed`` is the pose of azimuth 0 about t: a tool posed with t as its feed is that pose."""
     z_c = _units(normal, "surface normal")
     x_c = _feed_axis(z_c, feed)
+    return _turned(x_c, np.cross(z_c, x_c), azimuth_rad)
+
+
+def _turned(x_c: np.ndarray, y_c: np.ndarray, azimuth_rad: float | np.ndarray) -> np.ndarray:
+    """The tilt directions t = cos a x_c + sin a y_c (k, 3) for the axes x_c, y_c (k, 3) and the azimuth a [rad]
+    (scalar or (k,)); x_c itself where every a is 0."""
     a = np.asarray(azimuth_rad, float).reshape(-1, 1)
-    return np.cos(a) * x_c + np.sin(a) * np.cross(z_c, x_c)
+    return x_c if not np.any(a) else np.cos(a) * x_c + np.sin(a) * y_c
 
 
 def _units(v: np.ndarray, what: str) -> np.ndarray:

@@ -16,6 +16,7 @@ levels exactly, with the feed of every path point interpolated from the dwell at
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 from dataclasses import dataclass, field
@@ -323,10 +324,11 @@ def plan_cells(seg: Segmentation, face: Face, lifter: SurfaceLifter, config: Con
     p, cfg = config.process, config.plan
     family = seg.family
     profile = _plane_profile(p, azimuth_rad)
+    lo, hi = _grinding_span(profile)
     if azimuth_rad:
-        cfg = scaled(cfg, _width_mm(profile) / _width_mm(_plane_profile(p, 0.0)))
-    v, P = profile
-    reach = float(np.max(np.abs(v[P > 1e-9 * P.max()]))) + cfg.row_mm
+        lo0, hi0 = _grinding_span(_plane_profile(p, 0.0))
+        cfg = scaled(cfg, (hi - lo) / (hi0 - lo0))
+    reach = max(-lo, hi) + cfg.row_mm
     prediction = DepthPrediction(family)
     order = sorted(seg.cells, key=lambda c: (sum(cell_levels(seg, c)), c.index))
     plans: dict[int, CellPlan] = {}
@@ -359,17 +361,21 @@ def plan_cells(seg: Segmentation, face: Face, lifter: SurfaceLifter, config: Con
     return CellPlans(plans, passes_of, prediction)
 
 
+@functools.lru_cache(maxsize=8)
 def _plane_profile(params: ProcessParams, azimuth_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """The cross profile (v [mm], P [um mm/s]) of one pass on a plane, the disc at ``azimuth_rad``."""
+    """The cross profile (v [mm], P [um mm/s]) of one pass on a plane, the disc at ``azimuth_rad`` (kept for the
+    next call with the same process and azimuth: a cross stage plans many patches at one azimuth)."""
     contact = solve_contact(plane_frames(params, azimuth_rad), Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])), params)
-    return cross_profile(footprint(contact, params, 0.25))
+    v, P = cross_profile(footprint(contact, params, 0.25))
+    v.flags.writeable = P.flags.writeable = False
+    return v, P
 
 
-def _width_mm(profile: tuple[np.ndarray, np.ndarray]) -> float:
-    """The width [mm] of a cross profile where it grinds."""
+def _grinding_span(profile: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
+    """The least and greatest offsets v [mm] across the pass where a cross profile grinds."""
     v, P = profile
     v = v[P > 1e-9 * P.max()]
-    return float(v.max() - v.min())
+    return float(v.min()), float(v.max())
 
 
 _SCALED = ("pass_gap_mm", "gap_min_mm", "gap_max_mm", "row_mm", "level_grid_mm", "profile_step_mm")

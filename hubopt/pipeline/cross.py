@@ -100,21 +100,28 @@ def _patch_regions(face_region: shapely.Geometry, points_xy: np.ndarray, spacing
     return sorted(parts, key=lambda g: (-g.area, g.centroid.x, g.centroid.y))
 
 
-def _tiles(layout: Layout, points_xy: np.ndarray, tile_mm: float | None
-           ) -> list[tuple[np.ndarray, shapely.Geometry]]:
-    """The points (k, 2) [mm] grouped by the sweep's sub-region they lie in (the first in the segmentation's
-    order, where two overlap) and by squares of side ``tile_mm`` (a grid from the origin; None: by sub-region
-    alone): [(indices into the points, the group's region: the square, within the sub-region and the face)], in
-    the order of (sub-region, square).  A point of no sub-region is grouped by its square alone."""
+def _sub_regions(layout: Layout, points_xy: np.ndarray) -> tuple[np.ndarray, dict[int, shapely.Geometry]]:
+    """For points (k, 2) [mm]: the index (k,) of the sweep's sub-region each lies in (the first in the
+    segmentation's order, where two overlap; -1: none), and the outlines of those sub-regions by index."""
     seg = layout.segmentation
     polygons = [cell.polygon(seg.r_mm) for cell in seg.cells]
-    cell_of = np.full(len(points_xy), -1)           # the first sub-region (in the segmentation's order) holding it
+    cell_of = np.full(len(points_xy), -1)
     for j, polygon in enumerate(polygons):
         cell_of[(cell_of < 0) & shapely.contains_xy(polygon, points_xy[:, 0], points_xy[:, 1])] = j
     # the union of a sub-region's bands has pinholes where neighbouring curves' polylines part: closed by a sweep
-    # spacing (once per sub-region), so that the lines' segmentation does not cut them into slivers
+    # spacing, so that the lines' segmentation does not cut them into slivers
     outlines = {j: polygons[j].buffer(seg.r_mm).buffer(-seg.r_mm).simplify(seg.r_mm / 2)
                 for j in np.unique(cell_of[cell_of >= 0])}
+    return cell_of, outlines
+
+
+def _tiles(layout: Layout, points_xy: np.ndarray, tile_mm: float | None,
+           sub_regions: tuple[np.ndarray, dict[int, shapely.Geometry]]) -> list[tuple[np.ndarray, shapely.Geometry]]:
+    """The points (k, 2) [mm] grouped by the sweep's sub-region they lie in (``sub_regions``: from
+    :func:`_sub_regions`) and by squares of side ``tile_mm`` (a grid from the origin; None: by sub-region alone):
+    [(indices into the points, the group's region: the square, within the sub-region and the face)], in the order
+    of (sub-region, square).  A point of no sub-region is grouped by its square alone."""
+    cell_of, outlines = sub_regions
     square = np.zeros((len(points_xy), 2), int) if tile_mm is None else np.floor(points_xy / tile_mm).astype(int)
     keys = np.column_stack([cell_of, square])
     out = []
@@ -176,7 +183,8 @@ def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, 
         rest[group] = True
         return rest & left
 
-    for group, region_of in (_tiles(layout, pts[:, :2], None) if beside else ()):
+    subs = _sub_regions(layout, pts[:, :2])
+    for group, region_of in (_tiles(layout, pts[:, :2], None, subs) if beside else ()):
         for sides in BESIDE_RAD:
             rest = still_left(group)
             az = max(sides, key=lambda a: (int(np.sum(beside[a] & rest)), a))
@@ -185,7 +193,7 @@ def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, 
                 continue
             left &= ~mine
             state.add(mine, region_of, family, None, az)
-    for group, region_of in _tiles(layout, pts[:, :2], cfg.cross_tile_mm):
+    for group, region_of in _tiles(layout, pts[:, :2], cfg.cross_tile_mm, subs):
         rest = still_left(group)
         while True:
             angle = max(CROSS_ANGLES_DEG, key=lambda a: (int(np.sum(ok[a] & rest)), -a))

@@ -239,7 +239,15 @@ def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motio
         moves = replace(moves, start_mm=(moves.start_mm[0], moves.start_mm[1], safe_z))
     traj = build_trajectory(list(sequenced.paths), sequenced.sequence, p, moves, layout.lifter)
     clear = layout.face.clearance(config.tool, p)
+    n_contact = int(np.count_nonzero(traj.contact))
     traj, counts = clear_trajectory(traj, clear, p, moves)
+    if n_contact and not np.any(traj.contact):
+        hint = 'set [plan] cross = "lines" or "beside" for passes in other directions, or '
+        hint = hint if config.plan.cross == "off" else ""
+        raise InputError(f"tool clearance: all {n_contact} contact waypoints of the passes would strike the part "
+                         f"with the tool (disc radius {p.disc_radius_mm:g} mm, plate, housing) tilted to either side: "
+                         f"nothing of this face can be ground with this tool; {hint}give a smaller tool in [tool] and "
+                         f"[process], or check the wheel's axis (--axis)")
     traj, _ = drop_bottomed(traj, layout.face.contact_surface(p.pad_thickness_mm), p)
     traj, routing = safe_air_moves(traj, clear, p, moves, safe_z)
     counts.update(_routing_counts(routing))

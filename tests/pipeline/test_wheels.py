@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from hubopt.errors import InputError
 from hubopt.geometry.cloud import face_cloud
 from hubopt.geometry.hubgen import HubSpec, build_hub
 from hubopt.geometry.passes import SurfaceLifter
@@ -43,6 +44,7 @@ from hubopt.pipeline.plan import (
     refine_motion,
     trim_motion,
 )
+from hubopt.pipeline.reach import reach_map
 from hubopt.pipeline.summary import quality_gate
 from hubopt.pipeline.verification import verify_planned
 
@@ -149,8 +151,8 @@ def test_deep_dish_hub_is_planned_clear_of_its_lip(deep_planned):
     assert v.collisions == 0
     assert 0.5 < v.reachable_share < 1.0                                   # next to the lip, the housing strikes
     assert v.reach_stats.within_tol >= v.stats.within_tol
-    free = plan_hub(surface=surface_from_mesh(build_hub(SMALL), "flat"), config=FAST)
-    assert free.reach.share > deep_planned.reach.share
+    flat = layout_face(None, FAST, surface=surface_from_mesh(build_hub(SMALL), "flat"))
+    assert reach_map(flat.face, flat.lifter, FAST).share > deep_planned.reach.share
 
 
 def test_reach_along_the_passes_is_the_clear_feed_along_the_sweep_curves(deep_planned):
@@ -263,6 +265,17 @@ def test_passes_beside_the_arcs_grind_a_ring_that_no_pose_along_them_reaches():
     assert v.reach_stats.within_tol > 0.5, v.reach_stats
 
 
+def test_a_face_no_pass_can_grind_clear_is_one_line_that_says_why():
+    """The same ring with cross passes off: every pose along the arcs strikes the wall, so nothing can be
+    ground; the plan stops with one line that says so and names the settings to change, not a solver's error."""
+    face_rule = dataclasses.replace(FAST.face, r_max_mm=108.0, part="any")
+    cfg = dataclasses.replace(FAST, face=face_rule, plan=dataclasses.replace(FAST.plan, cross="off"))
+    with pytest.raises(InputError) as err:
+        plan_hub(surface=surface_from_mesh(rimmed_plate(70.0), "rimmed"), config=cfg)
+    msg = str(err.value)
+    assert "\n" not in msg and "strike the part" in msg and 'cross = "lines"' in msg and "[tool]" in msg
+
+
 def test_quality_gate_reasons():
     ok = {"within_tol_reachable": 0.9, "over_points": 0, "max_over_um": 0.0, "collisions": 0, "collision_poses": 9,
           "max_depth_um": 95.0}
@@ -295,8 +308,7 @@ def test_open_multishell_export_in_metres_with_another_axis(tmp_path):
     scene.export(path)
     out = tmp_path / "plan"
     cfg = tmp_path / "fast.toml"
-    from hubopt.verify.verifier import Resolution
-    dataclasses.replace(FAST, verify=Resolution(elements=400, spacing_mm=2.0, edge_spacing_mm=1.0)).to_toml(cfg)
+    FAST.to_toml(cfg)
     code = main(["--quiet", "plan", str(path), "--scale", "1000", "--config", str(cfg), "--out", str(out)])
     assert code in (0, 3)
     import json
