@@ -16,7 +16,8 @@ from ..model.removal import Footprint  # noqa: E402
 
 
 def _fill(ax, geom, **kw):
-    """Fill a shapely (Multi)Polygon, holes left open."""
+    """Fill a shapely (Multi)Polygon, holes left open.  The axes' data limits grow by the outline's vertices
+    (``add_patch`` walks every segment of the path as a Bezier curve for them: most of a segmentation plot's time)."""
     from matplotlib.patches import PathPatch
     from matplotlib.path import Path
     for poly in getattr(geom, "geoms", [geom]):
@@ -24,7 +25,9 @@ def _fill(ax, geom, **kw):
             continue
         rings = [np.asarray(poly.exterior.coords)[:, :2]] + [np.asarray(r.coords)[:, :2] for r in poly.interiors]
         path = Path.make_compound_path(*[Path(r, closed=True) for r in rings])
-        ax.add_patch(PathPatch(path, **kw))
+        ax.add_artist(PathPatch(path, **kw))
+        ax.update_datalim(rings[0])
+    ax.autoscale_view()
 
 
 def plot_segmentation(seg, paths=None, lifts=None, title: str = "", ax=None, cross=()):

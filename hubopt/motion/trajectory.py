@@ -610,19 +610,31 @@ def time_parameterise(traj: Trajectory, params: ProcessParams) -> Timing:
         raise InputError(f"waypoint {k}: planned speed {traj.speed_mm_s[k]!r} mm/s; expected a positive speed")
     ds = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
     cm = traj.contact_moves
-    a2 = 2.0 * params.a_max_mm_s2
-    for k in range(1, n):                       # forward: accelerate at most A_max
-        if cm[k - 1]:
-            v[k] = min(v[k], np.sqrt(v[k - 1] ** 2 + a2 * ds[k - 1]))
-    for k in range(n - 2, -1, -1):              # backward: decelerate at most A_max
-        if cm[k]:
-            v[k] = min(v[k], np.sqrt(v[k + 1] ** 2 + a2 * ds[k]))
+    v = np.sqrt(_accelerate_within(v ** 2, 2.0 * params.a_max_mm_s2 * ds, cm))
     dt = np.empty(n - 1)
     dt[cm] = 2.0 * ds[cm] / (v[:-1][cm] + v[1:][cm])
     air = ~cm
     dt[air] = ds[air] / traj.speed_mm_s[1:][air]
     t = np.concatenate([[0.0], np.cumsum(dt)])
     return Timing(v, t, float(dt[cm].sum()), float(dt[air].sum()))
+
+
+def _accelerate_within(v2: np.ndarray, reach: np.ndarray, cm: np.ndarray) -> np.ndarray:
+    """(n,) squared speeds [mm^2/s^2] lowered to the largest profile at or below ``v2`` (n,) whose square grows
+    or falls by at most ``reach`` (n - 1,) = 2 A_max ds over each contact move (``cm`` (n - 1,) bool).
+
+    Along a contact run with c the running sum of ``reach``, the forward pass w_k = min(w_k, w_(k-1) + reach)
+    is w_k = c_k + min over j <= k of (w_j - c_j), and the backward pass its mirror: two cumulative minima per
+    run."""
+    w = np.array(v2, float, copy=True)
+    starts = np.flatnonzero(np.r_[True, ~cm])
+    for s, e in zip(starts, np.r_[starts[1:], len(w)]):
+        if e - s < 2:
+            continue
+        c = np.r_[0.0, np.cumsum(reach[s:e - 1])]
+        run = np.minimum.accumulate(w[s:e] - c) + c
+        w[s:e] = np.minimum.accumulate((run + c)[::-1])[::-1] - c
+    return w
 
 
 def acceleration(traj: Trajectory, timing: Timing) -> np.ndarray:
