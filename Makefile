@@ -11,5 +11,7 @@ setup-dev:
 run: setup
 	.venv/bin/hubopt plan --out out --overwrite
 
+# Two pytest workers on two cores: each worker's libraries (OpenMP in open3d, OpenBLAS) run one thread, so the
+# workers do not oversubscribe the cores.
 test: setup-dev
-	.venv/bin/python -m pytest -q -p no:cacheprovider -n 2 --dist loadgroup --durations=25
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python -m pytest -q -p no:cacheprovider -n 2 --dist loadgroup --durations=25
