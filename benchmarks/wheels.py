@@ -114,6 +114,7 @@ def main() -> None:
                   f"um, {row['collisions']} collisions, {row['wall_s']:.0f} s; {row['axis']}")
         else:
             print(f"{name}: not planned: {row['error']}")
+    rows = sorted(rows, key=lambda r: r["model"])        # the table by name, however the runs were joined
     real = [r for r in rows if r["model"] in real_wheels()]
     not_run = sorted(set(models) - {r["model"] for r in rows})
     write_json(args.json, {"rows": rows, "not_run": not_run, "targets": {
