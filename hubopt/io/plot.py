@@ -17,7 +17,8 @@ from ..model.removal import Footprint  # noqa: E402
 
 def _fill(ax, geom, **kw):
     """Fill a shapely (Multi)Polygon, holes left open.  The axes' data limits grow by the outline's vertices
-    (``add_patch`` walks every segment of the path as a Bezier curve for them: most of a segmentation plot's time)."""
+    (``add_patch`` would walk every segment of the path as a Bezier curve for them: most of a segmentation plot's
+    time); the caller autoscales the view once, after its fills."""
     from matplotlib.patches import PathPatch
     from matplotlib.path import Path
     for poly in getattr(geom, "geoms", [geom]):
@@ -27,7 +28,6 @@ def _fill(ax, geom, **kw):
         path = Path.make_compound_path(*[Path(r, closed=True) for r in rings])
         ax.add_artist(PathPatch(path, **kw))
         ax.update_datalim(rings[0])
-    ax.autoscale_view()
 
 
 def plot_segmentation(seg, paths=None, lifts=None, title: str = "", ax=None, cross=()):
@@ -54,9 +54,7 @@ def plot_segmentation(seg, paths=None, lifts=None, title: str = "", ax=None, cro
             ax.plot(con[:, 0], con[:, 1], "k-", lw=0.6)
     for k, (a, b) in enumerate(lifts or []):
         ax.annotate("", xy=b[:2], xytext=a[:2], arrowprops=dict(arrowstyle="->", color="r", ls="--", lw=1.2))
-    minx, miny, maxx, maxy = seg.region.bounds          # patches do not autoscale the axes; the region does
-    ax.update_datalim([(minx, miny), (maxx, maxy)])
-    ax.autoscale_view()
+    ax.autoscale_view()                                 # to the fills' outlines and the passes
     ax.set_aspect("equal")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")

@@ -610,7 +610,7 @@ def time_parameterise(traj: Trajectory, params: ProcessParams) -> Timing:
         raise InputError(f"waypoint {k}: planned speed {traj.speed_mm_s[k]!r} mm/s; expected a positive speed")
     ds = np.linalg.norm(np.diff(traj.points_mm, axis=0), axis=1)
     cm = traj.contact_moves
-    v = np.sqrt(_accelerate_within(v ** 2, 2.0 * params.a_max_mm_s2 * ds, cm))
+    v = np.sqrt(_accelerate_within(v ** 2, 2.0 * params.a_max_mm_s2 * ds, traj.contact))
     dt = np.empty(n - 1)
     dt[cm] = 2.0 * ds[cm] / (v[:-1][cm] + v[1:][cm])
     air = ~cm
@@ -619,21 +619,20 @@ def time_parameterise(traj: Trajectory, params: ProcessParams) -> Timing:
     return Timing(v, t, float(dt[cm].sum()), float(dt[air].sum()))
 
 
-def _accelerate_within(v2: np.ndarray, reach: np.ndarray, cm: np.ndarray) -> np.ndarray:
+def _accelerate_within(v2: np.ndarray, reach: np.ndarray, contact: np.ndarray) -> np.ndarray:
     """(n,) squared speeds [mm^2/s^2] lowered to the largest profile at or below ``v2`` (n,) whose square grows
-    or falls by at most ``reach`` (n - 1,) = 2 A_max ds over each contact move (``cm`` (n - 1,) bool).
+    or falls by at most ``reach`` (n - 1,) = 2 A_max ds over each move within a contact run (``contact`` (n,)
+    bool, :func:`contact_runs`).
 
-    Along a contact run with c the running sum of ``reach``, the forward pass w_k = min(w_k, w_(k-1) + reach)
-    is w_k = c_k + min over j <= k of (w_j - c_j), and the backward pass its mirror: two cumulative minima per
+    Along a run with c the running sum of ``reach``, the forward pass w_k = min(w_k, w_(k-1) + reach) is
+    w_k = c_k + min over j <= k of (w_j - c_j), and the backward pass its mirror: two cumulative minima per
     run."""
     w = np.array(v2, float, copy=True)
-    starts = np.flatnonzero(np.r_[True, ~cm])
-    for s, e in zip(starts, np.r_[starts[1:], len(w)]):
-        if e - s < 2:
-            continue
-        c = np.r_[0.0, np.cumsum(reach[s:e - 1])]
-        run = np.minimum.accumulate(w[s:e] - c) + c
-        w[s:e] = np.minimum.accumulate((run + c)[::-1])[::-1] - c
+    for a, b in contact_runs(contact):
+        if b > a:
+            c = np.r_[0.0, np.cumsum(reach[a:b])]
+            run = np.minimum.accumulate(w[a:b + 1] - c) + c
+            w[a:b + 1] = np.minimum.accumulate((run + c)[::-1])[::-1] - c
     return w
 
 
