@@ -239,6 +239,11 @@ def _publish_outcome(outcome, out: Path, force_control: bool) -> int:
         print(f"reach: {along:.1%} of the face reachable feeding along the passes ({figures['sweep']}{cross}); the "
               f"other {figures['reachable_share'] - along:.1%} that the tool reaches is clear along no pass of the "
               "plan ([plan] cross, min_cell_mm2)")
+    held = figures.get("reachable_held_off_share")
+    if held:
+        print(f"reach: on {held:.1%} of the face the tool is clear but the pad rests on the part around it (a flange "
+              "or a ring standing above a spot narrower than the disc) and does not press the spot: not ground, "
+              "counted unreachable")
     if "robot" in figures:
         _print_robot(figures["robot"])
     if figures.get("tighten_rounds"):
@@ -334,7 +339,7 @@ def _print_figures(verify: dict, planner: dict | None) -> None:
     def beside(key, fmt):
         return f" (planner {fmt.format(planner[key])})" if planner and key in planner else ""
     if "reachable_share" in verify:
-        print(f"reach: {verify['reachable_share']:.1%} of the face reachable with the tool clear; "
+        print(f"reach: {verify['reachable_share']:.1%} of the face reachable with the tool clear and pressing it; "
               f"{verify['within_tol_reachable']:.1%} of the reachable face within tolerance; the tool strikes the "
               f"part at {verify['collisions']} of {verify['collision_poses']} poses")
     print(f"verified: {verify['within_tol']:.1%} of the face within tolerance{beside('within_tol', '{:.1%}')}; "

@@ -29,7 +29,7 @@ from hubopt.geometry.hubgen import build_hub
 from hubopt.geometry.surface import load_surface
 from hubopt.io.export import load_plan, plan_from_dict, plan_to_dict, write_rapid, write_waypoints_csv
 from hubopt.model.contact import DiscGrid, Plane, plane_frames, solve_contact
-from hubopt.model.feasibility import check_force, force_window
+from hubopt.model.feasibility import check_force, force_window, least_approach_mm
 from hubopt.model.removal import footprint
 from hubopt.params import ProcessParams
 from hubopt.pipeline.config import _TABLES, Config
@@ -75,6 +75,25 @@ def test_force_window_from_the_contact_and_removal_models():
     # at the least force the densest, slowest passes remove exactly the wanted depth
     half = force_window(dataclasses.replace(p, force_n=w.least_n), 2.0, 30.0).depth_range_um[1]
     assert half == pytest.approx(p.target_depth_um, rel=1e-6)
+
+
+def test_least_approach_is_the_plane_s_at_the_least_force_and_grows_with_the_wanted_depth():
+    """The least approach that grinds the wanted depth where the tool is posed: at the window's least force (the
+    densest, slowest passes remove exactly the wanted depth) it is the plane's approach at that force, from the
+    force balance (solve_contact, another code path); at a larger force it is below the plane's approach there,
+    by (target / deepest)^(1 / beta); and it grows with the wanted depth."""
+    p = ProcessParams()
+    plane = Plane(np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    w = force_window(p, 2.0, 30.0)
+    at_least = dataclasses.replace(p, force_n=w.least_n)
+    h_least = solve_contact(plane_frames(p), plane, p, DiscGrid(30, 180), force_n=w.least_n).h_mm
+    assert least_approach_mm(at_least, 2.0) == pytest.approx(h_least, rel=1e-6)
+    h0 = solve_contact(plane_frames(p), plane, p, DiscGrid(30, 180)).h_mm
+    share = p.target_depth_um / w.depth_range_um[1]
+    assert least_approach_mm(p, 2.0) == pytest.approx(h0 * share ** (1 / p.beta), rel=1e-6)
+    targets = (1.0, 10.0, 80.0, 500.0, 5000.0)
+    least = [least_approach_mm(dataclasses.replace(p, target_depth_um=t), 2.0) for t in targets]
+    assert all(a < b for a, b in zip(least, least[1:])) and least[-1] < h0
 
 
 @given(force=st.floats(1e-3, 1e4), target=st.floats(5.0, 300.0), v_min=st.floats(0.05, 5.0))

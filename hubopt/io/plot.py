@@ -172,10 +172,11 @@ def plot_face_difference(points_mm: np.ndarray, diff_um: np.ndarray, title: str 
 
 
 def plot_reach(points_mm: np.ndarray, reachable: np.ndarray, title: str = "", ax=None,
-               along_passes: np.ndarray | None = None):
-    """The reachability map (wheel-plane view): face points a clear tool pose touches in grey, the others red;
+               along_passes: np.ndarray | None = None, held_off: np.ndarray | None = None):
+    """The reachability map (wheel-plane view): face points a clear tool pose presses in grey, the others red;
     with ``along_passes`` (bool, like ``reachable``), the reachable points that no pose feeding along the passes
-    touches in orange."""
+    presses in orange; with ``held_off`` (bool), the unreachable points where a pose is clear but the pad rests on
+    the part around them in blue."""
     fig = None
     if ax is None:
         fig, ax = plt.subplots(figsize=(8, 7))
@@ -187,7 +188,13 @@ def plot_reach(points_mm: np.ndarray, reachable: np.ndarray, title: str = "", ax
         ax.scatter(points_mm[other, 0], points_mm[other, 1], s=1.0, color="orange",
                    label="reachable, but not feeding along the passes", rasterized=True)
     ax.scatter(points_mm[grey, 0], points_mm[grey, 1], s=0.5, color="0.75", label="reachable", rasterized=True)
-    ax.scatter(points_mm[~r, 0], points_mm[~r, 1], s=1.5, color="r", label="unreachable with this tool",
+    struck = ~r
+    if held_off is not None:
+        held = np.asarray(held_off, bool) & ~r
+        struck &= ~held
+        ax.scatter(points_mm[held, 0], points_mm[held, 1], s=1.5, color="tab:blue",
+                   label="clear, but the pad rests on the part around it", rasterized=True)
+    ax.scatter(points_mm[struck, 0], points_mm[struck, 1], s=1.5, color="r", label="unreachable with this tool",
                rasterized=True)
     ax.set_aspect("equal")
     ax.set_xlabel("x [mm]")

@@ -21,7 +21,7 @@ SUMMARY_ROWS = (("sub_regions", "sub-regions", "{:d}"), ("passes", "passes", "{:
 
 FIGURE_ROWS = (("within_tol_reachable", "share of the reachable face within tolerance", "{:.1%}"),
                ("within_tol", "share of the whole face within tolerance", "{:.1%}"),
-               ("reachable_share", "share of the face the tool reaches clear of the part", "{:.1%}"),
+               ("reachable_share", "share of the face the tool reaches clear of the part and presses", "{:.1%}"),
                ("collisions", "poses where the tool strikes the part", "{:d}"),
                ("max_over_um", "largest over-grind [um]", "{:.2f}"), ("mr_um", "MR [um]", "{:.2f}"),
                ("rms_um", "RMS [um]", "{:.2f}"))
@@ -88,8 +88,8 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
     if planned.reach is not None:
         rc = planned.reach
         along = "" if rc.along_share is None else f" ({rc.along_share:.1%} feeding along the passes)"
-        fig = plot_reach(rc.points_mm, rc.reachable, along_passes=rc.fed,
-                         title=f"{rc.share:.1%} of the face reachable with the tool clear of the part{along}")
+        fig = plot_reach(rc.points_mm, rc.reachable, along_passes=rc.fed, held_off=rc.held_off,
+                         title=f"{rc.share:.1%} of the face reachable, the tool clear and pressing{along}")
         fig.savefig(out / "reach_map.png", dpi=100)
         plt.close(fig)
         names.append("reach_map.png")

@@ -507,6 +507,25 @@ def approach_many(frames: list[ToolFrames], surface: GapSurface, params: Process
     return out if np.ndim(force_n) else out[:, 0]
 
 
+def approach_at_least(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams, h_mm: float,
+                      grid: DiscGrid = DiscGrid(20, 90), batch: int = 256) -> np.ndarray:
+    """(k,) bool: the approach h(F) at each pose is at least ``h_mm`` [mm], without solving for it: F(h) grows
+    with h, so h(F) >= h_mm exactly where F(h_mm) <= F (the exact model, ``grid``'s elements).  False where no
+    element finds the surface (the tool touches nothing)."""
+    rho, th, area = grid.elements(params.disc_radius_mm)
+    local = np.column_stack([rho * np.cos(th), rho * np.sin(th), np.zeros_like(rho)])
+    W = element_weights(area, params)
+    out = np.zeros(len(frames), bool)
+    for s in range(0, len(frames), batch):
+        fr = frames[s:s + batch]
+        pts = np.concatenate([f.disc_centre + local @ f.d_axes.T for f in fr])
+        dirs = np.repeat(np.array([-f.axis for f in fr]), len(rho), axis=0)
+        gaps = surface.distances(pts, dirs).reshape(len(fr), len(rho))
+        force = (np.maximum(h_mm - gaps, 0.0) ** params.beta) @ W          # inf gaps: no element, no force
+        out[s:s + len(fr)] = np.isfinite(gaps).any(axis=1) & (force <= params.force_n)
+    return out
+
+
 def approach_along(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams,
                    grid: DiscGrid = DiscGrid(20, 90), every: int = 1, what: str = "poses",
                    jump_mm: float = JUMP_MM) -> np.ndarray:

@@ -89,6 +89,19 @@ def force_window(params: ProcessParams, gap_min_mm: float, gap_max_mm: float,
     return ForceWindow(float(least), float(most), float(bottom), (float(depths[0]), float(depths[1])))
 
 
+def least_approach_mm(params: ProcessParams, gap_min_mm: float, grid: DiscGrid = DiscGrid(30, 180)) -> float:
+    """The least approach h [mm] at a pose for the pad to grind the wanted depth where the tool is posed: the
+    pressure there, E (h / H)^beta, must be at least the share of the plane's (E (h_0 / H)^beta at the force,
+    h_0 the plane's approach) that the wanted depth is of the deepest a plan grinds on a plane (passes
+    ``gap_min_mm`` apart at v_min): h_0 (target / deepest)^(1 / beta).  h_0 itself when the plane's deepest
+    falls short of the wanted depth (:func:`check_force` refuses such a force)."""
+    m = _PlaneModel(params, grid)
+    h0 = _h_at_force(m, params.force_n, params.pad_thickness_mm)
+    deepest_um = m.rate(h0) / (params.v_min_mm_s * gap_min_mm)
+    share = min(params.target_depth_um / deepest_um, 1.0) if deepest_um > 0 else 1.0
+    return float(h0 * share ** (1.0 / params.beta))
+
+
 def _h_at_force(m: _PlaneModel, force_n: float, H: float) -> float:
     hi = H
     while m.force(hi) < force_n and hi < 1e3 * H:

@@ -63,6 +63,7 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
         out["reachable_share"] = planned.reach.share
         out["reachable_along_passes_share"] = planned.reach.along_share
         out["reachable_along_sweep_share"] = planned.reach.sweep_share
+        out["reachable_held_off_share"] = planned.reach.held_off_share
     out["cross_patches"] = [{"angle_deg": c.angle_deg, "azimuth_deg": c.azimuth_deg, "area_mm2": float(c.region.area),
                              "sub_regions": len(c.segmentation.cells), "clear_share": c.clear_share}
                             for c in planned.cross]

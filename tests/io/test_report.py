@@ -54,7 +54,8 @@ def test_a_segmentation_plot_without_passes_shows_the_face(half_face):
 
 def test_the_reach_map_draws_each_point_once_in_its_class():
     """Every face point is drawn once: grey where a pose feeding along the passes reaches it, orange where only a
-    pose feeding another way does, red where no clear pose does (a point reachable another way is not red)."""
+    pose feeding another way does, blue where a pose is clear but the pad is held off, red where no pose is clear
+    (a point reachable another way is neither red nor blue)."""
     import matplotlib.pyplot as plt
 
     from hubopt.io.plot import plot_reach
@@ -62,9 +63,12 @@ def test_the_reach_map_draws_each_point_once_in_its_class():
     pts = rng.uniform(-100, 100, (400, 3))
     reachable = rng.random(400) < 0.7
     along = reachable & (rng.random(400) < 0.6)
-    fig = plot_reach(pts, reachable, along_passes=along)
+    held = rng.random(400) < 0.5                       # some of them reachable: those are drawn as reachable
+    fig = plot_reach(pts, reachable, along_passes=along, held_off=held)
     drawn = {c.get_label(): len(c.get_offsets()) for c in fig.axes[0].collections}
     plt.close(fig)
     assert drawn == {"reachable, but not feeding along the passes": int((reachable & ~along).sum()),
-                     "reachable": int(along.sum()), "unreachable with this tool": int((~reachable).sum())}
+                     "reachable": int(along.sum()),
+                     "clear, but the pad rests on the part around it": int((held & ~reachable).sum()),
+                     "unreachable with this tool": int((~reachable & ~held).sum())}
     assert sum(drawn.values()) == len(pts)

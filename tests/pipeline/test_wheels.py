@@ -25,6 +25,7 @@ from hubopt.model.contact import (
     solve_contact,
     tool_frames,
 )
+from hubopt.model.feasibility import least_approach_mm
 from hubopt.model.tool import Clearance, ToolShape
 from hubopt.motion.refine import feed_model
 from hubopt.motion.trajectory import (
@@ -167,9 +168,50 @@ def test_reach_along_the_passes_is_the_clear_feed_along_the_sweep_curves(deep_pl
     xy = rc.points_mm[k, :2]
     tangent = np.column_stack([-xy[:, 1], xy[:, 0], np.zeros(len(k))]) / np.hypot(xy[:, 0], xy[:, 1])[:, None]
     nrm = np.asarray(SurfaceLifter(face.mesh).lift(xy)[1])
-    either = ~clear.collides(rc.points_mm[k], nrm, tangent, p) | ~clear.collides(rc.points_mm[k], nrm, -tangent, p)
-    assert np.array_equal(either, rc.along_passes[k])
+    surface, least = face.contact_surface(p.pad_thickness_mm), least_approach_mm(p, FAST.plan.gap_min_mm)
+
+    def posed(feed):
+        """(k,) bool: the pose feeding along ``feed`` is clear and presses its point."""
+        frames = [tool_frames(x, n, f, p) for x, n, f in zip(rc.points_mm[k], nrm, feed)]
+        return ~clear.collides(rc.points_mm[k], nrm, feed, p) & (approach_many(frames, surface, p) >= least)
+    assert np.array_equal(posed(tangent) | posed(-tangent), rc.along_passes[k])
     assert 0.0 < rc.along_share <= rc.share
+
+
+def pocketed_plate(pocket_mm: float, outer_mm: float, ring_mm: float = 6.0) -> trimesh.Trimesh:
+    """A round plate whose face is a pocket floor (z = 0, radius ``pocket_mm``) inside a ring standing
+    ``ring_mm`` above it out to ``outer_mm``: lower than the tool's plate above the pad (8.6 mm at the default
+    force), so a pose on the floor is clear, but higher than the tilted disc's bottom over the ring when the pocket
+    is narrow."""
+    floor = trimesh.creation.cylinder(radius=pocket_mm, height=10.0, sections=256)
+    floor.apply_translation([0.0, 0.0, -5.0])
+    ring = trimesh.creation.annulus(r_min=pocket_mm, r_max=outer_mm, height=ring_mm + 10.0, sections=256)
+    ring.apply_translation([0.0, 0.0, ring_mm / 2 - 5.0])
+    return trimesh.util.concatenate([floor, ring])
+
+
+def test_a_pocket_narrower_than_the_disc_is_held_off_and_a_wide_one_is_reached():
+    """Reach asks that a clear pose press its point.  In a pocket 24 mm across inside a ring 6 mm high, the
+    disc posed at any floor point, in any direction, lies over the ring within 24 mm of its contact edge, where
+    the tilted disc (12 deg) is at most 24 sin(12 deg) = 5 mm above the floor: the pad rests on the ring and the
+    floor is not pressed (held off), though the tool is clear.  In a pocket 200 mm across, a pose whose disc
+    lies towards the centre (one of the eight directions is within 22.5 deg of it) keeps the disc over the floor
+    for every point within 90 mm of the centre: they are all reached.  The ring's top is reached in both."""
+    cfg = dataclasses.replace(FAST, plan=dataclasses.replace(FAST.plan, reach_spacing_mm=5.0))
+    for pocket, outer, floor_reached in ((12.0, 80.0, False), (100.0, 120.0, True)):
+        lay = layout_face(None, cfg, surface=surface_from_mesh(pocketed_plate(pocket, outer), "pocket"))
+        rc = reach_map(lay.face, lay.lifter, cfg)
+        r, z = np.hypot(rc.points_mm[:, 0], rc.points_mm[:, 1]), rc.points_mm[:, 2]
+        floor = (np.abs(z) < 0.5) & (r < min(pocket - 1.0, 90.0))
+        top = (z > 5.5) & (r > pocket + 1.0) & (r < outer - 1.0)
+        assert floor.sum() >= 10 and top.sum() >= 100
+        assert rc.reachable[top].all()
+        if floor_reached:
+            assert rc.reachable[floor].all()
+        else:
+            assert not rc.reachable[floor].any() and rc.held_off[floor].all()
+        assert not np.any(rc.held_off & rc.reachable)
+        assert rc.held_off_share == pytest.approx(rc.held_off.mean())
 
 
 def rimmed_plate(r_in: float = 40.0) -> trimesh.Trimesh:
