@@ -81,6 +81,7 @@ def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float, c
                     "max_over_um": s["max_over_um"], "over_points": s["over_points"], "collisions": s["collisions"],
                     "gate_passed": s["gate"]["passed"], "clearance": s.get("clearance"),
                     "reachable_along_passes_share": s.get("reachable_along_passes_share"),
+                    "reachable_held_off_share": s.get("reachable_held_off_share"),
                     "planning_s": s["planning_s"]})
     return row
 
