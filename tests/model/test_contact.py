@@ -13,7 +13,9 @@ from hubopt.model.contact import (
     MeshSurface,
     Plane,
     Quadric,
+    approach_at_least,
     approach_function,
+    approach_many,
     element_gaps,
     element_points,
     element_weights,
@@ -29,7 +31,7 @@ from hubopt.model.contact import (
 )
 from hubopt.model.removal import footprint
 
-from ..helpers import cylinder_mesh
+from ..helpers import cylinder_mesh, heightfield
 
 GRID = DiscGrid(60, 360)
 
@@ -121,6 +123,19 @@ def test_force_balance(params, frames, plane, F):
     # The smooth symbolic model through the CasADi Newton rootfinder.
     hs = float(approach_function(g, W, params.beta)(h, F))
     assert abs(float(force_function(g, W, params.beta)(hs)) - F) < 1e-9
+
+
+@settings(max_examples=30, deadline=None)
+@given(k1=st.floats(-0.02, 0.02), k2=st.floats(-0.02, 0.02), dh=st.floats(-2.0, 2.0).filter(lambda d: abs(d) > 1e-6))
+def test_approach_at_least_agrees_with_the_solved_approach(params, frames, k1, k2, dh):
+    """On a curved surface (z = (k1 x^2 + k2 y^2) / 2, curvatures [1/mm], under the pose), whether the approach
+    is at least h is whether the approach solved from the force balance (approach_many, the same disc grid) is
+    at least h, on either side of it."""
+    x = np.linspace(-90.0, 90.0, 91)
+    surface = MeshSurface(heightfield(lambda X, Y: 0.5 * (k1 * X * X + k2 * Y * Y), x, x))
+    grid = DiscGrid(20, 90)
+    h = float(approach_many([frames], surface, params, grid)[0])
+    assert bool(approach_at_least([frames], surface, params, h + dh, grid)[0]) == (dh < 0)
 
 
 @settings(max_examples=30, deadline=None)
