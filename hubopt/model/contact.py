@@ -526,19 +526,6 @@ def approach_at_least(frames: list[ToolFrames], surface: GapSurface, params: Pro
     return out
 
 
-def presses(contact: np.ndarray, normal: np.ndarray, feed: np.ndarray, params: ProcessParams, surface: GapSurface,
-            h_mm: float, grid: DiscGrid = DiscGrid(20, 90)) -> np.ndarray:
-    """(k,) bool: the tool posed at each contact point, with its outward normal and feed direction (k, 3 each;
-    :func:`tool_axes`), presses that point under the force: its approach against ``surface`` is at least
-    ``h_mm`` (:func:`approach_at_least`; :func:`~hubopt.model.feasibility.least_approach_mm` is the least that
-    grinds the wanted depth).  False where the pad rests on something standing above the point."""
-    if len(contact) == 0:
-        return np.zeros(0, bool)
-    c_axes, d_axes, centres = tool_axes(contact, normal, feed, params)
-    frames = [ToolFrames(c, ca, da, ce) for c, ca, da, ce in zip(np.asarray(contact, float), c_axes, d_axes, centres)]
-    return approach_at_least(frames, surface, params, h_mm, grid)
-
-
 def approach_along(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams,
                    grid: DiscGrid = DiscGrid(20, 90), every: int = 1, what: str = "poses",
                    jump_mm: float = JUMP_MM) -> np.ndarray:

@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, polyline_on_surface
-from ..model.contact import DiscGrid, GapSurface, approach_many, presses, tool_axes, tool_frames
+from ..model.contact import DiscGrid, GapSurface, approach_many, tool_axes, tool_frames
 from ..params import MoveParams, ProcessParams
 from ..planning.sequencing import Sequence
 
@@ -220,45 +220,30 @@ def contact_runs(contact: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2] - 1))
 
 
-def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: MoveParams,
-                     surface: GapSurface | None = None, least_h_mm: float = 0.0) -> tuple[Trajectory, dict]:
+def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: MoveParams
+                     ) -> tuple[Trajectory, dict]:
     """The trajectory with the tool kept clear of the part (``clearance``: a
-    :class:`~hubopt.model.tool.Clearance`) and, with ``surface`` (the whole part the pad presses on), pressing
-    the point it is posed at (approach at least ``least_h_mm``, :func:`~hubopt.model.contact.presses`): a pose
-    whose pad rests on a flange or a ring standing above its point grinds that instead, not the point.
+    :class:`~hubopt.model.tool.Clearance`).
 
-    Per contact run, the disc tilts to the side that fails (meets the part, or does not press) at fewer
-    waypoints (its ``feed_dir`` reversed over the whole run when the other side wins: the same depth, the
-    footprint mirrored along the feed).  Waypoints where that side fails and the other does not are ground
-    tilted to the other side, as pieces of their own: the run is split where the side changes (the tool cannot
-    swing its disc over while in contact), lifting ``moves.lift_mm`` off and landing again.  The waypoints that
-    fail either way are left out and the run is split there too.  Returns the trajectory and counts (runs
-    turned, waypoints ground tilted to the other side, waypoints left out, of them those clear on a side but
-    pressing on neither, runs left out whole)."""
+    Per contact run, the disc tilts to the side that meets the part at fewer waypoints (its ``feed_dir``
+    reversed over the whole run when the other side wins: the same depth, the footprint mirrored along the
+    feed).  Waypoints where that side meets the part and the other does not are ground tilted to the other
+    side, as pieces of their own: the run is split where the side changes (the tool cannot swing its disc over
+    while in contact), lifting ``moves.lift_mm`` off and landing again.  The waypoints that collide either way
+    are left out and the run is split there too.  Returns the trajectory and counts (runs turned, waypoints
+    ground tilted to the other side, waypoints left out, runs left out whole)."""
     c = np.asarray(traj.contact, bool)
     n = len(traj)
     keep = np.ones(n, bool)
     split = np.zeros(n, bool)
     feed = np.array(traj.feed_dir, float, copy=True)
-    turned = flipped = held = 0
-
-    def fails(ks: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(fails, strikes) (len(ks),) bool for the waypoints ``ks`` fed along ``f`` (len(ks), 3)."""
-        strikes = clearance.collides(traj.points_mm[ks], traj.normals[ks], f, params)
-        out = strikes.copy()
-        if surface is not None:
-            free = np.flatnonzero(~strikes)
-            out[free] = ~presses(traj.points_mm[ks[free]], traj.normals[ks[free]], f[free], params, surface,
-                                 least_h_mm)
-        return out, strikes
-
+    turned = flipped = 0
     for a, b in contact_runs(c):
         ks = np.arange(a, b + 1)
-        hit, hit_strikes = fails(ks, feed[ks])
+        hit = clearance.collides(traj.points_mm[ks], traj.normals[ks], feed[ks], params)
         if not hit.any():
             continue
-        other, other_strikes = fails(ks, -feed[ks])
-        held += int(np.sum(hit & other & ~(hit_strikes & other_strikes)))
+        other = clearance.collides(traj.points_mm[ks], traj.normals[ks], -feed[ks], params)
         # the landing and lift-off above the run turn with its first and last waypoints
         ramp = [(k, j) for k, j in ((a - 1, 0), (b + 1, -1)) if 0 <= k < n and not c[k]]
         flip = other.sum() < hit.sum()
@@ -274,14 +259,13 @@ def clear_trajectory(traj: Trajectory, clearance, params: ProcessParams, moves: 
         flipped += int(np.sum(hit & ~other))
         keep[ks[hit & other]] = False
     counts = {"runs_turned": turned, "waypoints_turned": flipped, "waypoints_left_out": int((c & ~keep).sum()),
-              "held_off_waypoints_left_out": held, "runs_left_out": 0}
+              "runs_left_out": 0}
     if keep.all() and not split.any():
         return replace(traj, feed_dir=feed), counts
     out, counts["runs_left_out"] = leave_out(replace(traj, feed_dir=feed), keep, moves, split)
     log.info("tool clearance: %d contact runs tilted to the other side, %d contact waypoints ground tilted to the "
-             "other side from the rest of their run, %d left out where the tool would strike the part or not press "
-             "its point either way (%d of them clear but held off by the part around them; %d runs whole)", turned,
-             flipped, counts["waypoints_left_out"], held, counts["runs_left_out"])
+             "other side from the rest of their run, %d left out where the tool would strike the part either way "
+             "(%d runs whole)", turned, flipped, counts["waypoints_left_out"], counts["runs_left_out"])
     return out, counts
 
 

@@ -34,7 +34,7 @@ from ..geometry.segmentation import Segmentation, segment
 from ..geometry.surface import Surface, load_surface
 from ..measure.prior import Prior
 from ..model import dynamics as dyn
-from ..model.feasibility import check_force, least_approach_mm
+from ..model.feasibility import check_force
 from ..model.figures import BELOW_TOL_UM, depth_stats
 from ..motion.refine import (
     FeedModel,
@@ -228,11 +228,9 @@ class Motion:
 
 def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motion:
     """The waypoints of the sequenced paths with landings, lifts and travel, with the tool kept clear of the
-    part and pressing the points it is posed at (each run's tilt side chosen, what still strikes the part or rests
-    on the part around its point left out, :func:`~hubopt.motion.trajectory.clear_trajectory`; moves in the air
-    that would strike it routed over the part's top + ``lift_mm``), less the waypoints that would bottom out the
-    pad, timed under the feed and acceleration limits.  A start position below the part's top + ``lift_mm`` is
-    raised to it."""
+    part (each run's tilt side chosen, what still strikes left out; moves in the air that would strike it
+    routed over the part's top + ``lift_mm``), less the waypoints that would bottom out the pad, timed under the
+    feed and acceleration limits.  A start position below the part's top + ``lift_mm`` is raised to it."""
     p, moves = config.process, config.moves
     safe_z = float(layout.face.part_mesh.bounds[1, 2]) + moves.lift_mm
     if moves.start_mm[2] < safe_z:
@@ -242,17 +240,15 @@ def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motio
     traj = build_trajectory(list(sequenced.paths), sequenced.sequence, p, moves, layout.lifter)
     clear = layout.face.clearance(config.tool, p)
     n_contact = int(np.count_nonzero(traj.contact))
-    surface = layout.face.contact_surface(p.pad_thickness_mm)
-    traj, counts = clear_trajectory(traj, clear, p, moves, surface, least_approach_mm(p, config.plan.gap_min_mm))
+    traj, counts = clear_trajectory(traj, clear, p, moves)
     if n_contact and not np.any(traj.contact):
         hint = 'set [plan] cross = "lines" or "beside" for passes in other directions, or '
         hint = hint if config.plan.cross == "off" else ""
-        raise InputError(f"tool clearance: at all {n_contact} contact waypoints of the passes the tool (disc radius "
-                         f"{p.disc_radius_mm:g} mm, plate, housing) would strike the part, or its pad rest on the part "
-                         "around the point, tilted to either side: "
+        raise InputError(f"tool clearance: all {n_contact} contact waypoints of the passes would strike the part "
+                         f"with the tool (disc radius {p.disc_radius_mm:g} mm, plate, housing) tilted to either side: "
                          f"nothing of this face can be ground with this tool; {hint}give a smaller tool in [tool] and "
                          f"[process], or check the wheel's axis (--axis)")
-    traj, _ = drop_bottomed(traj, surface, p)
+    traj, _ = drop_bottomed(traj, layout.face.contact_surface(p.pad_thickness_mm), p)
     traj, routing = safe_air_moves(traj, clear, p, moves, safe_z)
     counts.update(_routing_counts(routing))
     traj = turn_limited(traj, p, moves.max_turn_deg_s)

@@ -3,7 +3,7 @@ its contact edge there, feeding in each of eight directions (every 45 degrees in
 tilt side of a pass in any direction) and along the sweep family's curve through the point (either way); the
 point is reachable when one of these poses keeps the plate and the housing clear of the part
 (:class:`~hubopt.model.tool.Clearance`) and, under the force, presses the point itself: its approach h against
-the whole part (:func:`~hubopt.model.contact.presses`) is at least the least that grinds the wanted depth
+the whole part (:func:`~hubopt.model.contact.approach_at_least`) is at least the least that grinds the wanted depth
 there (:func:`~hubopt.model.feasibility.least_approach_mm`); a pad resting on a ring that stands above a recess
 narrower than the disc holds off the recess (h < 0).  A point is reachable along the passes when one of the
 last two poses does: the plan's passes feed along those curves, so the rest of the reachable face needs passes
@@ -18,7 +18,7 @@ import numpy as np
 from ..geometry.cloud import face_cloud
 from ..geometry.face import Face
 from ..geometry.passes import SurfaceLifter
-from ..model.contact import presses
+from ..model.contact import ToolFrames, approach_at_least, tool_axes
 from ..model.feasibility import least_approach_mm
 from .config import Config
 
@@ -115,11 +115,14 @@ def reach_map(face: Face, lifter: SurfaceLifter, config: Config) -> Reach:
                 break
             f, nrm = feed[todo], cloud.normals[todo]
             f = np.where((np.abs(np.einsum("ij,ij->i", f, nrm)) > 0.999)[:, None], [0.0, 0.0, 1.0], f)
-            ok = ~clear.collides(cloud.points_mm[todo], nrm, f, p)
+            c_axes, d_axes, centres = tool_axes(cloud.points_mm[todo], nrm, f, p)
+            ok = ~clear.collides_frames(d_axes, centres)
             k = np.flatnonzero(ok)
-            pressed = presses(cloud.points_mm[todo[k]], nrm[k], f[k], p, surface, least_h)
-            held[todo[k[~pressed]]] = True
-            ok[k] = pressed
+            if len(k):
+                frames = [ToolFrames(cloud.points_mm[todo[i]], c_axes[i], d_axes[i], centres[i]) for i in k]
+                pressed = approach_at_least(frames, surface, p, least_h)
+                held[todo[k[~pressed]]] = True
+                ok[k] = pressed
             found[todo] = ok
 
     along = np.zeros(m, bool)

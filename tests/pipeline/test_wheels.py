@@ -113,48 +113,6 @@ def test_clear_trajectory_turns_a_run_to_its_clear_side():
             assert out.points_mm[b + 1, 2] == pytest.approx(MoveParams().lift_mm)
 
 
-def test_a_run_whose_pad_would_rest_on_a_ledge_is_turned_or_left_out():
-    """With the part the pad presses on, clear_trajectory also keeps each waypoint's pad on its point.  A ledge
-    6 mm high at x in WALL_X is lower than the tool's plate (clear) but, fed towards -x, the disc lies over it:
-    near the ledge the tilted disc rests on it, and those waypoints are ground fed +x (the disc behind them,
-    away from it).  Walled in by a second ledge on the other side, the waypoints the disc rests on either way are
-    left out and counted as held off.  Every kept waypoint presses its point: its approach, solved from the force
-    balance (solve_contact, on the default disc grid), is at least the least that grinds the wanted depth."""
-    p, moves = ProcessParams(), MoveParams()
-    least = least_approach_mm(p, 2.0)
-    one = plate_with_wall(height=6.0)
-    run = straight_pass(-50.0, 45.0, 0.0, 10.0)
-    back = dataclasses.replace(run, points_mm=run.points_mm[::-1].copy(), feed_dir=-run.feed_dir)
-    clear = Clearance(one, ToolShape(), p)
-    assert not clear.collides(back.points_mm, back.normals, back.feed_dir, p).any()        # the ledge is low
-    surface = MeshSurface(one, backoff_mm=p.pad_thickness_mm)
-
-    def h(traj, k):
-        return solve_contact(tool_frames(traj.points_mm[k], traj.normals[k], traj.feed_dir[k], p), surface, p).h_mm
-    near = int(np.argmax(back.points_mm[:, 0]))                          # x = 45: 15 mm from the ledge
-    assert h(back, near) < 0 <= least                                    # fed -x, the pad rests on the ledge
-    out, counts = clear_trajectory(back, clear, p, moves, surface, least)
-    assert counts["waypoints_left_out"] == 0
-    c = out.contact
-    at_near = np.flatnonzero(c & np.isclose(out.points_mm[:, 0], 45.0))
-    assert len(at_near) == 1 and out.feed_dir[at_near[0], 0] > 0       # ground fed +x
-    assert all(h(out, k) >= least for k in np.flatnonzero(c)[::5])
-    # walled in: a second ledge at x in [0, 20] and a run from x = 25 to 55 between them; in the middle the
-    # disc rests on a ledge whichever way it is fed (within 20 mm of its contact edge, where the tilted disc is
-    # 20 sin(12 deg) = 4.2 mm up), nearer to one ledge it has room fed away from it
-    both = trimesh.util.concatenate([one, plate_with_wall(height=6.0).apply_translation([-60.0, 0.0, 0.0])])
-    surface = MeshSurface(both, backoff_mm=p.pad_thickness_mm)
-    between = straight_pass(25.0, 55.0, 0.0, 10.0)
-    back = dataclasses.replace(between, points_mm=between.points_mm[::-1].copy(), feed_dir=-between.feed_dir)
-    out, counts = clear_trajectory(back, Clearance(both, ToolShape(), p), p, moves, surface, least)
-    assert counts["held_off_waypoints_left_out"] == counts["waypoints_left_out"] > 0
-    c = out.contact
-    assert 0 < c.sum() < len(back) and not np.isclose(out.points_mm[c, 0], 40.0).any()
-    assert all(h(out, k) >= least for k in np.flatnonzero(c)[::5])
-    # without the part to press on, only strikes count: nothing is left out
-    assert clear_trajectory(back, Clearance(both, ToolShape(), p), p, moves)[1]["waypoints_left_out"] == 0
-
-
 def test_the_pad_rests_on_a_ledge_beside_the_face():
     """Contact against the whole part: a ledge 2 mm high under the tilted disc's raised side, 10 mm behind the
     contact point (not part of the face), carries force, so the approach is smaller than on the face alone; the
