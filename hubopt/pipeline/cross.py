@@ -1,5 +1,5 @@
 """Cross passes: straight passes in another direction where the sweep family's passes cannot feed with the tool
-clear of the part and its pad pressing the face (:func:`cross_cells`).
+clear of the part (:func:`cross_cells`).
 
 The plan's passes follow the sweep curves (arcs about the axis by default).  Where a spoke meets the rim or the
 hub ring, a tool feeding along the arc strikes a wall with its plate or housing on either tilt side, while a
@@ -7,13 +7,12 @@ tool feeding across (along the spoke, say) stays clear: the reachability map (:m
 finds these points as reachable, but not along the passes.  Those points are grouped by the sweep's sub-region
 and by squares of ``[plan] cross_tile_mm`` (across a ring, the lines of a square then run within its turn of the
 radius, and each spacing NLP stays the size of a square), and joined into patches; each patch gets the straight
-feed direction (every 45 degrees; the sense sets the disc's side) that keeps the tool clear and pressing
-(:class:`~hubopt.pipeline.reach.PoseCheck`) at most of its group's points, is segmented by lines in that
-direction and planned as sub-regions of their own (:func:`~hubopt.pipeline.cells.plan_cells`), topping up what
-the sweep's passes grind there: the base depth is the sweep's own prediction of its passes' stations where the
-map finds the tool posed there clear and pressing feeding along them (at the others the sweep's passes strike
-the part and are left out, :func:`~hubopt.motion.trajectory.clear_trajectory`, or rest on the part around the
-point).  The cross sub-regions are numbered after the sweep's; the
+feed direction (every 45 degrees; the sense sets the disc's side) that keeps the tool clear at most of its
+group's points, is segmented by lines in that direction and planned as sub-regions of their own
+(:func:`~hubopt.pipeline.cells.plan_cells`), topping up what the sweep's passes grind there: the base depth is
+the sweep's own prediction of its passes' stations where the map finds the tool posed there clear feeding along
+them (at the others the sweep's passes strike the part and are left out,
+:func:`~hubopt.motion.trajectory.clear_trajectory`).  The cross sub-regions are numbered after the sweep's; the
 sequencing, the tool clearance, the feed refinement and the verifier treat them as any other.
 
 With ``[plan] cross = "beside"`` a terrace between two walls (a rim's step) is first offered to passes along the
@@ -40,7 +39,7 @@ from ..measure.prior import Prior
 from ..model.contact import tilt_direction
 from .cells import CellPlans, plan_cells
 from .config import Config
-from .reach import DIRECTIONS, PoseCheck, Reach
+from .reach import DIRECTIONS, Reach
 
 if TYPE_CHECKING:
     from .plan import Layout
@@ -64,9 +63,9 @@ wide, its profile ending in a step at the rim: an even depth needs passes close 
 class CrossPatch:
     """A patch of the face ground by cross passes: region (shapely, wheel plane, mm); angle_deg: the lines'
     feed direction [deg from x, 0-315], or None for passes along the sweep curves; clear_share: the share of the
-    patch's reach points still to cover where the tool posed so is clear and pressing; segmentation: the patch's
-    sub-regions (numbered after the sweep's); azimuth_deg: the disc's tilt azimuth from the passes' direction
-    [deg] (0: the paper's pose, +-45 or +-90: beside the passes, :func:`~hubopt.model.contact.tool_axes`)."""
+    patch's reach points still to cover where the tool posed so is clear; segmentation: the patch's sub-regions
+    (numbered after the sweep's); azimuth_deg: the disc's tilt azimuth from the passes' direction [deg] (0: the
+    paper's pose, +-45 or +-90: beside the passes, :func:`~hubopt.model.contact.tool_axes`)."""
 
     region: shapely.Geometry = field(repr=False)
     angle_deg: float | None
@@ -78,7 +77,7 @@ class CrossPatch:
 @dataclass(frozen=True)
 class Cross:
     """The cross passes' result: cells, the sweep's and the patches' sub-regions' plans together; patches;
-    reach: the map with ``along_cross`` true where a patch's direction keeps the tool clear and pressing."""
+    reach: the map with ``along_cross`` true where a patch's direction keeps the tool clear."""
 
     cells: CellPlans
     patches: tuple[CrossPatch, ...]
@@ -144,32 +143,31 @@ def cross_cells(layout: Layout, config: Config, first: CellPlans, reach: Reach, 
     finds the face reachable but not along the sweep's passes (see the module's docstring).  With ``[plan]
     cross = "beside"``, the points of each sweep sub-region are first offered to passes along the sweep curves
     with the disc tilted beside them (each azimuth of :data:`BESIDE_RAD` in turn, to the side that keeps the tool
-    clear and pressing at most of them).  The points left are grouped by the sweep's sub-region they lie in and
-    by squares of side ``[plan] cross_tile_mm`` (:func:`_tiles`); in each group the directions are taken
-    greedily: the one that keeps the tool clear and pressing at most of the group's points still to cover first,
-    its points joined into patches (each of at least ``min_cell_mm2``), then the next for the points left.  Each
-    patch tops up the depth of the sweep's passes and the patches planned before it.  ``[plan] cross = "off"``,
-    or no such patch: ``first`` as it is.  prior : the depth the face already has (a rework), counted in the
-    patches' base depth."""
-    cfg = config.plan
+    clear at most of them).  The points left are grouped by the sweep's sub-region they lie in and by squares of
+    side ``[plan] cross_tile_mm`` (:func:`_tiles`); in each group the directions are taken greedily: the one that
+    keeps the tool clear at most of the group's points still to cover first, its points joined into patches (each
+    of at least ``min_cell_mm2``), then the next for the points left.  Each patch tops up the depth of the
+    sweep's passes and the patches planned before it.  ``[plan] cross = "off"``, or no such patch: ``first`` as
+    it is.  prior : the depth the face already has (a rework), counted in the patches' base depth."""
+    cfg, p = config.plan, config.process
     if cfg.cross == "off" or reach.along_passes is None or reach.normals is None:
         return Cross(first, (), reach)
     todo = reach.reachable & ~reach.along_passes
     if not todo.any():
         return Cross(first, (), reach)
-    grinds = PoseCheck(layout.face, config)
+    clear = layout.face.clearance(config.tool, p)
     idx = np.flatnonzero(todo)
     pts, nrm = reach.points_mm[idx], reach.normals[idx]
-    ok = {}                                     # angle -> (k,) the tool clear and pressing feeding that way
+    ok = {}                                     # angle -> (k,) the tool clear feeding that way
     for angle in CROSS_ANGLES_DEG:
         d = np.tile([np.cos(np.radians(angle)), np.sin(np.radians(angle)), 0.0], (len(idx), 1))
-        ok[angle] = grinds(pts, nrm, d)[0]
+        ok[angle] = ~clear.collides(pts, nrm, d, p)
     family = layout.segmentation.family
-    beside = {}                                 # azimuth -> (k,) the same along the sweep, the disc beside
+    beside = {}                                 # azimuth -> (k,) the tool clear along the sweep, the disc beside
     if cfg.cross == "beside":
         along = np.column_stack([family.directions(family.strip_coords(pts[:, :2])[0])[0], np.zeros(len(idx))])
         for az in np.ravel(BESIDE_RAD):
-            beside[az] = grinds(pts, nrm, tilt_direction(nrm, along, az))[0]
+            beside[az] = ~clear.collides(pts, nrm, tilt_direction(nrm, along, az), p)
     # The base depth at the map's points: the sweep's passes grind where the tool posed on them is clear feeding
     # along them (elsewhere they are left out), then each patch planned adds its own.
     tree = cKDTree(reach.points_mm[:, :2])

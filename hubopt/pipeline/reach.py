@@ -93,39 +93,13 @@ def _area_share(points: np.ndarray | None) -> float | None:
     return float(points.mean()) if len(points) else 1.0
 
 
-class PoseCheck:
-    """Whether tool poses on the face can grind their points: the tool clear of the part and its pad pressing
-    the point (approach at least :func:`~hubopt.model.feasibility.least_approach_mm`), for the config's tool
-    and process; built once per face and config."""
-
-    def __init__(self, face: Face, config: Config):
-        self.params = config.process
-        self.clear = face.clearance(config.tool, self.params)
-        self.surface = face.contact_surface(self.params.pad_thickness_mm)
-        self.least_h_mm = least_approach_mm(self.params, config.plan.gap_min_mm)
-
-    def __call__(self, points_mm: np.ndarray, normals: np.ndarray, feed: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        """(grinds, held_off) (k,) bool for poses with their contact edge at ``points_mm`` (k, 3) [mm], the
-        outward normals and the feed directions (k, 3): grinds where the tool is clear and presses the point,
-        held_off where it is clear but does not press it."""
-        p = self.params
-        c_axes, d_axes, centres = tool_axes(points_mm, normals, feed, p)
-        ok = ~self.clear.collides_frames(d_axes, centres)
-        held = np.zeros(len(ok), bool)
-        k = np.flatnonzero(ok)
-        if len(k):
-            frames = [ToolFrames(points_mm[i], c_axes[i], d_axes[i], centres[i]) for i in k]
-            pressed = approach_at_least(frames, self.surface, p, self.least_h_mm)
-            held[k[~pressed]] = True
-            ok[k] = pressed
-        return ok, held
-
-
 def reach_map(face: Face, lifter: SurfaceLifter, config: Config) -> Reach:
     """The reachability map of ``face`` for the config's tool, on a grid ``[plan] reach_spacing_mm`` apart."""
+    p = config.process
     cloud = face_cloud(face.region, lifter, config.plan.reach_spacing_mm)
-    grinds = PoseCheck(face, config)
+    clear = face.clearance(config.tool, p)
+    surface = face.contact_surface(p.pad_thickness_mm)
+    least_h = least_approach_mm(p, config.plan.gap_min_mm)
     family = config.plan.sweep_family()
     m = len(cloud)
     held = np.zeros(m, bool)
@@ -141,8 +115,14 @@ def reach_map(face: Face, lifter: SurfaceLifter, config: Config) -> Reach:
                 break
             f, nrm = feed[todo], cloud.normals[todo]
             f = np.where((np.abs(np.einsum("ij,ij->i", f, nrm)) > 0.999)[:, None], [0.0, 0.0, 1.0], f)
-            ok, held_here = grinds(cloud.points_mm[todo], nrm, f)
-            held[todo[held_here]] = True
+            c_axes, d_axes, centres = tool_axes(cloud.points_mm[todo], nrm, f, p)
+            ok = ~clear.collides_frames(d_axes, centres)
+            k = np.flatnonzero(ok)
+            if len(k):
+                frames = [ToolFrames(cloud.points_mm[todo[i]], c_axes[i], d_axes[i], centres[i]) for i in k]
+                pressed = approach_at_least(frames, surface, p, least_h)
+                held[todo[k[~pressed]]] = True
+                ok[k] = pressed
             found[todo] = ok
 
     along = np.zeros(m, bool)
