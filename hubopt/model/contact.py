@@ -476,6 +476,22 @@ def solve_contact(frames: ToolFrames, surface: GapSurface, params: ProcessParams
     return Contact(frames, h, F_at, rho, th, area, gaps, p, smooth)
 
 
+def _batched_gaps(frames: list[ToolFrames], surface: GapSurface, local: np.ndarray, batch: int):
+    """Yield (first, gaps) for the poses in batches of ``batch``: the gaps (b, N) [mm] along -z_d of the disc
+    elements at ``local`` (N, 3) [mm] in {d} of poses ``first``..``first + b - 1``, ray cast at once."""
+    for s in range(0, len(frames), batch):
+        fr = frames[s:s + batch]
+        pts = np.concatenate([f.disc_centre + local @ f.d_axes.T for f in fr])
+        dirs = np.repeat(np.array([-f.axis for f in fr]), len(local), axis=0)
+        yield s, surface.distances(pts, dirs).reshape(len(fr), len(local))
+
+
+def _disc_local(grid: DiscGrid, params: ProcessParams) -> tuple[np.ndarray, np.ndarray]:
+    """The grid's disc elements in {d}: positions (N, 3) [mm] and weights W_i (N,) [N / mm^beta]."""
+    rho, th, area = grid.elements(params.disc_radius_mm)
+    return np.column_stack([rho * np.cos(th), rho * np.sin(th), np.zeros_like(rho)]), element_weights(area, params)
+
+
 def approach_many(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams,
                   grid: DiscGrid = DiscGrid(20, 90), force_n: float | np.ndarray | None = None,
                   batch: int = 256) -> np.ndarray:
@@ -488,20 +504,14 @@ def approach_many(frames: list[ToolFrames], surface: GapSurface, params: Process
     that finds nothing, h is nan (the tool touches nothing there).
     """
     F = np.atleast_1d(np.asarray(params.force_n if force_n is None else force_n, float))
-    rho, th, area = grid.elements(params.disc_radius_mm)
-    local = np.column_stack([rho * np.cos(th), rho * np.sin(th), np.zeros_like(rho)])
-    W = element_weights(area, params)
+    local, W = _disc_local(grid, params)
     out = np.empty((len(frames), len(F)))
-    for s in range(0, len(frames), batch):
-        fr = frames[s:s + batch]
-        pts = np.concatenate([f.disc_centre + local @ f.d_axes.T for f in fr])
-        dirs = np.repeat(np.array([-f.axis for f in fr]), len(rho), axis=0)
-        gaps = surface.distances(pts, dirs).reshape(len(fr), len(rho))
+    for s, gaps in _batched_gaps(frames, surface, local, batch):
         for k, g in enumerate(gaps):
             w = W
             if not np.isfinite(g).any():
                 fine = DiscGrid()
-                g = element_gaps(fr[k], surface, params, fine)
+                g = element_gaps(frames[s + k], surface, params, fine)
                 w = element_weights(fine.elements(params.disc_radius_mm)[2], params)
             out[s + k] = ([solve_h(f, g, w, params.beta) for f in F] if np.isfinite(g).any() else np.nan)
     return out if np.ndim(force_n) else out[:, 0]
@@ -512,17 +522,11 @@ def approach_at_least(frames: list[ToolFrames], surface: GapSurface, params: Pro
     """(k,) bool: the approach h(F) at each pose is at least ``h_mm`` [mm], without solving for it: F(h) grows
     with h, so h(F) >= h_mm exactly where F(h_mm) <= F (the exact model, ``grid``'s elements).  False where no
     element finds the surface (the tool touches nothing)."""
-    rho, th, area = grid.elements(params.disc_radius_mm)
-    local = np.column_stack([rho * np.cos(th), rho * np.sin(th), np.zeros_like(rho)])
-    W = element_weights(area, params)
+    local, W = _disc_local(grid, params)
     out = np.zeros(len(frames), bool)
-    for s in range(0, len(frames), batch):
-        fr = frames[s:s + batch]
-        pts = np.concatenate([f.disc_centre + local @ f.d_axes.T for f in fr])
-        dirs = np.repeat(np.array([-f.axis for f in fr]), len(rho), axis=0)
-        gaps = surface.distances(pts, dirs).reshape(len(fr), len(rho))
+    for s, gaps in _batched_gaps(frames, surface, local, batch):
         force = (np.maximum(h_mm - gaps, 0.0) ** params.beta) @ W          # inf gaps: no element, no force
-        out[s:s + len(fr)] = np.isfinite(gaps).any(axis=1) & (force <= params.force_n)
+        out[s:s + len(gaps)] = np.isfinite(gaps).any(axis=1) & (force <= params.force_n)
     return out
 
 
