@@ -518,7 +518,9 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     replays the refined trajectory on its own points (seed ``seed + 1 + round``, never those of the final
     verification); where its depth exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit
     at each of its own points within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less
-    e, and the feed is refined again from the last one.  Stops when no verified point exceeds.  When the last
+    e, and the feed is refined again from the last one; the current feed is also mended to those limits (see
+    below), and of the two the one whose model puts more of the face within tolerance is kept.  Stops when no
+    verified point exceeds.  When the last
     round solved again (with ``tighten = "mend"``: the refined feed; with no tighten round, nothing), its feed
     is verified and mended, at most ``mend_rounds`` times: the limit is lowered the same way and the feed only
     sped up where it grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so that no
@@ -529,7 +531,9 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     prior : the depth the face already has (a rework): counted in the verified depth; points that it alone puts
     past the guard are not tightened for (no feed mends them).  Returns the motion and one dict per round
     (verified within tolerance, points over, largest excess [um], model points tightened, contact waypoints left
-    out; a mend round has ``"mend": True`` and whether a feed held the model's points)."""
+    out; a tighten round the model's share within tolerance of the solve and of the mend, None when no feed that
+    only speeds up holds the limits, and which was kept; a mend round has ``"mend": True`` and whether a feed
+    held the model's points)."""
     cfg, p = config.plan, config.process
     if cfg.tighten == "mend":                   # mend rounds on the refined feed
         solves, most = 0, cfg.mend_rounds
@@ -614,12 +618,25 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,
                              iterations=first.iterations + refinement.iterations,
                              wall_s=first.wall_s + refinement.wall_s)
+        # The solve moves the feed everywhere, the mend only at the moves that grind the points past the lowered
+        # limits; both hold those limits at the model's points.  The one whose model puts more of the face within
+        # tolerance is kept: a solve that gives up much of the face to hold a few points is not.
+        mended = mend_feed(motion.trajectory, motion.refinement, p, np.where(limit < untightened, limit, np.inf),
+                           caps)
+        row["solved_model_within_tol"] = refinement.after.within_tol
+        row["mended_model_within_tol"] = None if mended is None else mended[1].after.within_tol
+        row["kept"] = "solve"
+        if mended is not None and mended[1].after.within_tol > refinement.after.within_tol:
+            row["kept"] = "mend"
+            traj, refinement = mended
         motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
         mend = r + 1 >= solves                              # the last solve: no tighten round verifies it
         log.info("verify and tighten, round %d: %d verified points over wanted + over-grind - %g um (largest excess "
-                 "%.2f um); %d model points tightened, %d contact waypoints left out", r + 1, bad.size,
-                 cfg.verify_guard_um, row["largest_excess_um"], row["model_points_tightened"],
-                 row["waypoints_left_out"])
+                 "%.2f um); %d model points tightened, %d contact waypoints left out; the %s kept (model within "
+                 "tolerance: solved %.1f %%, mended %s)", r + 1, bad.size, cfg.verify_guard_um,
+                 row["largest_excess_um"], row["model_points_tightened"], row["waypoints_left_out"],
+                 "solve" if row["kept"] == "solve" else "mend", 100 * row["solved_model_within_tol"],
+                 "-" if mended is None else f"{100 * row['mended_model_within_tol']:.1f} %")
     return motion, tuple(rounds)
 
 

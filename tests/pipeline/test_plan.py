@@ -214,3 +214,42 @@ def test_a_prediction_kept_where_its_passes_are_ground_drops_the_rest(planned):
     far = 2 * FAST.process.disc_radius_mm + FAST.plan.station_mm
     assert np.allclose(left[xy[:, 0] < -far], full[xy[:, 0] < -far])
     assert not np.any(left[xy[:, 0] > far]) and np.any(full[xy[:, 0] > far] > 0)
+
+
+def test_a_tighten_solve_that_gives_up_the_face_is_not_kept(tmp_path, monkeypatch):
+    """A verify-and-tighten round whose solve holds the lowered limits by grinding everything at the fastest feed
+    (the face given up) is not kept: the round's mend of the current feed, which also holds them, puts more of
+    the model's face within tolerance, and the plan goes on with it.  The mend only speeds the feed up."""
+    import tomllib
+
+    from hubopt.batch.example import SMALL_CONFIG, write_plate
+    from hubopt.motion.trajectory import time_parameterise
+    from hubopt.pipeline import plan as stages
+    from hubopt.pipeline.config import Config
+    model = write_plate(tmp_path / "plate.stl")
+    cfg = Config.from_dict(tomllib.loads(SMALL_CONFIG)["config"])
+    # a guard of 15 um: the round finds points to hold on a plate too
+    cfg = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, refine="face", tighten_rounds=1,
+                                                            mend_rounds=0, verify_guard_um=15.0))
+    real, solves = stages.refine_feed, []
+
+    def refine_feed(traj, timing, model, params, **kw):
+        got = real(traj, timing, model, params, **kw)
+        solves.append(got)
+        if len(solves) == 1:                        # the refinement itself
+            return got
+        fast = dataclasses.replace(got[0], speed_mm_s=np.where(got[0].contact, params.v_max_mm_s,
+                                                                got[0].speed_mm_s))
+        return fast, got[1].with_feed(1.0 / time_parameterise(fast, params).speed_mm_s[model.waypoints], params)
+    monkeypatch.setattr(stages, "refine_feed", refine_feed)
+    planned = plan_hub(model, cfg, axis=(0.0, 0.0, 1.0))
+    assert len(solves) == 2
+    (row,) = planned.tightening
+    assert row["points_over_guard"] > 0
+    assert row["kept"] == "mend"
+    assert row["mended_model_within_tol"] > row["solved_model_within_tol"] + 0.1, row
+    assert planned.refinement.after.within_tol == row["mended_model_within_tol"]
+    first = solves[0][0]
+    v0 = time_parameterise(first, cfg.process).speed_mm_s[first.contact]
+    v1 = planned.timing.speed_mm_s[planned.plan.trajectory.contact]
+    assert len(v0) == len(v1) and np.all(v1 >= v0 - 1e-9) and np.any(v1 > v0 + 1e-6)
