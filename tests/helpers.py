@@ -15,10 +15,11 @@ SMALL = HubSpec(outer_radius_mm=120, flange_width_mm=25, hub_radius_mm=50, bore_
 
 
 FAST = Config(plan=PlanConfig(r_mm=2.0, station_mm=12.0, row_mm=3.0, sim_spacing_mm=2.5, sim_step_mm=1.0,
-                              tighten_rounds=0, spacing="greedy"),
+                              reach_spacing_mm=6.0, tighten_rounds=0, spacing="greedy"),
               verify=Resolution(elements=400, spacing_mm=2.0, edge_spacing_mm=1.0))
-"""The tests' fast configuration: coarse planning grids, the greedy spacing, no verify-and-tighten rounds (the
-``planned`` fixture runs them), a coarse verifier (400 disc elements, face points 2 mm apart)."""
+"""The tests' fast configuration: coarse planning grids (the reachability map's points 6 mm apart), the greedy
+spacing, no verify-and-tighten rounds (the ``planned`` fixture runs them), a coarse verifier (400 disc
+elements, face points 2 mm apart)."""
 
 
 def plate(r_in: float = 40.0, r_out: float = 100.0, sections: int = 256, top_only: bool = False) -> trimesh.Trimesh:
