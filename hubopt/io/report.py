@@ -108,7 +108,10 @@ def write_report(planned: Planned, depth_map: DepthMap, summary: dict[str, Any],
     rounds = summary.get("tighten_rounds", [])
     tighten = (f"<p>Verify and tighten: {len(rounds)} round(s) on the verifier's points of other seeds; verified "
                "points over wanted + over-grind less the guard, by round: "
-               + ", ".join(str(r["points_over_guard"]) for r in rounds) + ".</p>") if rounds else ""
+               + ", ".join(str(r["points_over_guard"]) for r in rounds) + "." + "".join(
+                   f" Round {r['round']} kept its mend over its solve (the model's share within tolerance "
+                   f"{100 * r['mended_model_within_tol']:.1f} % against {100 * r['solved_model_within_tol']:.1f} %)."
+                   for r in rounds if r.get("kept") == "mend") + "</p>") if rounds else ""
     from ..pipeline.verification import WHAT_IS_NOT_MODELLED
     missing = "".join(f"<li>{html.escape(t)}</li>" for t in WHAT_IS_NOT_MODELLED)
     maps = ('<h2>Verified depth on the face</h2><img src="depth_map.png">'
