@@ -531,8 +531,9 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     prior : the depth the face already has (a rework): counted in the verified depth; points that it alone puts
     past the guard are not tightened for (no feed mends them).  Returns the motion and one dict per round
     (verified within tolerance, points over, largest excess [um], model points tightened, contact waypoints left
-    out; a tighten round the model's share within tolerance of the solve and of the mend, None when no feed that
-    only speeds up holds the limits, and which was kept; a mend round has ``"mend": True`` and whether a feed
+    out; a tighten round the model's share within tolerance of the solve and of the mend (None when the mend
+    cannot beat the solve, as it only lowers the depth, or no feed that only speeds up holds the limits), and
+    which was kept; a mend round has ``"mend": True`` and whether a feed
     held the model's points)."""
     cfg, p = config.plan, config.process
     if cfg.tighten == "mend":                   # mend rounds on the refined feed
@@ -620,9 +621,13 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
                              wall_s=first.wall_s + refinement.wall_s)
         # The solve moves the feed everywhere, the mend only at the moves that grind the points past the lowered
         # limits; both hold those limits at the model's points.  The one whose model puts more of the face within
-        # tolerance is kept: a solve that gives up much of the face to hold a few points is not.
-        mended = mend_feed(motion.trajectory, motion.refinement, p, np.where(limit < untightened, limit, np.inf),
-                           caps)
+        # tolerance is kept: a solve that gives up much of the face to hold a few points is not.  A mend only
+        # lowers the depth, so it brings into tolerance at most the points now above it: when the solve's share
+        # is at least the current one plus theirs, the mend cannot win and is not built.
+        mended = None
+        if refinement.after.within_tol < motion.refinement.after.within_tol + _share_above(motion.refinement, p):
+            mended = mend_feed(motion.trajectory, motion.refinement, p, np.where(limit < untightened, limit, np.inf),
+                               caps)
         row["solved_model_within_tol"] = refinement.after.within_tol
         row["mended_model_within_tol"] = None if mended is None else mended[1].after.within_tol
         row["kept"] = "solve"
@@ -638,6 +643,13 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
                  "solve" if row["kept"] == "solve" else "mend", 100 * row["solved_model_within_tol"],
                  "-" if mended is None else f"{100 * row['mended_model_within_tol']:.1f} %")
     return motion, tuple(rounds)
+
+
+def _share_above(refinement: FeedRefinement, params: ProcessParams) -> float:
+    """The share of the refinement model's area points whose depth after it is above wanted + over-grind."""
+    area = np.asarray(refinement.model.in_area, bool)
+    wanted = params.target_depth_um if refinement.target_um is None else np.asarray(refinement.target_um)[area]
+    return float(np.mean(refinement.depth_after_um[area] - wanted > params.max_over_um + 1e-9))
 
 
 def _trim_unheld(motion: Motion, layout: Layout, config: Config, prior: Prior | None, limit_um: np.ndarray
