@@ -520,21 +520,19 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     at each of its own points within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less
     e, and the feed is refined again from the last one; the current feed is also mended to those limits (see
     below), and of the two the one whose model puts more of the face within tolerance is kept.  Stops when no
-    verified point exceeds.  When the last
-    round solved again (with ``tighten = "mend"``: the refined feed; with no tighten round, nothing), its feed
-    is verified and mended, at most ``mend_rounds`` times: the limit is lowered the same way and the feed only
-    sped up where it grinds the model's points past it (:func:`~hubopt.motion.refine.mend_feed`), so that no
-    other point is ground deeper.  Where a lowered limit is below what the fastest feed grinds there (no feed
-    holds it), the moves that grind most there are left out first (:func:`trim_motion` with the lowered limits;
-    the kept moves keep their feed, so without paper wear or a landing transient no point is ground deeper)
-    before the round solves or mends.
+    verified point exceeds.  When the last round solved again (with ``tighten = "mend"``: the refined feed; with
+    no tighten round, nothing), its feed is verified and mended, at most ``mend_rounds`` times: the limit is
+    lowered the same way and the feed only sped up where it grinds the model's points past it
+    (:func:`~hubopt.motion.refine.mend_feed`), so that no other point is ground deeper.  Where a lowered limit is
+    below what the fastest feed grinds there (no feed holds it), the moves that grind most there are left out
+    first (:func:`trim_motion` with the lowered limits; the kept moves keep their feed, so without paper wear or
+    a landing transient no point is ground deeper) before the round solves or mends.
     prior : the depth the face already has (a rework): counted in the verified depth; points that it alone puts
     past the guard are not tightened for (no feed mends them).  Returns the motion and one dict per round
     (verified within tolerance, points over, largest excess [um], model points tightened, contact waypoints left
     out; a tighten round the model's share within tolerance of the solve and of the mend (None when the mend
     cannot beat the solve, as it only lowers the depth, or no feed that only speeds up holds the limits), and
-    which was kept; a mend round has ``"mend": True`` and whether a feed
-    held the model's points)."""
+    which was kept; a mend round has ``"mend": True`` and whether a feed held the model's points)."""
     cfg, p = config.plan, config.process
     if cfg.tighten == "mend":                   # mend rounds on the refined feed
         solves, most = 0, cfg.mend_rounds
