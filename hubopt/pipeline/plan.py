@@ -557,6 +557,11 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         least = model.depth(1.0 / fastest_feed(motion.trajectory, p, config.moves)[model.waypoints])
         return caps, least + (0.0 if fixed is None else fixed)
     caps, least = bounds(motion)
+
+    def mended_now() -> tuple[Trajectory, FeedRefinement] | None:
+        """The current motion's feed mended to the tightened limits: only those are held, as the refinement holds
+        them hard (the rest it holds by a penalty); None where no feed that only speeds up holds them."""
+        return mend_feed(motion.trajectory, motion.refinement, p, np.where(limit < untightened, limit, np.inf), caps)
     rounds = []
     mend = cfg.tighten == "mend"                # the refined feed is verified and mended at once
     for r in range(most):
@@ -594,9 +599,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
             held = floor >= least                   # held by a feed now that the moves past it are left out
             limit[held] = np.minimum(limit[held], floor[held])
         if mend:
-            # only the tightened points are held (as the refinement holds them hard; the rest it holds by a penalty)
-            mended = mend_feed(motion.trajectory, motion.refinement, p, np.where(limit < untightened, limit, np.inf),
-                               caps)
+            mended = mended_now()
             row["mended"] = mended is not None
             log.info("verify and mend, round %d: %d verified points over wanted + over-grind - %g um (largest excess "
                      "%.2f um); %d model points tightened, %d contact waypoints left out; %s", r + 1, bad.size,
@@ -624,8 +627,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         # is at least the current one plus theirs, the mend cannot win and is not built.
         mended = None
         if refinement.after.within_tol < motion.refinement.after.within_tol + _share_above(motion.refinement, p):
-            mended = mend_feed(motion.trajectory, motion.refinement, p, np.where(limit < untightened, limit, np.inf),
-                               caps)
+            mended = mended_now()
         row["solved_model_within_tol"] = refinement.after.within_tol
         row["mended_model_within_tol"] = None if mended is None else mended[1].after.within_tol
         row["kept"] = "solve"
@@ -638,7 +640,7 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
                  "%.2f um); %d model points tightened, %d contact waypoints left out; the %s kept (model within "
                  "tolerance: solved %.1f %%, mended %s)", r + 1, bad.size, cfg.verify_guard_um,
                  row["largest_excess_um"], row["model_points_tightened"], row["waypoints_left_out"],
-                 "solve" if row["kept"] == "solve" else "mend", 100 * row["solved_model_within_tol"],
+                 row["kept"], 100 * row["solved_model_within_tol"],
                  "-" if mended is None else f"{100 * row['mended_model_within_tol']:.1f} %")
     return motion, tuple(rounds)
 
