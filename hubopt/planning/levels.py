@@ -52,6 +52,53 @@ class LevelChoice:
     over_um: float = 0.0
 
 
+_CHUNK = 4096
+"""Sets of levels scored at once by :func:`search_levels` (bounds the (sets, rows, passes) arrays it builds)."""
+
+
+def bounded_lstsq(M: np.ndarray, y: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
+    """The x (n, k) that minimises ||M[i] x - y||, lo <= x <= hi, for each of the n matrices M (n, m, k) with a
+    few columns, y (m,) or (n, m): the same problem as scipy's ``lsq_linear(M[i], y, bounds)`` (which solves the
+    sets it leaves, see below), solved for all at once.
+
+    The problem is convex; where M[i] has full column rank its minimiser is unique and is the point that meets
+    the KKT conditions for one pattern of the k variables (free within the bounds, or at one bound with the
+    gradient pointing out of the box).  Every pattern (3^k) is solved in turn on the normal equations, and each
+    set takes the first whose point meets them.  Sets whose normal matrix is near singular (eigenvalue ratio
+    under 1e-10), or that meet no pattern within rounding, are solved by ``lsq_linear`` (bvls) one by one."""
+    M = np.asarray(M, float)
+    n, m, k = M.shape
+    y = np.broadcast_to(np.asarray(y, float), (n, m))
+    lo, hi = float(bounds[0]), float(bounds[1])
+    G = np.einsum("nmi,nmj->nij", M, M)
+    b = np.einsum("nmi,nm->ni", M, y)
+    x = np.zeros((n, k))
+    eig = np.linalg.eigvalsh(G) if n else np.ones((0, k))
+    singular = eig[:, 0] <= 1e-10 * np.maximum(eig[:, -1], 1e-300)
+    todo = ~singular                                                  # the sets still to solve here
+    tol = 1e-9 * np.maximum(np.abs(b).max(axis=1, initial=0.0), 1e-300)[:, None]
+    span = 1e-12 * max(abs(lo), abs(hi), 1.0)
+    for pattern in itertools.product((0, 1, 2), repeat=k):              # 0: free, 1: at lo, 2: at hi
+        idx = np.flatnonzero(todo)
+        if not len(idx):
+            break
+        pat = np.array(pattern)
+        free, fixed = np.flatnonzero(pat == 0), np.flatnonzero(pat != 0)
+        xs = np.tile(np.where(pat == 1, lo, hi).astype(float), (len(idx), 1))
+        Gi = G[idx]
+        if len(free):
+            rhs = b[idx][:, free] - np.einsum("nij,nj->ni", Gi[:, free][:, :, fixed], xs[:, fixed])
+            xs[:, free] = np.linalg.solve(Gi[:, free][:, :, free], rhs[..., None])[..., 0]
+        grad = np.einsum("nij,nj->ni", Gi, xs) - b[idx]                # of 0.5 ||M x - y||^2
+        meets = np.all(np.where(pat == 0, (xs >= lo - span) & (xs <= hi + span),
+                                np.where(pat == 1, grad >= -tol[idx], grad <= tol[idx])), axis=1)
+        x[idx[meets]] = np.clip(xs[meets], lo, hi)
+        todo[idx[meets]] = False
+    for i in np.flatnonzero(singular | todo):
+        x[i] = lsq_linear(M[i], y[i], bounds=(lo, hi), method="bvls").x
+    return x
+
+
 def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.ndarray, band_um: tuple[float, float],
                   dwell_bounds: tuple[float, float], max_passes: int, gap_bounds_mm: tuple[float, float],
                   base_um: np.ndarray | None = None, max_sets: int = 20_000, hold: Hold | None = None
@@ -101,15 +148,33 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
         excess = float(np.max(Mh @ q - room, initial=0.0))
         return q, excess if excess > 1e-9 else 0.0          # a row held at its limit, to rounding
 
-    def score(combo):
+    def score(combos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For sets (n, k) of candidate indices: those within the gap limits (their rows in ``combos``), each one's
+        bounded least-squares dwell (n', k) and its figures (share within the band, - RMS [um]) (n',)."""
         nonlocal tried
-        gaps = np.diff(cand[list(combo)])
-        if len(combo) > 1 and (gaps.min() < gap_bounds_mm[0] - 1e-9 or gaps.max() > gap_bounds_mm[1] + 1e-9):
-            return None
-        M = C[list(combo)].T
-        q = lsq_linear(M, aim - base, bounds=dwell_bounds, method="bvls").x
-        tried += 1
-        return figures(M, q), q
+        if combos.shape[1] > 1:
+            gaps = np.diff(cand[combos], axis=1)
+            fits = (gaps.min(axis=1) >= gap_bounds_mm[0] - 1e-9) & (gaps.max(axis=1) <= gap_bounds_mm[1] + 1e-9)
+            combos = combos[fits]
+        tried += len(combos)
+        M = np.moveaxis(C[combos], 1, 2)                                # (n', m, k)
+        q = bounded_lstsq(M, aim - base, dwell_bounds)
+        d = base + np.einsum("nmk,nk->nm", M, q)
+        share = np.mean((d >= lo_b) & (d <= hi_b + 1e-9), axis=1)
+        return combos, q, share, -np.sqrt(np.mean((d - aim) ** 2, axis=1))
+
+    def better(combos: np.ndarray, best):
+        """``best`` = ((share, - RMS), dwell, set) replaced by the best of ``combos`` (n, k) if that is better (the
+        first of equals in their order)."""
+        for chunk in range(0, len(combos), _CHUNK):
+            kept, q, share, neg_rms = score(combos[chunk:chunk + _CHUNK])
+            if not len(kept):
+                continue
+            top = np.flatnonzero(share == share.max())
+            i = int(top[np.argmax(neg_rms[top])])
+            if best is None or (float(share[i]), float(neg_rms[i])) > best[0]:
+                best = ((float(share[i]), float(neg_rms[i])), q[i], tuple(int(c) for c in kept[i]))
+        return best
 
     def figures(M, q):
         """(share of the rows within the band, - RMS deviation from the aim [um]) of dwell q."""
@@ -123,10 +188,7 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
         stride += 1
     best = None
     for k in range(1, max_passes + 1):
-        for combo in itertools.combinations(range(0, len(cand), stride), k):
-            r = score(combo)
-            if r is not None and (best is None or r[0] > best[0]):
-                best = (r[0], r[1], combo)
+        best = better(np.array(list(itertools.combinations(range(0, len(cand), stride), k)), int).reshape(-1, k), best)
     if best is None:
         raise InputError("search_levels: no set of levels fits the gap limits")
     if stride > 1:
@@ -137,13 +199,11 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
                 combo = list(best[2])
                 left = combo[i - 1] + 1 if i > 0 else 0
                 right = combo[i + 1] if i + 1 < len(combo) else len(cand)
-                for j in range(left, right):
-                    if j == combo[i]:
-                        continue
-                    trial = tuple(combo[:i] + [j] + combo[i + 1:])
-                    r = score(trial)
-                    if r is not None and r[0] > best[0]:
-                        best, moved = (r[0], r[1], trial), True
+                trials = np.array([combo[:i] + [j] + combo[i + 1:] for j in range(left, right) if j != combo[i]],
+                                  int).reshape(-1, len(combo))
+                moved_to = better(trials, best)
+                if moved_to is not best:
+                    best, moved = moved_to, True
     _, q, combo = best
     q, over = held(combo, q)
     within, neg_rms = figures(C[list(combo)].T, q)

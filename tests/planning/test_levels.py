@@ -1,5 +1,6 @@
 """The level search of closed sub-regions: exact on a small case, and over random inputs never beaten by any
-admissible set of levels, with its gaps and dwell within their bounds."""
+admissible set of levels, with its gaps and dwell within their bounds; its batched bounded least squares against
+scipy's."""
 from __future__ import annotations
 
 import itertools
@@ -12,7 +13,7 @@ from hypothesis import strategies as st
 from scipy.optimize import lsq_linear
 
 from hubopt.errors import InputError
-from hubopt.planning.levels import Hold, search_levels
+from hubopt.planning.levels import Hold, bounded_lstsq, search_levels
 
 BAND = (70.0, 100.0)
 DWELL = (1.0 / 50.0, 5.0)
@@ -158,3 +159,28 @@ def test_many_candidates_coarse_search_then_polish_is_no_worse_than_the_coarse_g
     assert (fine.within_tol, -fine.rms_um) >= (coarse.within_tol, -coarse.rms_um)
     g = np.diff(fine.levels_mm)
     assert np.all(g >= 4.0 - 1e-9) and np.all(g <= 25.0 + 1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 5), st.floats(0.0, 1.0))
+def test_bounded_lstsq_is_scipy_s_bvls_for_every_set(seed, k, shift):
+    """Random sets of k bell columns (some of them repeated: a singular normal matrix), aims from below the
+    slowest feed's reach to above the fastest's, so that the bounds bind in every pattern: each set's dwell has
+    the least residual that scipy's lsq_linear (bvls) finds, and keeps the bounds, to rounding."""
+    rng = np.random.default_rng(seed)
+    rows = np.linspace(0.0, 30.0, 25)
+    n = 60
+    cols = np.array([[_bell(rows, c, rng.uniform(3, 9), rng.uniform(20, 400)) for c in rng.uniform(0, 30, k)]
+                     for _ in range(n)])                        # (n, k, m)
+    cols[::7, -1] = cols[::7, 0]                                # a repeated column
+    M = np.moveaxis(cols, 1, 2)
+    y = rng.uniform(-20.0, 200.0 * (0.2 + shift), (n, len(rows)))
+    x = bounded_lstsq(M, y, DWELL)
+    assert x.shape == (n, k)
+    assert np.all(x >= DWELL[0] - 1e-12) and np.all(x <= DWELL[1] + 1e-12)
+    for i in range(n):
+        ref = lsq_linear(M[i], y[i], bounds=DWELL, method="bvls", tol=1e-12).x
+        mine, theirs = np.linalg.norm(M[i] @ x[i] - y[i]), np.linalg.norm(M[i] @ ref - y[i])
+        assert mine <= theirs + 1e-9 * max(theirs, 1.0)
+        if i % 7:                                               # full column rank: one minimiser
+            assert np.allclose(x[i], ref, rtol=1e-7, atol=1e-9 * DWELL[1])
