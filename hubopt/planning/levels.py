@@ -204,7 +204,10 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
                 moved_to = better(trials, best)
                 if moved_to is not best:
                     best, moved = moved_to, True
-    _, q, combo = best
+    combo = best[2]
+    # The chosen set's dwell solved again on its own by scipy's bvls: the sets are compared on the batched
+    # solution, which agrees with it to rounding, and the plan takes the one solver's answer either way.
+    q = lsq_linear(C[list(combo)].T, aim - base, bounds=dwell_bounds, method="bvls").x
     q, over = held(combo, q)
     within, neg_rms = figures(C[list(combo)].T, q)
     return LevelChoice(cand[list(combo)], np.asarray(q, float), within, -neg_rms, tried, over)
