@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -456,12 +457,50 @@ def mend_feed(traj: Trajectory, refinement: FeedRefinement, params: ProcessParam
     return out, refinement.with_feed(sig, p)
 
 
+class IterationTick(ca.Callback):
+    """An Ipopt iteration callback (CasADi's ``iteration_callback``) that calls ``tick()`` after every iteration,
+    iteration 0 (the start) included, and lets Ipopt go on: it only observes.  nx, ng: the NLP's variables and
+    constraints."""
+
+    def __init__(self, name: str, nx: int, ng: int, tick: Callable[[], None]):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.tick = int(nx), int(ng), tick
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self.tick()
+        return [0]
+
+
 def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: ProcessParams, aim_um: float = 5.0,
                 time_weight: float = 0.01, max_iter: int = 300, over_weight: float = 0.0,
                 over_margin_um: float = 0.0, over_rounds: int = 1, knot_every: int = 3,
                 limit_um: np.ndarray | None = None, target_um: np.ndarray | None = None,
                 fixed_um: np.ndarray | None = None, v_max_mm_s: np.ndarray | None = None,
-                hessian: str = "structured") -> tuple[Trajectory, FeedRefinement]:
+                hessian: str = "structured", on_iteration: Callable[[], None] | None = None
+                ) -> tuple[Trajectory, FeedRefinement]:
     """Plan the feed of every contact waypoint of ``traj`` for an even depth ``target + aim_um`` [um] over
     the face points of ``model`` (see the module's NLP); ``timing`` gives the start.
 
@@ -478,7 +517,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     waypoints (a tight curve's turn limit, :func:`~hubopt.motion.trajectory.turn_speed_caps`; None: the
     process's ``v_max_mm_s`` everywhere), held at the knots; hessian: "structured" (Ipopt gets
     :func:`_hessian_of_lagrangian`) or "automatic" (CasADi's own, the same matrix; ``benchmarks/refine.py``
-    compares their times).  Returns the
+    compares their times); on_iteration: called after every Ipopt iteration of every solve (a progress bar's
+    tick; :class:`IterationTick`).  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
     result).  Where Ipopt stops early or with hard limits still broken, Ipopt's feed and the start's, each sped
@@ -625,6 +665,9 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
             o = {**o, "hess_lag": _hessian_of_lagrangian(
                 WaK, WbK, w_ref, 2 * H, lambda s: 2 * ca.mtimes(H, s) - 2 * b + time_weight * ca.DM(model.pose_mm),
                 over, (knot_of[ramped], time_weight * ramp[ramped]), g.shape[0], A_hard)}
+        tick = None if on_iteration is None else IterationTick(f"{name}_tick", w.shape[0], gg.shape[0], on_iteration)
+        if tick is not None:
+            o = {**o, "iteration_callback": tick}
         solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, o)
         sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=lbg, ubg=ubg)
         st = solver.stats()

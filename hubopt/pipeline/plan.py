@@ -128,8 +128,8 @@ class Planned:
     """The patches ground by cross passes (:class:`~hubopt.pipeline.cross.CrossPatch`)."""
 
 
-def progress_bar(enabled: bool, total: int, desc: str):
-    """A tqdm bar for a stage (disabled: a silent one)."""
+def progress_bar(enabled: bool, total: int | None, desc: str):
+    """A tqdm bar for a stage (disabled: a silent one); total None: a counter (Ipopt's iterations)."""
     from tqdm.auto import tqdm
     return tqdm(total=total, desc=desc, disable=not enabled, leave=False)
 
@@ -436,14 +436,15 @@ def refine_settings(config: Config) -> dict:
             "knot_every": max(1, round(cfg.refine_knot_mm / config.process.ds_mm)), "max_iter": cfg.refine_max_iter}
 
 
-def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None) -> Motion:
+def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None,
+                  on_iteration=None) -> Motion:
     """The trajectory with its feed planned again for an even depth over the whole face
     (:func:`hubopt.motion.refine.refine_feed`), timed again.  With paper wear or a force rise at touch-down in the
     process, the refinement plans with the K that each pose has at the wear clock of the spacing stage's feed and
     with the depth of the touch-downs' holds (:func:`hubopt.motion.refine.process_terms`); with paper wear it is
     solved again ``[plan] wear_rounds`` times, each with the wear clock of the feed the previous solve refined.
     prior : the depth the face already has (a rework): the wanted depth and the limit at each point are what it
-    leaves (:func:`prior_terms`)."""
+    leaves (:func:`prior_terms`); on_iteration: called after every Ipopt iteration (a progress bar's tick)."""
     p, cfg = config.process, config.plan
     if motion.removal is None:
         motion = replace(motion, removal=face_removal(motion.trajectory, layout, config))
@@ -453,7 +454,7 @@ def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior |
 
     def solve(model: FeedModel, fixed_um: np.ndarray | None) -> tuple[Trajectory, FeedRefinement]:
         return refine_feed(motion.trajectory, motion.timing, model, p, fixed_um=fixed_um, target_um=target,
-                           limit_um=limit, v_max_mm_s=caps, **refine_settings(config))
+                           limit_um=limit, v_max_mm_s=caps, on_iteration=on_iteration, **refine_settings(config))
     traj, refinement = solve(removal, fixed)
     for k in range(cfg.wear_rounds if p.wear_per_s > 0 else 0):
         # the wear clock of the feed just refined, not of the spacing stage's: each pose's K as it will be
@@ -612,9 +613,11 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
             motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
             continue
         model = motion.refinement.model
+        bar = progress_bar(progress, None, f"tighten {r + 1}: feed refinement (Ipopt iterations)")
         traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, limit_um=limit,
                                        fixed_um=motion.refinement.fixed_um, target_um=motion.refinement.target_um,
-                                       v_max_mm_s=caps, **refine_settings(config))
+                                       v_max_mm_s=caps, on_iteration=lambda: bar.update(1), **refine_settings(config))
+        bar.close()
         # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
         first = motion.refinement
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,
@@ -718,9 +721,8 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     motion = timed("sequencing_and_trajectory_s", trim_motion, motion, layout, config, prior)
     rounds: tuple[dict, ...] = ()
     if config.plan.refine == "face":
-        bar = progress_bar(progress, 1, "feed refinement")
-        motion = timed("refine_s", refine_motion, motion, layout, config, prior)
-        bar.update(1)
+        bar = progress_bar(progress, None, "feed refinement (Ipopt iterations)")
+        motion = timed("refine_s", refine_motion, motion, layout, config, prior, on_iteration=lambda: bar.update(1))
         bar.close()
         motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress, prior)
     robot = timed("cell_s", cell_reach, motion.trajectory, motion.timing, config.process, config.tool, config.cell)

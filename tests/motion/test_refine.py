@@ -432,3 +432,20 @@ def test_a_moving_touch_down_grinds_no_spot():
         refined, _ = refine_feed(traj, timing, model, q, aim_um=0.0, time_weight=0.0, fixed_um=f_)
         peaks.append(float(verify(refined, q, mesh, pts, res).depth_um[first].max()))
     assert peaks[0] < peaks[1] - 20.0, peaks
+
+
+def test_an_iteration_tick_counts_every_ipopt_iteration_and_changes_nothing():
+    """The refinement with its over-grind stage (two Ipopt solves) and an iteration tick: the tick runs once per
+    iteration of each solve, its start included, and the feed is the one planned without it, to the bit."""
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    timing = time_parameterise(traj, P)
+    xs, ys = np.arange(-40.0, 40.1, 4.0), np.arange(-24.0, 24.1, 2.0)
+    X, Y = np.meshgrid(xs, ys)
+    model = feed_model(traj, PLANE, np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)]), P)
+    ticks = []
+    kw = {"aim_um": 5.0, "time_weight": 0.0, "over_weight": 1000.0, "over_margin_um": 2.0}
+    plain, first = refine_feed(traj, timing, model, P, **kw)
+    ticked, again = refine_feed(traj, timing, model, P, on_iteration=lambda: ticks.append(1), **kw)
+    assert first.iterations > 0
+    assert len(ticks) == again.iterations + 2
+    np.testing.assert_array_equal(ticked.speed_mm_s, plain.speed_mm_s)
