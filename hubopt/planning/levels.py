@@ -52,6 +52,10 @@ class LevelChoice:
     over_um: float = 0.0
 
 
+_PATTERNS = 243
+"""The most patterns of free and bound variables that :func:`bounded_lstsq` tries on the normal equations: up to
+5 passes (3^5); a set of more is solved by scipy's bvls (the patterns' loop is slower there, measured at 9)."""
+
 _CHUNK = 4096
 """Sets of levels scored at once by :func:`search_levels` (bounds the (sets, rows, passes) arrays it builds)."""
 
@@ -63,22 +67,29 @@ def bounded_lstsq(M: np.ndarray, y: np.ndarray, bounds: tuple[float, float]) -> 
 
     The problem is convex; where M[i] has full column rank its minimiser is unique and is the point that meets
     the KKT conditions for one pattern of the k variables (free within the bounds, or at one bound with the
-    gradient pointing out of the box).  Every pattern (3^k) is solved in turn on the normal equations, and each
-    set takes the first whose point meets them.  Sets whose normal matrix is near singular (eigenvalue ratio
-    under 1e-10), or that meet no pattern within rounding, are solved by ``lsq_linear`` (bvls) one by one."""
+    gradient pointing out of the box).  With at most ``_PATTERNS`` patterns (3^k), they are solved in turn on
+    the normal equations, the fewest variables at a bound first, and each set takes the first whose point meets
+    them.  Sets of more columns, sets whose normal matrix is near singular (eigenvalue ratio under 1e-10) and
+    sets that meet no pattern within rounding are solved by ``lsq_linear`` (bvls) one by one."""
     M = np.asarray(M, float)
     n, m, k = M.shape
     y = np.broadcast_to(np.asarray(y, float), (n, m))
     lo, hi = float(bounds[0]), float(bounds[1])
+    x = np.zeros((n, k))
+    if 3 ** k > _PATTERNS:
+        for i in range(n):
+            x[i] = lsq_linear(M[i], y[i], bounds=(lo, hi), method="bvls").x
+        return x
     G = np.einsum("nmi,nmj->nij", M, M)
     b = np.einsum("nmi,nm->ni", M, y)
-    x = np.zeros((n, k))
     eig = np.linalg.eigvalsh(G) if n else np.ones((0, k))
     singular = eig[:, 0] <= 1e-10 * np.maximum(eig[:, -1], 1e-300)
-    todo = ~singular                                                  # the sets still to solve here
+    todo = ~singular                                                  # the sets still to solve on the patterns
+    solved = np.zeros(n, bool)
     tol = 1e-9 * np.maximum(np.abs(b).max(axis=1, initial=0.0), 1e-300)[:, None]
     span = 1e-12 * max(abs(lo), abs(hi), 1.0)
-    for pattern in itertools.product((0, 1, 2), repeat=k):              # 0: free, 1: at lo, 2: at hi
+    # 0: free, 1: at lo, 2: at hi; the fewest at a bound first
+    for pattern in sorted(itertools.product((0, 1, 2), repeat=k), key=lambda pat: sum(v > 0 for v in pat)):
         idx = np.flatnonzero(todo)
         if not len(idx):
             break
@@ -94,7 +105,8 @@ def bounded_lstsq(M: np.ndarray, y: np.ndarray, bounds: tuple[float, float]) -> 
                                 np.where(pat == 1, grad >= -tol[idx], grad <= tol[idx])), axis=1)
         x[idx[meets]] = np.clip(xs[meets], lo, hi)
         todo[idx[meets]] = False
-    for i in np.flatnonzero(singular | todo):
+        solved[idx[meets]] = True
+    for i in np.flatnonzero(~solved):
         x[i] = lsq_linear(M[i], y[i], bounds=(lo, hi), method="bvls").x
     return x
 

@@ -162,9 +162,10 @@ def test_many_candidates_coarse_search_then_polish_is_no_worse_than_the_coarse_g
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.integers(0, 10_000), st.integers(1, 5), st.floats(0.0, 1.0))
+@given(st.integers(0, 10_000), st.integers(1, 7), st.floats(0.0, 1.0))
 def test_bounded_lstsq_is_scipy_s_bvls_for_every_set(seed, k, shift):
-    """Random sets of k bell columns (some of them repeated: a singular normal matrix), aims from below the
+    """Random sets of k bell columns (some of them repeated: a singular normal matrix; more than 5: solved by
+    bvls itself), aims from below the
     slowest feed's reach to above the fastest's, so that the bounds bind in every pattern: each set's dwell has
     the least residual that scipy's lsq_linear (bvls) finds, and keeps the bounds, to rounding."""
     rng = np.random.default_rng(seed)
