@@ -4,8 +4,8 @@ clear of the part (:func:`cross_cells`).
 The plan's passes follow the sweep curves (arcs about the axis by default).  Where a spoke meets the rim or the
 hub ring, a tool feeding along the arc strikes a wall with its plate or housing on either tilt side, while a
 tool feeding across (along the spoke, say) stays clear: the reachability map (:mod:`hubopt.pipeline.reach`)
-finds these points as reachable, but not along the passes; the sweep's sub-regions then leave out their patches
-as large as the disc or larger (:func:`sweep_where_along`).  Those points are grouped by the
+finds these points as reachable, but not along the passes; the sweep's sub-regions then cover only the face where
+a pose along its curves is clear and presses it (:func:`sweep_where_along`).  Those points are grouped by the
 sweep's sub-region and by squares of ``[plan] cross_tile_mm`` (across a ring, the lines of a square then run within
 its turn of the radius, and each spacing NLP stays the size of a square), and joined into patches; each patch gets
 the straight feed direction (every 45 degrees; the sense sets the disc's side) that keeps the tool clear at most of

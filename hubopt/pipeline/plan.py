@@ -3,8 +3,7 @@ stages, each with one typed result:
 
 1. :func:`layout_face` -> :class:`Layout`: the part, its face and the face's sub-regions;
    :func:`~hubopt.pipeline.reach.reach_map`, then :func:`~hubopt.pipeline.cross.sweep_where_along`: the sweep's
-   sub-regions less the patches, at least the disc's area, where no pose along its curves keeps the tool clear
-   and presses the face;
+   sub-regions only where a pose along its curves keeps the tool clear and presses the face;
 2. :func:`~hubopt.pipeline.cells.plan_cells` -> :class:`~hubopt.pipeline.cells.CellPlans`: every
    sub-region's pass levels and dwell; :func:`~hubopt.pipeline.cross.cross_cells`: straight cross passes where
    the tool is clear of the part, but not along the sweep's passes;
