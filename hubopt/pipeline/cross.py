@@ -102,26 +102,21 @@ def _patch_regions(face_region: shapely.Geometry, points_xy: np.ndarray, spacing
 
 
 def sweep_where_along(layout: Layout, config: Config, reach: Reach) -> Layout:
-    """The layout with the sweep's sub-regions only where its passes can grind: the face less the patches of the
-    reach map's points that no pose along the sweep's curves keeps clear and pressing (squares of the map's
-    spacing, closed by half a square: :func:`_patch_regions`) of at least the disc's area, segmented by the
-    sweep family.  Passes planned over such a patch would strike the part there and be left out (or rest their
-    pad on the part around it), leaving their neighbours' depth short; the patch is the cross passes'.  A smaller
-    patch (a window's corner) stays in the sweep's sub-regions: cut out, it would split them into slivers of
-    passes, and the clearance turns or leaves out the few waypoints there.  The layout as it is when ``[plan]
-    cross = "off"``, when the map was not tested along the passes, when no patch is that large, or when the rest
-    cannot be segmented."""
+    """The layout with the sweep's sub-regions only where its passes can grind: the face covered by the squares
+    of the reach map's points that a pose along the sweep's curves keeps clear and presses (closed by half a
+    square, each patch at least ``min_cell_mm2``: :func:`_patch_regions`), segmented by the sweep family.
+    Passes planned over the rest would strike the part there and be left out (or rest their pad on the part
+    around it), leaving their neighbours' depth short; that rest is the cross passes'.  The layout as it is
+    when ``[plan] cross = "off"``, when the map was not tested along the passes, when every point or none is
+    reachable along them, or when the cover cannot be segmented."""
     along = reach.along_passes
     if config.plan.cross == "off" or along is None or along.all() or not along.any():
         return layout
     cfg = config.plan
-    least = np.pi * config.process.disc_radius_mm ** 2
-    parts = _patch_regions(layout.face.region, reach.points_mm[~along, :2], reach.spacing_mm, least)
+    parts = _patch_regions(layout.face.region, reach.points_mm[along, :2], reach.spacing_mm, cfg.min_cell_mm2)
     if not parts:
         return layout
-    region = shapely.difference(layout.face.region, shapely.unary_union(parts))
-    if region.is_empty:
-        return layout
+    region = shapely.unary_union(parts)
     try:
         seg = segment(region, cfg.sweep_family(), cfg.r_mm, min_width_mm=2 * config.process.disc_radius_mm)
     except InputError as exc:
