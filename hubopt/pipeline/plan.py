@@ -616,7 +616,8 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         bar = progress_bar(progress, None, f"tighten {r + 1}: feed refinement (Ipopt iterations)")
         traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, limit_um=limit,
                                        fixed_um=motion.refinement.fixed_um, target_um=motion.refinement.target_um,
-                                       v_max_mm_s=caps, on_iteration=lambda: bar.update(1), **refine_settings(config))
+                                       v_max_mm_s=caps, on_iteration=(lambda: bar.update(1)) if progress else None,
+                                       **refine_settings(config))
         bar.close()
         # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
         first = motion.refinement
@@ -722,7 +723,8 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     rounds: tuple[dict, ...] = ()
     if config.plan.refine == "face":
         bar = progress_bar(progress, None, "feed refinement (Ipopt iterations)")
-        motion = timed("refine_s", refine_motion, motion, layout, config, prior, on_iteration=lambda: bar.update(1))
+        motion = timed("refine_s", refine_motion, motion, layout, config, prior,
+                       on_iteration=(lambda: bar.update(1)) if progress else None)
         bar.close()
         motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress, prior)
     robot = timed("cell_s", cell_reach, motion.trajectory, motion.timing, config.process, config.tool, config.cell)
