@@ -665,9 +665,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
             o = {**o, "hess_lag": _hessian_of_lagrangian(
                 WaK, WbK, w_ref, 2 * H, lambda s: 2 * ca.mtimes(H, s) - 2 * b + time_weight * ca.DM(model.pose_mm),
                 over, (knot_of[ramped], time_weight * ramp[ramped]), g.shape[0], A_hard)}
-        tick = None if on_iteration is None else IterationTick(f"{name}_tick", w.shape[0], gg.shape[0], on_iteration)
-        if tick is not None:
-            o = {**o, "iteration_callback": tick}
+        if on_iteration is not None:            # the options hold the callback for as long as the solver lives
+            o = {**o, "iteration_callback": IterationTick(f"{name}_tick", w.shape[0], gg.shape[0], on_iteration)}
         solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, o)
         sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=lbg, ubg=ubg)
         st = solver.stats()

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -132,6 +134,17 @@ def progress_bar(enabled: bool, total: int | None, desc: str):
     """A tqdm bar for a stage (disabled: a silent one); total None: a counter (Ipopt's iterations)."""
     from tqdm.auto import tqdm
     return tqdm(total=total, desc=desc, disable=not enabled, leave=False)
+
+
+@contextmanager
+def iteration_bar(enabled: bool, desc: str):
+    """A counter of Ipopt's iterations for a feed refinement: yields the ``on_iteration`` tick of
+    :func:`~hubopt.motion.refine.refine_feed` (None when disabled: no callback at all), and closes the bar."""
+    bar = progress_bar(enabled, None, f"{desc} (Ipopt iterations)")
+    try:
+        yield (lambda: bar.update(1)) if enabled else None
+    finally:
+        bar.close()
 
 
 @dataclass(frozen=True)
@@ -437,7 +450,7 @@ def refine_settings(config: Config) -> dict:
 
 
 def refine_motion(motion: Motion, layout: Layout, config: Config, prior: Prior | None = None,
-                  on_iteration=None) -> Motion:
+                  on_iteration: Callable[[], None] | None = None) -> Motion:
     """The trajectory with its feed planned again for an even depth over the whole face
     (:func:`hubopt.motion.refine.refine_feed`), timed again.  With paper wear or a force rise at touch-down in the
     process, the refinement plans with the K that each pose has at the wear clock of the spacing stage's feed and
@@ -613,12 +626,10 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
             motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
             continue
         model = motion.refinement.model
-        bar = progress_bar(progress, None, f"tighten {r + 1}: feed refinement (Ipopt iterations)")
-        traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, limit_um=limit,
-                                       fixed_um=motion.refinement.fixed_um, target_um=motion.refinement.target_um,
-                                       v_max_mm_s=caps, on_iteration=(lambda: bar.update(1)) if progress else None,
-                                       **refine_settings(config))
-        bar.close()
+        with iteration_bar(progress, f"tighten {r + 1}: feed refinement") as tick:
+            traj, refinement = refine_feed(motion.trajectory, motion.timing, model, p, limit_um=limit,
+                                           fixed_um=motion.refinement.fixed_um, target_um=motion.refinement.target_um,
+                                           v_max_mm_s=caps, on_iteration=tick, **refine_settings(config))
         # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
         first = motion.refinement
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,
@@ -722,10 +733,8 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     motion = timed("sequencing_and_trajectory_s", trim_motion, motion, layout, config, prior)
     rounds: tuple[dict, ...] = ()
     if config.plan.refine == "face":
-        bar = progress_bar(progress, None, "feed refinement (Ipopt iterations)")
-        motion = timed("refine_s", refine_motion, motion, layout, config, prior,
-                       on_iteration=(lambda: bar.update(1)) if progress else None)
-        bar.close()
+        with iteration_bar(progress, "feed refinement") as tick:
+            motion = timed("refine_s", refine_motion, motion, layout, config, prior, on_iteration=tick)
         motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress, prior)
     robot = timed("cell_s", cell_reach, motion.trajectory, motion.timing, config.process, config.tool, config.cell)
     traj, timing, robot, slowed = joint_limited_air(motion.trajectory, motion.timing, robot, config.process,

@@ -75,22 +75,27 @@ def bounded_lstsq(M: np.ndarray, y: np.ndarray, bounds: tuple[float, float]) -> 
     n, m, k = M.shape
     y = np.broadcast_to(np.asarray(y, float), (n, m))
     lo, hi = float(bounds[0]), float(bounds[1])
-    x = np.zeros((n, k))
-    if 3 ** k > _PATTERNS:
-        for i in range(n):
-            x[i] = lsq_linear(M[i], y[i], bounds=(lo, hi), method="bvls").x
-        return x
+    x, solved = _on_patterns(M, y, lo, hi) if 3 ** k <= _PATTERNS else (np.zeros((n, k)), np.zeros(n, bool))
+    for i in np.flatnonzero(~solved):
+        x[i] = lsq_linear(M[i], y[i], bounds=(lo, hi), method="bvls").x
+    return x
+
+
+def _on_patterns(M: np.ndarray, y: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`bounded_lstsq`'s KKT patterns for M (n, m, k), y (n, m): x (n, k) and which sets (n,) bool it
+    solved (the rest: near singular, or no pattern met within rounding)."""
+    n, _, k = M.shape
     G = np.einsum("nmi,nmj->nij", M, M)
     b = np.einsum("nmi,nm->ni", M, y)
+    x = np.zeros((n, k))
     eig = np.linalg.eigvalsh(G) if n else np.ones((0, k))
     singular = eig[:, 0] <= 1e-10 * np.maximum(eig[:, -1], 1e-300)
-    todo = ~singular                                                  # the sets still to solve on the patterns
     solved = np.zeros(n, bool)
     tol = 1e-9 * np.maximum(np.abs(b).max(axis=1, initial=0.0), 1e-300)[:, None]
     span = 1e-12 * max(abs(lo), abs(hi), 1.0)
     # 0: free, 1: at lo, 2: at hi; the fewest at a bound first
     for pattern in sorted(itertools.product((0, 1, 2), repeat=k), key=lambda pat: sum(v > 0 for v in pat)):
-        idx = np.flatnonzero(todo)
+        idx = np.flatnonzero(~singular & ~solved)
         if not len(idx):
             break
         pat = np.array(pattern)
@@ -104,11 +109,8 @@ def bounded_lstsq(M: np.ndarray, y: np.ndarray, bounds: tuple[float, float]) -> 
         meets = np.all(np.where(pat == 0, (xs >= lo - span) & (xs <= hi + span),
                                 np.where(pat == 1, grad >= -tol[idx], grad <= tol[idx])), axis=1)
         x[idx[meets]] = np.clip(xs[meets], lo, hi)
-        todo[idx[meets]] = False
         solved[idx[meets]] = True
-    for i in np.flatnonzero(~solved):
-        x[i] = lsq_linear(M[i], y[i], bounds=(lo, hi), method="bvls").x
-    return x
+    return x, solved
 
 
 def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.ndarray, band_um: tuple[float, float],
@@ -160,9 +162,15 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
         excess = float(np.max(Mh @ q - room, initial=0.0))
         return q, excess if excess > 1e-9 else 0.0          # a row held at its limit, to rounding
 
-    def score(combos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """For sets (n, k) of candidate indices: those within the gap limits (their rows in ``combos``), each one's
-        bounded least-squares dwell (n', k) and its figures (share within the band, - RMS [um]) (n',)."""
+    def figures(M: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(share of the rows within the band, - RMS deviation from the aim [um]) (n,) of dwells q (n, k) of sets
+        whose columns are M (n, m, k)."""
+        d = base + (M @ q[:, :, None])[:, :, 0]
+        return np.mean((d >= lo_b) & (d <= hi_b + 1e-9), axis=1), -np.sqrt(np.mean((d - aim) ** 2, axis=1))
+
+    def score(combos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For sets (n, k) of candidate indices: those within the gap limits (their rows in ``combos``) and the
+        figures (n',) of each one's bounded least-squares dwell."""
         nonlocal tried
         if combos.shape[1] > 1:
             gaps = np.diff(cand[combos], axis=1)
@@ -170,28 +178,20 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
             combos = combos[fits]
         tried += len(combos)
         M = np.moveaxis(C[combos], 1, 2)                                # (n', m, k)
-        q = bounded_lstsq(M, aim - base, dwell_bounds)
-        d = base + np.einsum("nmk,nk->nm", M, q)
-        share = np.mean((d >= lo_b) & (d <= hi_b + 1e-9), axis=1)
-        return combos, q, share, -np.sqrt(np.mean((d - aim) ** 2, axis=1))
+        return (combos, *figures(M, bounded_lstsq(M, aim - base, dwell_bounds)))
 
     def better(combos: np.ndarray, best):
-        """``best`` = ((share, - RMS), dwell, set) replaced by the best of ``combos`` (n, k) if that is better (the
-        first of equals in their order)."""
+        """``best`` = ((share, - RMS), set) replaced by the best of ``combos`` (n, k) if that is better (the first
+        of equals in their order)."""
         for chunk in range(0, len(combos), _CHUNK):
-            kept, q, share, neg_rms = score(combos[chunk:chunk + _CHUNK])
+            kept, share, neg_rms = score(combos[chunk:chunk + _CHUNK])
             if not len(kept):
                 continue
             top = np.flatnonzero(share == share.max())
             i = int(top[np.argmax(neg_rms[top])])
             if best is None or (float(share[i]), float(neg_rms[i])) > best[0]:
-                best = ((float(share[i]), float(neg_rms[i])), q[i], tuple(int(c) for c in kept[i]))
+                best = ((float(share[i]), float(neg_rms[i])), tuple(int(c) for c in kept[i]))
         return best
-
-    def figures(M, q):
-        """(share of the rows within the band, - RMS deviation from the aim [um]) of dwell q."""
-        d = base + M @ q
-        return float(np.mean((d >= lo_b) & (d <= hi_b + 1e-9))), -float(np.sqrt(np.mean((d - aim) ** 2)))
 
     def sets(n):
         return sum(math.comb(n, k) for k in range(1, max_passes + 1))
@@ -207,8 +207,8 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
         moved = True
         while moved:
             moved = False
-            for i in range(len(best[2])):
-                combo = list(best[2])
+            for i in range(len(best[1])):
+                combo = list(best[1])
                 left = combo[i - 1] + 1 if i > 0 else 0
                 right = combo[i + 1] if i + 1 < len(combo) else len(cand)
                 trials = np.array([combo[:i] + [j] + combo[i + 1:] for j in range(left, right) if j != combo[i]],
@@ -216,10 +216,10 @@ def search_levels(columns: np.ndarray, candidates_mm: np.ndarray, aim_um: np.nda
                 moved_to = better(trials, best)
                 if moved_to is not best:
                     best, moved = moved_to, True
-    combo = best[2]
+    combo = list(best[1])
     # The chosen set's dwell solved again on its own by scipy's bvls: the sets are compared on the batched
     # solution, which agrees with it to rounding, and the plan takes the one solver's answer either way.
-    q = lsq_linear(C[list(combo)].T, aim - base, bounds=dwell_bounds, method="bvls").x
+    q = lsq_linear(C[combo].T, aim - base, bounds=dwell_bounds, method="bvls").x
     q, over = held(combo, q)
-    within, neg_rms = figures(C[list(combo)].T, q)
-    return LevelChoice(cand[list(combo)], np.asarray(q, float), within, -neg_rms, tried, over)
+    within, neg_rms = figures(C[combo].T[None], q[None])
+    return LevelChoice(cand[combo], np.asarray(q, float), float(within[0]), -float(neg_rms[0]), tried, over)
