@@ -34,6 +34,10 @@ SEARCH_POSES = 2000
 """The placement search solves at most this many waypoints (every k-th) per candidate rotation, over all its
 candidate positions together (at least 200 per position)."""
 
+CONFIRM = 6
+"""The placements that the search's sample ranks best and that are then solved on every waypoint, the best of
+them by the same order kept."""
+
 
 @dataclass(frozen=True)
 class CellReach:
@@ -177,16 +181,21 @@ def _unwrapped(joints: np.ndarray) -> np.ndarray:
 
 def _turned(joints: np.ndarray, starts: np.ndarray, arm: Arm) -> np.ndarray:
     """Joint angles (n, ..., 6), each joint of each stretch (beginning at ``starts``) turned by the whole number
-    of turns (-2 to 2) that keeps it farthest inside its limits."""
+    of turns that keeps it farthest inside its limits (the one nearest to centring its range in them, or a
+    neighbour: the angles run on continuously over the whole program, so a stretch after several rings the same
+    way round can lie any number of turns from the limits)."""
     lim = arm.limits
     safe_lo = np.where(np.isfinite(joints), joints, np.inf)
     safe_hi = np.where(np.isfinite(joints), joints, -np.inf)
     q_min = np.minimum.reduceat(safe_lo, starts, axis=0)
     q_max = np.maximum.reduceat(safe_hi, starts, axis=0)
-    turns = np.arange(-2, 3) * 360.0
+    solved = np.isfinite(q_min) & np.isfinite(q_max)           # a stretch of NaN rows alone stays as it is
+    centre = (lim[:, 0] + lim[:, 1] - np.where(solved, q_min, 0.0) - np.where(solved, q_max, 0.0)) / 2
+    nearest = np.where(solved, np.round(centre / 360.0), 0.0)
     best = np.full(q_min.shape, -np.inf)
     shift = np.zeros(q_min.shape)
-    for t in turns:
+    for k in (-1.0, 0.0, 1.0):
+        t = (nearest + k) * 360.0
         m = np.minimum(q_min + t - lim[:, 0], lim[:, 1] - q_max - t)
         better = m > best
         best = np.where(better, m, best)
@@ -315,8 +324,8 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
     rotation ``rotation_step_deg`` apart (``[cell] rotation = "auto"``) at every position of
     :meth:`~hubopt.cell.robots.CellParams.offsets`, each judged on an even sample of the waypoints (at most
     :data:`SEARCH_POSES` in all the candidates' solves, at least 200 each) by the waypoints it leaves out of
-    reach, then by its worst margin, then by how little it moves the wheel; every waypoint is then solved at the
-    chosen placement."""
+    reach, then by its worst margin, then by how little it moves the wheel; the :data:`CONFIRM` best are solved
+    on every waypoint and the best of them by the same order is kept."""
     t0 = time.perf_counter()
     arm = cell.arm
     kin = arm.kinematics()
@@ -331,6 +340,7 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
     offsets = cell.offsets()
     in_wheel = wheel_poses(traj, process)
     home = np.asarray(cell.wheel_position_mm, float)
+    starts = segments(contact, traj.points_mm[:, 2])
     unreached_r, margin_r = np.zeros(len(rotations)), np.full(len(rotations), -np.inf)
     best = (0, 0)
     if len(rotations) * len(offsets) > 1:
@@ -348,13 +358,24 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
         turn = np.abs(((rotations - cell.rotation_deg) + 180.0) % 360.0 - 180.0)
         flat = np.lexsort((np.tile(turn, len(offsets)), np.repeat(np.linalg.norm(offsets, axis=1), len(rotations)),
                            -score[..., 1].ravel(), score[..., 0].ravel()))
+        # the sample's count is an estimate: the best few placements are solved on every waypoint, and the
+        # best of those by the same order is kept (their rows of the search's figures become exact)
+        if stride > 1:
+            for i, j in (divmod(int(k), len(rotations)) for k in flat[:CONFIRM]):
+                placed = dataclasses.replace(cell, wheel_position_mm=tuple(home + offsets[i]))
+                res = kin.reach(base_poses(in_wheel, placed, float(rotations[j])), arm.limits, ee_transform=ee)
+                _, _, unreached, worst = choose_branches(res.joints, starts, arm, cell)
+                score[i, j] = unreached, worst
+            confirmed = flat[:CONFIRM]
+            flat = confirmed[np.lexsort((np.tile(turn, len(offsets))[confirmed],
+                                         np.repeat(np.linalg.norm(offsets, axis=1), len(rotations))[confirmed],
+                                         -score[..., 1].ravel()[confirmed], score[..., 0].ravel()[confirmed]))]
         best = divmod(int(flat[0]), len(rotations))
         unreached_r, margin_r = score[best[0], :, 0], score[best[0], :, 1]
     rot = float(rotations[best[1]])
     placed = dataclasses.replace(cell, wheel_position_mm=tuple(float(v) for v in home + offsets[best[0]]))
     poses = base_poses(in_wheel, placed, rot)
     res = kin.reach(poses, arm.limits, ee_transform=ee)
-    starts = segments(contact, traj.points_mm[:, 2])
     branch, joints, unreached, worst = choose_branches(res.joints, starts, arm, cell)
     reached = branch >= 0
     if len(rotations) * len(offsets) == 1:

@@ -115,6 +115,23 @@ def test_one_configuration_per_segment_and_joints_continuous():
     assert ((r.joints_deg >= lim[:, 0]) & (r.joints_deg <= lim[:, 1])).all()
 
 
+def test_rings_the_same_way_round_are_each_turned_into_the_limits():
+    """Six rings ground the same way round, each its own contact run: the tool turns six times about its axis
+    over the program, so axis 6 runs on through more than five turns.  Each ring's stretch is turned back into
+    the limits on its own: every waypoint is reached, and every ring's joints are the first ring's."""
+    one = ring()
+    k = 6
+    traj = Trajectory(*(np.concatenate([getattr(one, f)] * k) for f in ("points_mm", "normals", "feed_dir",
+                                                                        "speed_mm_s", "contact", "cell")))
+    tm = time_parameterise(traj, PROCESS)
+    r = cell_reach(traj, tm, PROCESS, TOOL, CellParams(rotation="fixed"))
+    q = r.joints_deg.reshape(k, len(one), 6)
+    assert np.ptp(np.nanmax(q[..., 5], axis=1) - np.nanmin(q[..., 5], axis=1)) < 1e-6
+    assert np.nanmax(q[0, :, 5]) - np.nanmin(q[0, :, 5]) > 300.0          # a ring turns axis 6 nearly a turn
+    assert r.unreachable_waypoints == 0 and r.runnable
+    np.testing.assert_allclose(q, np.broadcast_to(q[:1], q.shape), atol=1e-6)
+
+
 def test_segments_cut_the_air_at_its_highest_point():
     contact = np.array([0, 1, 1, 0, 0, 0, 1, 1, 0], bool)
     z = np.array([50, 0, 0, 10, 30, 10, 0, 0, 50], float)
