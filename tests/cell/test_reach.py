@@ -188,6 +188,23 @@ def test_rotation_search_turns_the_far_side_in():
     assert len(auto.rotations_deg) == 72 and auto.rotation_unreached[0] > 0
 
 
+def test_the_search_s_best_placements_are_solved_on_every_waypoint():
+    """The search ranks the rotations on a sample of the waypoints (here every other one); the kept rotation's
+    figures are those of every waypoint: its count of unreached waypoints and its worst margin are the ones the
+    arm has with the wheel fixed at that rotation."""
+    traj = ring(radius_mm=250.0, n=2400, span_deg=(-60.0, 60.0))
+    tm = time_parameterise(traj, PROCESS)
+    far = (1800.0, 0.0, 300.0)
+    cell = CellParams(wheel_position_mm=far)
+    auto = cell_reach(traj, tm, PROCESS, TOOL, cell)
+    fixed = cell_reach(traj, tm, PROCESS, TOOL, dataclasses.replace(cell, rotation="fixed",
+                                                                   rotation_deg=auto.wheel_rotation_deg))
+    kept = int(np.flatnonzero(auto.rotations_deg == auto.wheel_rotation_deg)[0])
+    assert auto.rotation_unreached[kept] == fixed.unreachable_waypoints == auto.unreachable_waypoints
+    assert auto.rotation_margin_deg[kept] == pytest.approx(fixed.rotation_margin_deg[0], abs=1e-9)
+    assert np.array_equal(auto.joints_deg, fixed.joints_deg, equal_nan=True)
+
+
 def test_a_wheel_out_of_reach_is_reported_and_not_runnable(tmp_path):
     """A wheel 2.5 m from the base: nothing is reached; the gate fails with the robot's reason and the RAPID
     program stops at its first instruction."""
