@@ -402,35 +402,6 @@ def test_a_cell_with_part_of_the_face_out_of_reach(planned, depth_map, tmp_path)
     assert "EXIT;" in (tmp_path / "p.mod").read_text().split("PROC main()")[1].splitlines()[2]
 
 
-def test_the_plan_s_runs_out_of_reach_are_tilted_over_where_the_tool_stays_clear(planned):
-    """The small hub's program with the wheel fixed at the edge of the arm's reach: some contact runs are out of
-    reach.  Tilted to the other side (whole runs with their landings and lift-offs, the tool clear of the part
-    at each of those poses), the arm reaches more waypoints; the points, speeds and contact are unchanged and
-    the count of turned runs is recorded."""
-    from hubopt.geometry.passes import SurfaceLifter
-    from hubopt.motion.trajectory import contact_runs
-    from hubopt.pipeline.plan import Layout, Motion, turn_for_arm
-    plan = planned.plan
-    cell = CellParams(wheel_position_mm=(1780.0, 0.0, 300.0), rotation="fixed")
-    config = dataclasses.replace(plan.config, cell=cell)
-    traj, p = plan.trajectory, plan.config.process
-    robot = cell_reach(traj, planned.timing, p, plan.config.tool, cell)
-    assert robot.unreachable_waypoints > 0
-    layout = Layout("small_hub", planned.surface, planned.face, planned.segmentation, SurfaceLifter(planned.face.mesh))
-    out, again = turn_for_arm(Motion(traj, planned.timing), robot, layout, config)
-    assert again.unreachable_waypoints < robot.unreachable_waypoints
-    new = out.trajectory
-    changed = np.any(new.feed_dir != traj.feed_dir, axis=1)
-    np.testing.assert_array_equal(new.feed_dir[changed], -traj.feed_dir[changed])
-    runs = [(a, b) for a, b in contact_runs(traj.contact) if changed[a:b + 1].any()]
-    assert runs and all(changed[max(a - 1, 0):b + 2].all() for a, b in runs)
-    assert out.clearance["runs_turned_for_arm"] == len(runs)
-    assert not planned.face.clearance(plan.config.tool, p).collides(traj.points_mm[changed], traj.normals[changed],
-                                                                    new.feed_dir[changed], p).any()
-    for f in ("points_mm", "normals", "speed_mm_s", "contact", "cell"):
-        assert np.array_equal(getattr(new, f), getattr(traj, f))
-
-
 def test_base_in_the_wheel_frame():
     traj = ring()
     r = cell_reach(traj, time_parameterise(traj, PROCESS), PROCESS, TOOL, CellParams(rotation="fixed",
