@@ -12,7 +12,7 @@ stages, each with one typed result:
    :func:`tighten_motion`: verified and refined again where the verifier finds excess (bounded rounds);
 6. :func:`~hubopt.cell.reach.cell_reach` -> :class:`~hubopt.cell.reach.CellReach`: the cell's arm against the
    trajectory (inverse kinematics, joint limits, wrist, joint speeds, the wheel's rotation on the fixture);
-   :func:`turn_for_arm`: the runs it cannot run (reach, joint speed) tilted to the other side where the tool is clear;
+   :func:`turn_for_arm`: the contact runs out of its reach tilted to the other side where the tool stays clear;
 7. :func:`assemble_plan` -> :class:`Plan`: what is saved; :func:`simulate_plan` replays it (the planner's
    prediction) and :func:`verify_trajectory` judges it (the verifier).
 """
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ..cell.reach import CellReach, cell_reach, joint_limited_air, run_faults, turned_for_arm
+from ..cell.reach import CellReach, cell_reach, joint_limited_air, turned_for_arm
 from ..errors import InputError
 from ..geometry.cloud import edge_cloud, face_cloud
 from ..geometry.face import Face, select_face, smooth_face
@@ -702,40 +702,21 @@ def assemble_plan(layout: Layout, config: Config, cells: CellPlans, sequenced: S
 
 
 def turn_for_arm(motion: Motion, robot: CellReach, layout: Layout, config: Config) -> tuple[Motion, CellReach]:
-    """The motion with the contact runs that the arm cannot run (waypoints out of reach, or a joint over its speed
-    limit in contact: :func:`~hubopt.cell.reach.run_faults`) tilted to the other side where the tool stays clear
-    (:func:`~hubopt.cell.reach.turned_for_arm`).  Each run is judged at the arm's placement and turned where it
-    then has fewer faults; the placement is then searched again, and the turned motion is kept when it leaves
-    neither more waypoints out of reach nor more contact moves over the speed limit, and fewer of one.  Else
-    the motion and the arm's figures as they are."""
+    """The motion with the contact runs that the arm does not reach whole tilted to the other side where the tool
+    stays clear (:func:`~hubopt.cell.reach.turned_for_arm`), kept when the arm, its placement searched again,
+    then leaves fewer waypoints out of reach; else the motion and the arm's figures as they are."""
     p = config.process
-    clear = layout.face.clearance(config.tool, p)
-    before = run_faults(motion.trajectory, robot)
-    traj, tried = turned_for_arm(motion.trajectory, [r for r, f in before.items() if any(f)], clear, p)
-    if not tried:
-        return motion, robot
-    placed = replace(config.cell, rotation="fixed", rotation_deg=robot.wheel_rotation_deg,
-                     wheel_position_mm=tuple(robot.wheel_position_mm), position_range_mm=(0.0, 0.0, 0.0))
-    after = run_faults(traj, cell_reach(traj, motion.timing, p, config.tool, placed))
-    traj, turned = turned_for_arm(motion.trajectory, [r for r in tried if sum(after[r]) < sum(before[r])], clear,
-                                  p)
+    traj, turned = turned_for_arm(motion.trajectory, robot, layout.face.clearance(config.tool, p), p)
     if not turned:
         return motion, robot
     again = cell_reach(traj, motion.timing, p, config.tool, config.cell)
-
-    def faults(r: CellReach, t: Trajectory) -> tuple[int, int]:
-        """(waypoints out of reach, contact moves over a joint's speed limit)."""
-        return r.unreachable_waypoints, sum(f[1] for f in run_faults(t, r).values())
-
-    old, new = faults(robot, motion.trajectory), faults(again, traj)
-    keep = new[0] <= old[0] and new[1] <= old[1] and new != old
-    log.info("cell: %d contact runs tilted to the other side for the %s: %d waypoints out of reach and %d contact "
-             "moves over a joint's speed limit, against %d and %d (%s)", len(turned), robot.title, *new, *old,
-             "kept" if keep else "not kept")
-    if not keep:
+    log.info("cell: %d contact runs out of the %s's reach tilted to the other side: %d waypoints out of reach "
+             "instead of %d (%s)", turned, robot.title, again.unreachable_waypoints, robot.unreachable_waypoints,
+             "kept" if again.unreachable_waypoints < robot.unreachable_waypoints else "not kept")
+    if again.unreachable_waypoints >= robot.unreachable_waypoints:
         return motion, robot
     return replace(motion, trajectory=traj, removal=None,
-                   clearance={**motion.clearance, "runs_turned_for_arm": len(turned)}), again
+                   clearance={**motion.clearance, "runs_turned_for_arm": turned}), again
 
 
 def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surface: Surface | None = None,
@@ -775,7 +756,8 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
             motion = timed("refine_s", refine_motion, motion, layout, config, prior, on_iteration=tick)
         motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress, prior)
     robot = timed("cell_s", cell_reach, motion.trajectory, motion.timing, config.process, config.tool, config.cell)
-    motion, robot = timed("cell_s", turn_for_arm, motion, robot, layout, config)
+    if robot.unreachable_waypoints:
+        motion, robot = timed("cell_s", turn_for_arm, motion, robot, layout, config)
     traj, timing, robot, slowed = joint_limited_air(motion.trajectory, motion.timing, robot, config.process,
                                                     config.cell)
     if slowed:

@@ -15,7 +15,6 @@ from hubopt.cell.reach import (
     cell_reach,
     choose_branches,
     joint_limited_air,
-    run_faults,
     segments,
     turned_for_arm,
     wheel_poses,
@@ -248,16 +247,15 @@ def test_a_run_out_of_the_arm_s_reach_is_tilted_to_the_other_side_where_the_tool
     tm = time_parameterise(traj, PROCESS)
     cell = CellParams(rotation="fixed")
     before = cell_reach(traj, tm, PROCESS, TOOL, cell)
-    faults = run_faults(traj, before)
-    assert faults == {(1, 12): (12, 0), (15, 26): (0, 0)}
-    turned, runs = turned_for_arm(traj, [r for r, f in faults.items() if any(f)], _Clear(), PROCESS)
-    assert runs == [(1, 12)]
+    assert not before.reached[1:13].any() and before.reached[14:].all()
+    turned, k = turned_for_arm(traj, before, _Clear(), PROCESS)
+    assert k == 1
     np.testing.assert_array_equal(turned.feed_dir[:14], -traj.feed_dir[:14])     # the run, its landing and lift
     np.testing.assert_array_equal(turned.feed_dir[14:], traj.feed_dir[14:])
     after = cell_reach(turned, tm, PROCESS, TOOL, cell)
     assert after.unreachable_waypoints == 0
-    same, runs = turned_for_arm(traj, [(1, 12)], _Clear(feed=traj.feed_dir[1]), PROCESS)
-    assert runs == [] and same is traj
+    same, k = turned_for_arm(traj, before, _Clear(feed=traj.feed_dir[1]), PROCESS)
+    assert k == 0 and same is traj
 
 
 def test_a_wheel_out_of_reach_is_reported_and_not_runnable(tmp_path):
