@@ -318,29 +318,6 @@ def joint_limited_air(traj: Trajectory, timing: Timing, robot: CellReach, proces
     return traj, timing, dataclasses.replace(robot, speed_ratio=ratio), int(fast.sum())
 
 
-def turned_for_arm(traj: Trajectory, robot: CellReach, clearance, process: ProcessParams) -> tuple[Trajectory, int]:
-    """The trajectory with each contact run that the arm does not reach whole tilted to the other side: its
-    ``feed_dir`` reversed, with the landing and the lift-off above it, where the tool stays clear of the part
-    (``clearance``: a :class:`~hubopt.model.tool.Clearance`) at every one of those waypoints.  The disc's axis
-    then leans from the face normal the other way (two tilt angles from before, the same depth with the
-    footprint mirrored along the feed, as :func:`~hubopt.motion.trajectory.clear_trajectory` turns a run), so
-    the wrist's axes line up elsewhere and the joints lie elsewhere in their limits.  Returns the trajectory and
-    the number of runs turned; whether the arm then reaches more is :func:`cell_reach`'s to say."""
-    c = np.asarray(traj.contact, bool)
-    n = len(traj)
-    feed = np.array(traj.feed_dir, float, copy=True)
-    turned = 0
-    for a, b in contact_runs(c):
-        if robot.reached[a:b + 1].all():
-            continue
-        ks = np.arange(max(a - 1, 0), min(b + 2, n))            # the run with its landing and lift-off
-        if clearance.collides(traj.points_mm[ks], traj.normals[ks], -feed[ks], process).any():
-            continue
-        feed[ks] = -feed[ks]
-        turned += 1
-    return (dataclasses.replace(traj, feed_dir=feed) if turned else traj), turned
-
-
 def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: ToolShape, cell: CellParams
                ) -> CellReach:
     """The cell's arm against a trajectory (see the module).  The wheel's placement is searched first: every

@@ -12,7 +12,6 @@ stages, each with one typed result:
    :func:`tighten_motion`: verified and refined again where the verifier finds excess (bounded rounds);
 6. :func:`~hubopt.cell.reach.cell_reach` -> :class:`~hubopt.cell.reach.CellReach`: the cell's arm against the
    trajectory (inverse kinematics, joint limits, wrist, joint speeds, the wheel's rotation on the fixture);
-   :func:`turn_for_arm`: the contact runs out of its reach tilted to the other side where the tool stays clear;
 7. :func:`assemble_plan` -> :class:`Plan`: what is saved; :func:`simulate_plan` replays it (the planner's
    prediction) and :func:`verify_trajectory` judges it (the verifier).
 """
@@ -28,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ..cell.reach import CellReach, cell_reach, joint_limited_air, turned_for_arm
+from ..cell.reach import CellReach, cell_reach, joint_limited_air
 from ..errors import InputError
 from ..geometry.cloud import edge_cloud, face_cloud
 from ..geometry.face import Face, select_face, smooth_face
@@ -701,24 +700,6 @@ def assemble_plan(layout: Layout, config: Config, cells: CellPlans, sequenced: S
                 model_to_wheel=np.array(layout.surface.model_to_wheel, float), prior=prior)
 
 
-def turn_for_arm(motion: Motion, robot: CellReach, layout: Layout, config: Config) -> tuple[Motion, CellReach]:
-    """The motion with the contact runs that the arm does not reach whole tilted to the other side where the tool
-    stays clear (:func:`~hubopt.cell.reach.turned_for_arm`), kept when the arm, its placement searched again,
-    then leaves fewer waypoints out of reach; else the motion and the arm's figures as they are."""
-    p = config.process
-    traj, turned = turned_for_arm(motion.trajectory, robot, layout.face.clearance(config.tool, p), p)
-    if not turned:
-        return motion, robot
-    again = cell_reach(traj, motion.timing, p, config.tool, config.cell)
-    log.info("cell: %d contact runs out of the %s's reach tilted to the other side: %d waypoints out of reach "
-             "instead of %d (%s)", turned, robot.title, again.unreachable_waypoints, robot.unreachable_waypoints,
-             "kept" if again.unreachable_waypoints < robot.unreachable_waypoints else "not kept")
-    if again.unreachable_waypoints >= robot.unreachable_waypoints:
-        return motion, robot
-    return replace(motion, trajectory=traj, removal=None,
-                   clearance={**motion.clearance, "runs_turned_for_arm": turned}), again
-
-
 def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surface: Surface | None = None,
              scale: float = 1.0, axis="auto", progress: bool = False, model_to_wheel: np.ndarray | None = None,
              prior: Prior | None = None) -> Planned:
@@ -756,8 +737,6 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
             motion = timed("refine_s", refine_motion, motion, layout, config, prior, on_iteration=tick)
         motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress, prior)
     robot = timed("cell_s", cell_reach, motion.trajectory, motion.timing, config.process, config.tool, config.cell)
-    if robot.unreachable_waypoints:
-        motion, robot = timed("cell_s", turn_for_arm, motion, robot, layout, config)
     traj, timing, robot, slowed = joint_limited_air(motion.trajectory, motion.timing, robot, config.process,
                                                     config.cell)
     if slowed:

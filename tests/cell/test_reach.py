@@ -10,15 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import RigidTransform, Rotation
 
-from hubopt.cell.reach import (
-    base_poses,
-    cell_reach,
-    choose_branches,
-    joint_limited_air,
-    segments,
-    turned_for_arm,
-    wheel_poses,
-)
+from hubopt.cell.reach import base_poses, cell_reach, choose_branches, joint_limited_air, segments, wheel_poses
 from hubopt.cell.robots import ARMS, CellParams, tool_data
 from hubopt.errors import InputError
 from hubopt.io.export import write_rapid
@@ -211,51 +203,6 @@ def test_the_search_s_best_placements_are_solved_on_every_waypoint():
     assert auto.rotation_unreached[kept] == fixed.unreachable_waypoints == auto.unreachable_waypoints
     assert auto.rotation_margin_deg[kept] == pytest.approx(fixed.rotation_margin_deg[0], abs=1e-9)
     assert np.array_equal(auto.joints_deg, fixed.joints_deg, equal_nan=True)
-
-
-def _line(start_mm, angle_deg: float, z_mm: float = -30.0, n: int = 12, length_mm: float = 20.0) -> Trajectory:
-    """A straight ground run on a flat face at z_mm from start_mm (x, y) along angle_deg, with a landing and a
-    lift 30 mm above it."""
-    d = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg)), 0.0])
-    pts = np.array([*start_mm, z_mm]) + np.outer(np.linspace(0.0, length_mm, n), d)
-    pts = np.vstack([pts[:1] + [0, 0, 30.0], pts, pts[-1:] + [0, 0, 30.0]])
-    m = len(pts)
-    return Trajectory(pts, np.tile([0.0, 0.0, 1.0], (m, 1)), np.tile(d, (m, 1)), np.full(m, 10.0),
-                      np.r_[False, np.ones(n, bool), False], np.zeros(m, int))
-
-
-class _Clear:
-    """A part that the tool meets nowhere, or (``feed`` given) wherever the disc tilts against ``feed``."""
-
-    def __init__(self, feed=None):
-        self.feed = feed
-
-    def collides(self, contact, normal, feed, params):
-        if self.feed is None:
-            return np.zeros(len(contact), bool)
-        return np.einsum("ij,j->i", np.asarray(feed), self.feed) < 0
-
-
-def test_a_run_out_of_the_arm_s_reach_is_tilted_to_the_other_side_where_the_tool_stays_clear():
-    """A run on the near side of the wheel, fed towards the base, 30 mm below the wheel frame: the wrist cannot
-    hold that pose (the arm reaches none of its waypoints); tilted to the other side it reaches all of them.
-    A second run, reached as it is, is not turned.  Where the other side would strike the part, nothing turns."""
-    bad, good = _line((-150.0, 0.0), 180.0), _line((0.0, 150.0), 0.0, z_mm=40.0)
-    traj = Trajectory(*(np.concatenate([getattr(bad, f), getattr(good, f)]) for f in ("points_mm", "normals",
-                                                                                     "feed_dir", "speed_mm_s",
-                                                                                     "contact", "cell")))
-    tm = time_parameterise(traj, PROCESS)
-    cell = CellParams(rotation="fixed")
-    before = cell_reach(traj, tm, PROCESS, TOOL, cell)
-    assert not before.reached[1:13].any() and before.reached[14:].all()
-    turned, k = turned_for_arm(traj, before, _Clear(), PROCESS)
-    assert k == 1
-    np.testing.assert_array_equal(turned.feed_dir[:14], -traj.feed_dir[:14])     # the run, its landing and lift
-    np.testing.assert_array_equal(turned.feed_dir[14:], traj.feed_dir[14:])
-    after = cell_reach(turned, tm, PROCESS, TOOL, cell)
-    assert after.unreachable_waypoints == 0
-    same, k = turned_for_arm(traj, before, _Clear(feed=traj.feed_dir[1]), PROCESS)
-    assert k == 0 and same is traj
 
 
 def test_a_wheel_out_of_reach_is_reported_and_not_runnable(tmp_path):
