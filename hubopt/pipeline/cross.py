@@ -4,11 +4,12 @@ clear of the part (:func:`cross_cells`).
 The plan's passes follow the sweep curves (arcs about the axis by default).  Where a spoke meets the rim or the
 hub ring, a tool feeding along the arc strikes a wall with its plate or housing on either tilt side, while a
 tool feeding across (along the spoke, say) stays clear: the reachability map (:mod:`hubopt.pipeline.reach`)
-finds these points as reachable, but not along the passes.  Those points are grouped by the sweep's sub-region
-and by squares of ``[plan] cross_tile_mm`` (across a ring, the lines of a square then run within its turn of the
-radius, and each spacing NLP stays the size of a square), and joined into patches; each patch gets the straight
-feed direction (every 45 degrees; the sense sets the disc's side) that keeps the tool clear at most of its
-group's points, is segmented by lines in that direction and planned as sub-regions of their own
+finds these points as reachable, but not along the passes; the sweep's sub-regions then leave out their patches
+as large as the disc or larger (:func:`sweep_where_along`).  Those points are grouped by the
+sweep's sub-region and by squares of ``[plan] cross_tile_mm`` (across a ring, the lines of a square then run within
+its turn of the radius, and each spacing NLP stays the size of a square), and joined into patches; each patch gets
+the straight feed direction (every 45 degrees; the sense sets the disc's side) that keeps the tool clear at most of
+its group's points, is segmented by lines in that direction and planned as sub-regions of their own
 (:func:`~hubopt.pipeline.cells.plan_cells`), topping up what the sweep's passes grind there: the base depth is
 the sweep's own prediction of its passes' stations where the map finds the tool posed there clear feeding along
 them (at the others the sweep's passes strike the part and are left out,
@@ -98,6 +99,38 @@ def _patch_regions(face_region: shapely.Geometry, points_xy: np.ndarray, spacing
     cover = shapely.intersection(cover, face_region)
     parts = [g for g in getattr(cover, "geoms", [cover]) if g.geom_type == "Polygon" and g.area >= min_mm2]
     return sorted(parts, key=lambda g: (-g.area, g.centroid.x, g.centroid.y))
+
+
+def sweep_where_along(layout: Layout, config: Config, reach: Reach) -> Layout:
+    """The layout with the sweep's sub-regions only where its passes can grind: the face less the patches of the
+    reach map's points that no pose along the sweep's curves keeps clear and pressing (squares of the map's
+    spacing, closed by half a square: :func:`_patch_regions`) of at least the disc's area, segmented by the
+    sweep family.  Passes planned over such a patch would strike the part there and be left out (or rest their
+    pad on the part around it), leaving their neighbours' depth short; the patch is the cross passes'.  A smaller
+    patch (a window's corner) stays in the sweep's sub-regions: cut out, it would split them into slivers of
+    passes, and the clearance turns or leaves out the few waypoints there.  The layout as it is when ``[plan]
+    cross = "off"``, when the map was not tested along the passes, when no patch is that large, or when the rest
+    cannot be segmented."""
+    along = reach.along_passes
+    if config.plan.cross == "off" or along is None or along.all() or not along.any():
+        return layout
+    cfg = config.plan
+    least = np.pi * config.process.disc_radius_mm ** 2
+    parts = _patch_regions(layout.face.region, reach.points_mm[~along, :2], reach.spacing_mm, least)
+    if not parts:
+        return layout
+    region = shapely.difference(layout.face.region, shapely.unary_union(parts))
+    if region.is_empty:
+        return layout
+    try:
+        seg = segment(region, cfg.sweep_family(), cfg.r_mm, min_width_mm=2 * config.process.disc_radius_mm)
+    except InputError as exc:
+        log.info("sweep: its passes left over the whole face (%s)", exc)
+        return layout
+    log.info("sweep: %d sub-regions over %.0f of the face's %.0f mm^2, where a pose along its curves is clear and "
+             "presses the face (%d over the whole face)", len(seg.cells), region.area, layout.face.region.area,
+             len(layout.segmentation.cells))
+    return dataclasses.replace(layout, segmentation=seg)
 
 
 def _sub_regions(layout: Layout, points_xy: np.ndarray) -> tuple[np.ndarray, dict[int, shapely.Geometry]]:

@@ -2,6 +2,9 @@
 stages, each with one typed result:
 
 1. :func:`layout_face` -> :class:`Layout`: the part, its face and the face's sub-regions;
+   :func:`~hubopt.pipeline.reach.reach_map`, then :func:`~hubopt.pipeline.cross.sweep_where_along`: the sweep's
+   sub-regions less the patches, at least the disc's area, where no pose along its curves keeps the tool clear
+   and presses the face;
 2. :func:`~hubopt.pipeline.cells.plan_cells` -> :class:`~hubopt.pipeline.cells.CellPlans`: every
    sub-region's pass levels and dwell; :func:`~hubopt.pipeline.cross.cross_cells`: straight cross passes where
    the tool is clear of the part, but not along the sweep's passes;
@@ -65,7 +68,7 @@ from ..verify.simulate import simulate
 from ..verify.verifier import Verification, part_mesh, verify, verify_points
 from .cells import CellPlan, CellPlans, DepthPrediction, plan_cells
 from .config import Config
-from .cross import cross_cells
+from .cross import cross_cells, sweep_where_along
 from .reach import Reach, reach_map
 
 log = logging.getLogger(__name__)
@@ -725,6 +728,7 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
     layout = timed("face_and_segmentation_s", layout_face, model, config, surface=surface, scale=scale, axis=axis,
                    model_to_wheel=model_to_wheel)
     reach = timed("reach_s", reach_map, layout.face, layout.lifter, config)
+    layout = timed("face_and_segmentation_s", sweep_where_along, layout, config, reach)
     cells = timed("spacing_s", plan_cells, layout.segmentation, layout.face, layout.lifter, config, progress, prior)
     cross = timed("cross_s", cross_cells, layout, config, cells, reach, progress, prior)
     cells, reach = cross.cells, cross.reach

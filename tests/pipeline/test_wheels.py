@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import shapely
 import trimesh
 
 from hubopt.errors import InputError
@@ -227,7 +228,10 @@ def test_cross_passes_grind_what_the_sweep_s_passes_cannot_reach_clear():
     """Where the tool is clear feeding across the arcs but not along them, straight cross passes grind the face:
     the share of the reachable face within tolerance rises by more than 30 points from what the sweep's passes
     alone feed along, no pose strikes the part, each cross pass runs straight in its patch's direction, and its
-    cells are numbered after the sweep's."""
+    cells are numbered after the sweep's.  The sweep's own sub-regions then leave out the ring where no pose
+    along the arcs is clear and presses the face (patches smaller than the disc stay in them), so the tool
+    clearance leaves out a tenth of the waypoints or fewer of those it leaves out of the sweep planned over the
+    whole face."""
     face_rule = dataclasses.replace(FAST.face, r_max_mm=108.0, part="any")          # not the rim's top
     cfg = dataclasses.replace(FAST, face=face_rule, plan=dataclasses.replace(
         FAST.plan, cross="lines", profile_station_mm=16.0, profile_step_mm=6.0))
@@ -244,6 +248,13 @@ def test_cross_passes_grind_what_the_sweep_s_passes_cannot_reach_clear():
     assert len(angles) >= 2                               # a ring round the wall needs more than one direction
     sweep_cells = {c.index for c in crossed.segmentation.cells}
     cross_cells = [c.index for pa in crossed.cross for c in pa.segmentation.cells]
+    seg = crossed.segmentation
+    inside = np.zeros(len(rc.points_mm), bool)
+    for cell in seg.cells:
+        inside |= shapely.contains_xy(cell.polygon(seg.r_mm), rc.points_mm[:, 0], rc.points_mm[:, 1])
+    assert inside.any() and rc.along_passes[inside].mean() > 0.8
+    assert off.clearance["waypoints_left_out"] > 200
+    assert crossed.clearance["waypoints_left_out"] <= 0.1 * off.clearance["waypoints_left_out"]
     assert len(set(cross_cells)) == len(cross_cells) and min(cross_cells) > max(sweep_cells)
     tile = cfg.plan.cross_tile_mm
     for pa in crossed.cross:
