@@ -181,25 +181,20 @@ def _unwrapped(joints: np.ndarray) -> np.ndarray:
 
 def _turned(joints: np.ndarray, starts: np.ndarray, arm: Arm) -> np.ndarray:
     """Joint angles (n, ..., 6), each joint of each stretch (beginning at ``starts``) turned by the whole number
-    of turns that keeps it farthest inside its limits (the one nearest to centring its range in them, or a
-    neighbour: the angles run on continuously over the whole program, so a stretch after several rings the same
-    way round can lie any number of turns from the limits)."""
+    of turns that keeps it farthest inside its limits (the one nearest to centring its range in them: the angles
+    run on continuously over the whole program, so a stretch after several rings the same way round can lie any
+    number of turns from the limits)."""
     lim = arm.limits
     safe_lo = np.where(np.isfinite(joints), joints, np.inf)
     safe_hi = np.where(np.isfinite(joints), joints, -np.inf)
     q_min = np.minimum.reduceat(safe_lo, starts, axis=0)
     q_max = np.maximum.reduceat(safe_hi, starts, axis=0)
-    solved = np.isfinite(q_min) & np.isfinite(q_max)           # a stretch of NaN rows alone stays as it is
+    # a joint's least margin, min(q_min + t - lo, hi - q_max - t), is largest at the shift t that centres its
+    # range, and falls off either side: the whole turn nearest to that is the best; a stretch of NaN rows alone
+    # stays as it is
+    solved = np.isfinite(q_min) & np.isfinite(q_max)
     centre = (lim[:, 0] + lim[:, 1] - np.where(solved, q_min, 0.0) - np.where(solved, q_max, 0.0)) / 2
-    nearest = np.where(solved, np.round(centre / 360.0), 0.0)
-    best = np.full(q_min.shape, -np.inf)
-    shift = np.zeros(q_min.shape)
-    for k in (-1.0, 0.0, 1.0):
-        t = (nearest + k) * 360.0
-        m = np.minimum(q_min + t - lim[:, 0], lim[:, 1] - q_max - t)
-        better = m > best
-        best = np.where(better, m, best)
-        shift = np.where(better, t, shift)
+    shift = np.where(solved, np.round(centre / 360.0) * 360.0, 0.0)
     counts = np.diff(np.append(starts, len(joints)))
     return joints + np.repeat(shift, counts, axis=0)
 
@@ -343,6 +338,7 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
     starts = segments(contact, traj.points_mm[:, 2])
     unreached_r, margin_r = np.zeros(len(rotations)), np.full(len(rotations), -np.inf)
     best = (0, 0)
+    full = {}                                   # (position, rotation) -> (poses, solution) on every waypoint
     if len(rotations) * len(offsets) > 1:
         per = max(200, SEARCH_POSES // len(offsets))
         stride = max(1, -(-n // per))
@@ -356,26 +352,33 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
                 _, _, unreached, worst = choose_branches(res.joints, cuts, arm, cell)
                 score[i, j] = unreached * stride, worst
         turn = np.abs(((rotations - cell.rotation_deg) + 180.0) % 360.0 - 180.0)
-        flat = np.lexsort((np.tile(turn, len(offsets)), np.repeat(np.linalg.norm(offsets, axis=1), len(rotations)),
-                           -score[..., 1].ravel(), score[..., 0].ravel()))
+        moved = np.repeat(np.linalg.norm(offsets, axis=1), len(rotations))
+
+        def ranked(k: np.ndarray) -> np.ndarray:
+            """The placements k (flat indices) best first: fewest unreached, largest worst margin, least moved."""
+            return k[np.lexsort((np.tile(turn, len(offsets))[k], moved[k], -score[..., 1].ravel()[k],
+                                 score[..., 0].ravel()[k]))]
+        flat = ranked(np.arange(score[..., 0].size))
         # the sample's count is an estimate: the best few placements are solved on every waypoint, and the
         # best of those by the same order is kept (their rows of the search's figures become exact)
         if stride > 1:
             for i, j in (divmod(int(k), len(rotations)) for k in flat[:CONFIRM]):
-                placed = dataclasses.replace(cell, wheel_position_mm=tuple(home + offsets[i]))
-                res = kin.reach(base_poses(in_wheel, placed, float(rotations[j])), arm.limits, ee_transform=ee)
+                placed = dataclasses.replace(cell, wheel_position_mm=tuple(float(v) for v in home + offsets[i]))
+                poses = base_poses(in_wheel, placed, float(rotations[j]))
+                res = kin.reach(poses, arm.limits, ee_transform=ee)
                 _, _, unreached, worst = choose_branches(res.joints, starts, arm, cell)
                 score[i, j] = unreached, worst
-            confirmed = flat[:CONFIRM]
-            flat = confirmed[np.lexsort((np.tile(turn, len(offsets))[confirmed],
-                                         np.repeat(np.linalg.norm(offsets, axis=1), len(rotations))[confirmed],
-                                         -score[..., 1].ravel()[confirmed], score[..., 0].ravel()[confirmed]))]
+                full[i, j] = poses, res
+            flat = ranked(flat[:CONFIRM])
         best = divmod(int(flat[0]), len(rotations))
         unreached_r, margin_r = score[best[0], :, 0], score[best[0], :, 1]
     rot = float(rotations[best[1]])
     placed = dataclasses.replace(cell, wheel_position_mm=tuple(float(v) for v in home + offsets[best[0]]))
-    poses = base_poses(in_wheel, placed, rot)
-    res = kin.reach(poses, arm.limits, ee_transform=ee)
+    if best in full:                            # solved on every waypoint by the search's confirmation
+        poses, res = full[best]
+    else:
+        poses = base_poses(in_wheel, placed, rot)
+        res = kin.reach(poses, arm.limits, ee_transform=ee)
     branch, joints, unreached, worst = choose_branches(res.joints, starts, arm, cell)
     reached = branch >= 0
     if len(rotations) * len(offsets) == 1:
