@@ -103,7 +103,8 @@ class PlanConfig(_TomlMixin):
                             hi_open=False)
     tighten_rounds: int = spec(3, "1", "with tighten = 'solve': verify-and-tighten rounds after the feed "
                                "refinement: the verifier (on its "
-                               "own points, of another seed than the final verification's) finds where the depth "
+                               "own points, of another seed than the final verification's, and on points along the "
+                               "face's edges and creases, where the depth peaks) finds where the depth "
                                "exceeds wanted + over-grind - verify_guard_um, the refinement lowers its limit at "
                                "its own points there by the excess and solves again (0: none)", lo=0, hi=20,
                                lo_open=False, hi_open=False)

@@ -104,6 +104,12 @@ class VerifyPoints:
     def __len__(self) -> int:
         return len(self.points_mm)
 
+    def plus(self, other: "VerifyPoints") -> "VerifyPoints":
+        """These points followed by ``other``'s (the seed is this sample's)."""
+        return VerifyPoints(np.vstack([self.points_mm, other.points_mm]),
+                            np.concatenate([self.area_mm2, other.area_mm2]),
+                            np.concatenate([self.edge_mm, other.edge_mm]), self.seed)
+
 
 def _random_in(geom: shapely.Geometry, density: float, rng: np.random.Generator) -> np.ndarray:
     """Uniform random points (k, 2) in a region with ``density`` points per mm^2 (a Poisson count)."""
@@ -155,12 +161,44 @@ def verify_points(region: shapely.Geometry, face_mesh: trimesh.Trimesh, res: Res
     xy = np.vstack([_random_in(region, d_in, rng), _random_in(band, d_edge, rng)])
     if not len(xy):
         raise InputError("the face is too small for the verifier's points")
-    # Distance to the edges: to points every 0.05 mm along them (within 0.001 mm of the exact distance).
-    edge_xy = shapely.get_coordinates(shapely.segmentize(region.boundary, 0.05))
-    edge = cKDTree(edge_xy).query(xy)[0]
+    edge = _edge_distance(region, xy)
     density = d_in + np.where(edge <= res.edge_band_mm, d_edge, 0.0)
     pts, ok = lift_onto(face_mesh, xy)
     return VerifyPoints(pts[ok], 1.0 / density[ok], edge[ok], int(seed))
+
+
+def _edge_distance(region: shapely.Geometry, xy: np.ndarray) -> np.ndarray:
+    """Distance (k,) [mm] in the wheel plane from points (k, 2) to the edges of ``region``: to points every
+    0.05 mm along them (within 0.001 mm of the exact distance)."""
+    edge_xy = shapely.get_coordinates(shapely.segmentize(region.boundary, 0.05))
+    return cKDTree(edge_xy).query(xy)[0]
+
+
+CREASE_DEG = 5.0
+"""Convex creases of the face that bend more than this [deg] between neighbouring triangles are lines of
+:func:`line_points` (a tessellated smooth face bends less from one triangle to the next)."""
+
+
+def line_points(region: shapely.Geometry, face_mesh: trimesh.Trimesh, spacing_mm: float,
+                crease_deg: float = CREASE_DEG) -> VerifyPoints:
+    """Points every ``spacing_mm`` along the lines where the depth peaks: the face's edges (0.01 mm inside
+    ``region``) and the convex creases of ``face_mesh`` that bend more than ``crease_deg``, lifted onto it.
+    Where the pad rests on an edge or a ridge, it presses hardest on that line, and the depth falls off within a
+    fraction of a millimetre of it: a random sample finds such a peak only by chance.  Each point stands for no
+    area (area_mm2 0: figures weighted by area are the random points'); seed -1."""
+    inner = region.buffer(-0.01)
+    xy = [shapely.get_coordinates(shapely.segmentize(inner.boundary, spacing_mm))]
+    bend = face_mesh.face_adjacency_angles > np.radians(crease_deg)
+    ends = face_mesh.vertices[face_mesh.face_adjacency_edges[bend & face_mesh.face_adjacency_convex]][:, :, :2]
+    if len(ends):
+        n = np.maximum(np.ceil(np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1) / spacing_mm).astype(int), 1)
+        u = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + 0.5) / np.repeat(n, n)
+        a, b = np.repeat(ends[:, 0], n, axis=0), np.repeat(ends[:, 1], n, axis=0)
+        xy.append(a + u[:, None] * (b - a))
+    xy = np.vstack(xy)
+    xy = xy[shapely.contains_xy(region, xy[:, 0], xy[:, 1])]
+    pts, ok = lift_onto(face_mesh, xy)
+    return VerifyPoints(pts[ok], np.zeros(int(ok.sum())), _edge_distance(region, xy[ok]), -1)
 
 
 @dataclass(frozen=True)
