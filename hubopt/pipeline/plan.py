@@ -539,9 +539,10 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     """With ``[plan] tighten = "solve"``, verify and tighten, at most ``tighten_rounds`` times: the verifier
     replays the refined trajectory on its own points (seed ``seed + 1 + round``, never those of the final
     verification, and points along the face's edges and creases, where a pad resting on them grinds deepest in a
-    band narrower than the random points' spacing: ``lines`` of :func:`verify_trajectory`); where its depth exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit
-    at each of its own points within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less
-    e, and the feed is refined again from the last one; the current feed is also mended to those limits (see
+    band narrower than the random points' spacing: ``lines`` of :func:`verify_trajectory`); where its depth
+    exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit at each of its own points
+    within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less e, and the feed is
+    refined again from the last one; the current feed is also mended to those limits (see
     below), and of the two the one whose model puts more of the face within tolerance is kept.  Stops when no
     verified point exceeds.  When the last round solved again (with ``tighten = "mend"``: the refined feed; with
     no tighten round, nothing), its feed is verified and mended, at most ``mend_rounds`` times: the limit is

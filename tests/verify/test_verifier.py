@@ -24,6 +24,7 @@ from hubopt.verify.verifier import (
     _ForceBalance,
     _poses_at,
     executed_speed,
+    line_points,
     verify,
     verify_points,
 )
@@ -244,6 +245,33 @@ def test_a_slowed_spot_is_caught_where_a_coarse_cloud_misses_it():
     assert planner.stats.max_over_um == 0.0
 
 
+def test_the_depth_peaks_on_the_lines_along_the_face_s_edges_and_creases():
+    """A pass along the top of a roof (two planes at 8 deg each side of a ridge along x): the pad presses
+    hardest on the ridge, so the deepest point is on it.  The line points lie on the region's edges (0.01 mm
+    inside) and on the ridge (the convex crease), and on no other line of the mesh (its flat diagonals do not
+    bend); their deepest point is at least as deep as any of the random points'; they stand for no area, so the
+    random points' figures are the same with them."""
+    slope = np.tan(np.radians(8.0))
+    roof = heightfield(lambda x, y: -slope * np.abs(y), np.linspace(-150, 150, 61), np.linspace(-100, 100, 41))
+    region = shapely.box(-60.0, -30.0, 60.0, 30.0)
+    lines = line_points(region, roof, 0.25)
+    edge, ridge = lines.edge_mm < 0.02, lines.edge_mm >= 0.02
+    assert np.all(lines.area_mm2 == 0.0) and lines.seed == -1
+    assert abs(edge.sum() * 0.25 - region.length) < 0.01 * region.length
+    assert np.allclose(lines.points_mm[ridge, 1], 0.0) and abs(ridge.sum() * 0.25 - 120.0) <= 2.5
+    assert np.allclose(lines.points_mm[:, 2], -slope * np.abs(lines.points_mm[:, 1]), atol=1e-9)
+    pts = verify_points(region, roof, Resolution(), seed=2)
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    alone = verify(traj, P, roof, pts)
+    both = verify(traj, P, roof, pts.plus(lines))
+    assert np.array_equal(both.depth_um[:len(pts)], alone.depth_um)
+    assert np.isclose(both.stats.within_tol, alone.stats.within_tol)
+    assert np.isclose(both.stats.rms_um, alone.stats.rms_um)
+    on_lines = both.depth_um[len(pts):]
+    assert on_lines[ridge].max() >= alone.depth_um.max() > 0.0
+    assert on_lines[ridge].max() > 1.05 * np.median(alone.depth_um[np.abs(pts.points_mm[:, 1]) < 10.0])
+
+
 def test_verify_command_reverifies_a_written_plan(planned, small_hub, tmp_path, capsys):
     """``hubopt verify OUTDIR`` loads the plan and its model, writes verify.json and the depth map; a folder
     whose model is gone is refused in one line, nothing written."""
@@ -286,6 +314,11 @@ def test_verify_and_tighten_leaves_no_point_over_at_points_it_never_saw(planned)
     v = verify_planned(planned).verification
     assert v.points.seed == planned.plan.config.plan.seed == 0
     assert v.over_points == 0 and v.stats.max_over_um == 0.0
+    # the rounds also checked the lines along the face's edges and creases: none of their points is over either
+    from hubopt.pipeline.plan import verify_trajectory
+    lines = verify_trajectory(planned.plan.trajectory, planned.face, planned.plan.config, 0, lines=True)
+    assert all(r["line_points_over_guard"] <= r["points_over_guard"] for r in rounds)
+    assert len(lines.points) > len(v.points) and lines.over_points == 0
 
 
 def test_a_pose_solved_before_is_taken_from_the_memo_with_the_same_result():
