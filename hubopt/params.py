@@ -220,8 +220,8 @@ class ProcessParams(_TomlMixin):
 
     stiffness_mpa: float = spec(0.84, "MPa", "pad stiffness E in p = E (delta/H)^beta", lo=0.0)
     beta: float = spec(0.89, "1", "pressure exponent beta of the pad", lo=0.0, hi=5.0, hi_open=False)
-    pad_thickness_mm: float = spec(10.0, "mm", "pad thickness H", lo=0.0)
-    disc_radius_mm: float = spec(37.5, "mm", "disc radius R_d", lo=0.0)
+    pad_thickness_mm: float = spec(10.0, "mm", "pad thickness H", lo=0.0, hi=2000.0)
+    disc_radius_mm: float = spec(37.5, "mm", "disc radius R_d", lo=0.0, hi=2000.0)
     tilt_rad: float = spec(0.2094, "rad", "tilt omega of the disc about y_c", lo=0.0, hi=math.pi / 2)
     spindle_rpm: float = spec(5000.0, "r/min", "spindle speed", lo=0.0)
     preston_k: float = spec(0.0408, "um/(MPa*mm)", "Preston coefficient K: depth = K p v t", lo=0.0)

@@ -554,10 +554,10 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
     prior : the depth the face already has (a rework): counted in the verified depth; points that it alone puts
     past the guard are not tightened for (no feed mends them).  Returns the motion and one dict per round
     (verified within tolerance, points over and of them those on the lines, largest excess [um], model points
-    tightened, contact waypoints left
-    out; a tighten round the model's share within tolerance of the solve and of the mend (None when the mend
-    cannot beat the solve, as it only lowers the depth, or no feed that only speeds up holds the limits), and
-    which was kept; a mend round has ``"mend": True`` and whether a feed held the model's points)."""
+    tightened, contact waypoints left out; a tighten round the model's share within tolerance of the solve and
+    of the mend (None when the mend cannot beat the solve, as it only lowers the depth, or no feed that only
+    speeds up holds the limits), and which was kept; a mend round has ``"mend": True`` and whether a feed held
+    the model's points)."""
     cfg, p = config.plan, config.process
     if cfg.tighten == "mend":                   # mend rounds on the refined feed
         solves, most = 0, cfg.mend_rounds
