@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import lsq_linear
 
@@ -163,11 +163,16 @@ def test_many_candidates_coarse_search_then_polish_is_no_worse_than_the_coarse_g
 
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.integers(1, 7), st.floats(0.0, 1.0))
+@example(82, 5, 0.625)
 def test_bounded_lstsq_is_scipy_s_bvls_for_every_set(seed, k, shift):
     """Random sets of k bell columns (some of them repeated: a singular normal matrix; more than 5: solved by
     bvls itself), aims from below the
-    slowest feed's reach to above the fastest's, so that the bounds bind in every pattern: each set's dwell has
-    the least residual that scipy's lsq_linear (bvls) finds, and keeps the bounds, to rounding."""
+    slowest feed's reach to above the fastest's, so that the bounds bind in every pattern: each set's dwell keeps
+    the bounds and meets the KKT conditions of the bounded least squares (the gradient of the squared residual
+    is zero on the free dwells and points out of the box on the bound ones), to rounding, so its residual is
+    the least; it is no larger than that of scipy's lsq_linear (bvls), and where bvls reaches the same residual
+    and the columns are independent, the dwell is bvls's (bvls can stop short of the least residual on an
+    ill-conditioned set, e.g. seed 82, k 5, shift 0.625)."""
     rng = np.random.default_rng(seed)
     rows = np.linspace(0.0, 30.0, 25)
     n = 60
@@ -183,5 +188,10 @@ def test_bounded_lstsq_is_scipy_s_bvls_for_every_set(seed, k, shift):
         ref = lsq_linear(M[i], y[i], bounds=DWELL, method="bvls", tol=1e-12).x
         mine, theirs = np.linalg.norm(M[i] @ x[i] - y[i]), np.linalg.norm(M[i] @ ref - y[i])
         assert mine <= theirs + 1e-9 * max(theirs, 1.0)
-        if i % 7:                                               # full column rank: one minimiser
+        grad = M[i].T @ (M[i] @ x[i] - y[i])
+        scale = np.abs(M[i]).max() * np.abs(y[i]).max() * len(rows)
+        low, high = x[i] <= DWELL[0] + 1e-12, x[i] >= DWELL[1] - 1e-12
+        assert np.all(np.abs(grad[~low & ~high]) <= 1e-10 * scale)
+        assert np.all(grad[low] >= -1e-10 * scale) and np.all(grad[high] <= 1e-10 * scale)
+        if i % 7 and theirs <= mine + 1e-9 * max(mine, 1.0):    # full column rank: one minimiser
             assert np.allclose(x[i], ref, rtol=1e-7, atol=1e-9 * DWELL[1])
