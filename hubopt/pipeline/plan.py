@@ -65,7 +65,7 @@ from ..motion.trajectory import (
 from ..params import MoveParams, ProcessParams
 from ..planning.sequencing import MoveModel, Sequence, sequence
 from ..verify.simulate import simulate
-from ..verify.verifier import Verification, line_points, part_mesh, verify, verify_points
+from ..verify.verifier import Verification, VerifyPoints, line_points, part_mesh, verify, verify_points
 from .cells import CellPlan, CellPlans, DepthPrediction, plan_cells
 from .config import Config
 from .cross import cross_cells, sweep_where_along
@@ -505,20 +505,19 @@ def prior_terms(points_mm: np.ndarray, prior: Prior | None, config: Config
 
 def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, progress: bool = False,
                       desc: str = "verification", reach=None, basis_bin_s: float | None = None,
-                      prior: Prior | None = None, lines: bool = False) -> Verification:
+                      prior: Prior | None = None, lines: VerifyPoints | None = None) -> Verification:
     """The verifier's replay of ``traj`` on the part of ``face`` (:func:`hubopt.verify.verifier.verify`), at its
-    points drawn with ``seed`` and the resolution of the config's ``[verify]`` table; with ``lines``, also at
-    points along the face's edges and creases every half ``edge_spacing_mm``
-    (:func:`~hubopt.verify.verifier.line_points`; they stand for no area, so the figures over the face are the
-    random points').  reach : a
+    points drawn with ``seed`` and the resolution of the config's ``[verify]`` table, followed by ``lines`` when
+    given (:func:`face_lines`; they stand for no area, so the figures over the face are the random points').
+    reach : a
     :class:`~hubopt.pipeline.reach.Reach` map; with it the verifier also counts the poses where the tool strikes
     the part and gives the figures over the reachable face; basis_bin_s : the result also holds the depth split
     by the wear clock in bins this wide [s] (for calibration); prior : the depth the face had before (a
     rework), counted in the verified depth and figures."""
     res = config.verify
     points = verify_points(face.region, face.mesh, res, seed=seed)
-    if lines:
-        points = points.plus(line_points(face.region, face.mesh, res.edge_spacing_mm / 2))
+    if lines is not None:
+        points = points.plus(lines)
     bar = progress_bar(progress, 100, desc)
 
     def tick(fraction: float) -> None:
@@ -534,12 +533,18 @@ def verify_trajectory(traj: Trajectory, face: Face, config: Config, seed: int, p
         bar.close()
 
 
+def face_lines(face: Face, config: Config) -> VerifyPoints:
+    """The verifier's points along ``face``'s edges and creases, every half the config's ``[verify]
+    edge_spacing_mm`` (:func:`~hubopt.verify.verifier.line_points`)."""
+    return line_points(face.region, face.mesh, config.verify.edge_spacing_mm / 2)
+
+
 def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: bool = False,
                    prior: Prior | None = None) -> tuple[Motion, tuple[dict, ...]]:
     """With ``[plan] tighten = "solve"``, verify and tighten, at most ``tighten_rounds`` times: the verifier
     replays the refined trajectory on its own points (seed ``seed + 1 + round``, never those of the final
     verification, and points along the face's edges and creases, where a pad resting on them grinds deepest in a
-    band narrower than the random points' spacing: ``lines`` of :func:`verify_trajectory`); where its depth
+    band narrower than the random points' spacing: :func:`face_lines`, drawn once); where its depth
     exceeds wanted + over-grind - ``verify_guard_um`` by e, the refinement's limit at each of its own points
     within ``refine_spacing_mm`` of the spot is lowered to its model's depth there less e, and the feed is
     refined again from the last one; the current feed is also mended to those limits (see
@@ -588,19 +593,20 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         them hard (the rest it holds by a penalty); None where no feed that only speeds up holds them."""
         return mend_feed(motion.trajectory, motion.refinement, p, np.where(limit < untightened, limit, np.inf), caps)
     rounds = []
+    lines = face_lines(layout.face, config)     # the same every round: the face's edges and creases
     mend = cfg.tighten == "mend"                # the refined feed is verified and mended at once
     for r in range(most):
         if r >= solves and not mend:
             break
         v = verify_trajectory(motion.trajectory, layout.face, config, cfg.seed + 1 + r, progress,
-                              f"verify and {'mend' if mend else 'tighten'} {r + 1}", prior=prior, lines=True)
+                              f"verify and {'mend' if mend else 'tighten'} {r + 1}", prior=prior, lines=lines)
         excess = v.depth_um - bound
         mendable = excess > 0
         if prior is not None:
             mendable &= prior.at(v.points.points_mm) < bound
         bad = np.flatnonzero(mendable)
         row = {"round": r + 1, "within_tol": v.stats.within_tol, "points_over_guard": int(bad.size),
-               "line_points_over_guard": int(np.sum(mendable & (v.points.area_mm2 == 0))),
+               "line_points_over_guard": int(mendable[len(mendable) - len(lines):].sum()),
                "largest_excess_um": float(max(excess[mendable].max(initial=0.0), 0.0)),
                "over_points": v.over_points}
         if mend:

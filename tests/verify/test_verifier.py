@@ -315,8 +315,9 @@ def test_verify_and_tighten_leaves_no_point_over_at_points_it_never_saw(planned)
     assert v.points.seed == planned.plan.config.plan.seed == 0
     assert v.over_points == 0 and v.stats.max_over_um == 0.0
     # the rounds also checked the lines along the face's edges and creases: none of their points is over either
-    from hubopt.pipeline.plan import verify_trajectory
-    lines = verify_trajectory(planned.plan.trajectory, planned.face, planned.plan.config, 0, lines=True)
+    from hubopt.pipeline.plan import face_lines, verify_trajectory
+    lines = verify_trajectory(planned.plan.trajectory, planned.face, planned.plan.config, 0,
+                              lines=face_lines(planned.face, planned.plan.config))
     assert all(r["line_points_over_guard"] <= r["points_over_guard"] for r in rounds)
     assert len(lines.points) > len(v.points) and lines.over_points == 0
 
