@@ -186,6 +186,8 @@ def line_points(region: shapely.Geometry, face_mesh: trimesh.Trimesh, spacing_mm
     Where the pad rests on an edge or a ridge, it presses hardest on that line, and the depth falls off within a
     fraction of a millimetre of it: a random sample finds such a peak only by chance.  Each point stands for no
     area (area_mm2 0: figures weighted by area are the random points'); seed -1."""
+    if not (np.isfinite(spacing_mm) and spacing_mm > 0):
+        raise InputError(f"line_points: spacing_mm = {spacing_mm!r} mm; expected a positive number of mm")
     inner = region.buffer(-0.01)
     xy = [shapely.get_coordinates(shapely.segmentize(inner.boundary, spacing_mm))]
     bend = face_mesh.face_adjacency_angles > np.radians(crease_deg)

@@ -13,6 +13,7 @@ from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from hubopt.cli import main
+from hubopt.errors import InputError
 from hubopt.geometry.cloud import FaceCloud
 from hubopt.model.contact import DiscGrid, MeshSurface
 from hubopt.motion.trajectory import time_parameterise
@@ -270,6 +271,9 @@ def test_the_depth_peaks_on_the_lines_along_the_face_s_edges_and_creases():
     on_lines = both.depth_um[len(pts):]
     assert on_lines[ridge].max() >= alone.depth_um.max() > 0.0
     assert on_lines[ridge].max() > 1.05 * np.median(alone.depth_um[np.abs(pts.points_mm[:, 1]) < 10.0])
+    for bad in (0.0, -0.25, float("nan"), float("inf")):
+        with pytest.raises(InputError, match="spacing_mm"):
+            line_points(region, roof, bad)
 
 
 def test_verify_command_reverifies_a_written_plan(planned, small_hub, tmp_path, capsys):
