@@ -521,7 +521,9 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     tick; :class:`IterationTick`).  Returns the
     trajectory with the refined speeds (a lift or hop ramp leaving a contact run takes the run's last speed)
     and what was done; the figures are those of the executed speeds (the time parameterisation of the
-    result).  Where Ipopt stops early or with hard limits still broken, Ipopt's feed and the start's, each sped
+    result).  A solve that stops unsolved short of ``max_iter`` is run again from its start with Ipopt's
+    adaptive barrier (the monotone one can declare a feasible problem locally infeasible).  Where Ipopt stops
+    early or with hard limits still broken, Ipopt's feed and the start's, each sped
     up only where it grinds the points over them, the least that holds them (:func:`_local_speedup`), are
     candidates, taken when they break them less (or as little, at a lower objective); when the over-grind stage
     stops unsolved, its points are held so too (the mean square's feed alone ignores them), and its last iterate,
@@ -635,7 +637,9 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     seg = np.flatnonzero(L > 0)
     g = (w[seg + 1] - w[seg]) * w_ref / ca.DM(2 * p.a_max_mm_s2 * L[seg])
     # The start (the spacing stage's feed) is close: a monotone barrier from mu = 1e-3 (the adaptive barrier
-    # wanders far from it first).
+    # wanders far from it first).  Where the monotone barrier stops unsolved short of the iteration cap (it can
+    # declare the problem locally infeasible from a feasible start, when hard limits are held), the solve runs
+    # again from the same start with the adaptive barrier, and its result is taken when it solves.
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.linear_solver": "mumps",
             "ipopt.mumps_pivot_order": 0, "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-3, "ipopt.tol": 1e-3,
             "ipopt.max_iter": int(max_iter), "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes"}
@@ -667,11 +671,21 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
                 over, (knot_of[ramped], time_weight * ramp[ramped]), g.shape[0], A_hard)}
         if on_iteration is not None:            # the options hold the callback for as long as the solver lives
             o = {**o, "iteration_callback": IterationTick(f"{name}_tick", w.shape[0], gg.shape[0], on_iteration)}
-        solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, o)
-        sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=lbg, ubg=ubg)
-        st = solver.stats()
-        log.debug("feed refinement: %s %s", name, _times(st))
-        return st["return_status"], int(st["iter_count"]), np.asarray(sol["x"]).ravel()
+
+        def run(barrier: str):
+            """Ipopt's status, iterations and last iterate with the barrier ``barrier`` from x0."""
+            solver = ca.nlpsol(name, "ipopt", {"x": w, "f": f, "g": gg}, {**o, "ipopt.mu_strategy": barrier})
+            sol = solver(x0=x0, lbx=v_lo ** 2 / w_ref, ubx=v_hi ** 2 / w_ref, lbg=lbg, ubg=ubg)
+            st = solver.stats()
+            log.debug("feed refinement: %s (%s barrier) %s", name, barrier, _times(st))
+            return st["return_status"], int(st["iter_count"]), np.asarray(sol["x"]).ravel()
+        status, iters, x = run("monotone")
+        if status in IPOPT_SOLVED or status == "Maximum_Iterations_Exceeded":
+            return status, iters, x
+        log.info("feed refinement: %s stopped (%s) with the monotone barrier after %d iterations; solved again "
+                 "from the same start with the adaptive one", name, status, iters)
+        again, more, y = run("adaptive")
+        return (again, iters + more, y) if again in IPOPT_SOLVED else (status, iters + more, x)
 
 
     def slowness(w_scaled):

@@ -449,3 +449,49 @@ def test_an_iteration_tick_counts_every_ipopt_iteration_and_changes_nothing():
     assert first.iterations > 0
     assert len(ticks) == again.iterations + 2
     np.testing.assert_array_equal(ticked.speed_mm_s, plain.speed_mm_s)
+
+
+def test_a_solve_the_monotone_barrier_gives_up_is_solved_again_with_the_adaptive_one(monkeypatch):
+    """Ipopt's monotone barrier can stop a feasible refinement as "locally infeasible" (measured on a real
+    wheel's tighten round, with hard limits held).  Such a solve, here made to stop so at its start, is run again
+    from that start with the adaptive barrier, and its result is taken: the same convex optimum as the
+    refinement whose solves all succeed, not the start's feed; an iteration cap is not retried."""
+    import casadi as ca
+
+    from hubopt.motion import refine as refine_module
+    traj, timing, pts, model = _pass_on_plane(10.0)
+    kw = dict(aim_um=5.0, time_weight=0.0, over_weight=100.0)
+    _, plain = refine_feed(traj, timing, model, P, **kw)
+    real, barriers = ca.nlpsol, []
+
+    class GivesUp:
+        """A solver that stops at its start, as Ipopt's "Infeasible_Problem_Detected"."""
+
+        def __init__(self, solver):
+            self.solver, self.st = solver, None
+
+        def __call__(self, **args):
+            self.solver(**args)
+            self.st = {**self.solver.stats(), "return_status": "Infeasible_Problem_Detected", "iter_count": 3}
+            return {"x": args["x0"]}
+
+        def stats(self):
+            return self.st
+
+    def nlpsol(name, plugin, problem, opts):
+        barriers.append(opts["ipopt.mu_strategy"])
+        solver = real(name, plugin, problem, opts)
+        return GivesUp(solver) if opts["ipopt.mu_strategy"] == "monotone" else solver
+    monkeypatch.setattr(refine_module.ca, "nlpsol", nlpsol)
+    _, again = refine_feed(traj, timing, model, P, **kw)
+    assert barriers[:2] == ["monotone", "adaptive"] and len(barriers) % 2 == 0
+    assert again.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level") and again.iterations > 3
+    start = plain.before.rms_um
+    assert again.after.rms_um < start - 1.0
+    assert again.after.rms_um == pytest.approx(plain.after.rms_um, abs=0.05 * (start - plain.after.rms_um))
+    # an iteration cap is the caller's: not retried
+    barriers.clear()
+    monkeypatch.setattr(refine_module.ca, "nlpsol", lambda *a: (barriers.append(a[3]["ipopt.mu_strategy"]),
+                                                                real(*a))[1])
+    _, capped = refine_feed(traj, timing, model, P, max_iter=0, **kw)
+    assert capped.status == "Maximum_Iterations_Exceeded" and set(barriers) == {"monotone"}
