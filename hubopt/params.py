@@ -225,10 +225,10 @@ class ProcessParams(_TomlMixin):
     tilt_rad: float = spec(0.2094, "rad", "tilt omega of the disc about y_c", lo=0.0, hi=math.pi / 2)
     spindle_rpm: float = spec(5000.0, "r/min", "spindle speed", lo=0.0)
     preston_k: float = spec(0.0408, "um/(MPa*mm)", "Preston coefficient K: depth = K p v t", lo=0.0)
-    v_max_mm_s: float = spec(50.0, "mm/s", "largest feed V_max", lo=0.0)
+    v_max_mm_s: float = spec(50.0, "mm/s", "largest feed V_max", lo=0.0, hi=1e6)
     v_min_mm_s: float = spec(0.2, "mm/s", "slowest feed while grinding: bounds the dwell everywhere, and a force too "
                              "small to remove the wanted depth at this feed is refused", lo=0.0)
-    a_max_mm_s2: float = spec(10.0, "mm/s^2", "largest feed acceleration A_max", lo=0.0)
+    a_max_mm_s2: float = spec(10.0, "mm/s^2", "largest feed acceleration A_max", lo=0.0, hi=1e12)
     ds_mm: float = spec(1.0, "mm", "spacing of path points ds", lo=0.1, hi=10.0, lo_open=False, hi_open=False)
     force_n: float = spec(12.0, "N", "normal (axial) grinding force F", lo=0.0)
     target_depth_um: float = spec(80.0, "um", "wanted removal depth", lo=0.0)

@@ -20,6 +20,7 @@ def test_defaults_are_table_1():
     ("v_max_mm_s", 0.0), ("a_max_mm_s2", -1.0), ("spindle_rpm", 0.0), ("tilt_rad", 0.0),
     ("tilt_rad", math.pi / 2), ("tilt_rad", 2.0), ("beta", float("nan")), ("force_n", float("nan")),
     ("ds_mm", float("inf")), ("max_over_um", -1.0), ("pad_thickness_mm", 1e300), ("disc_radius_mm", 2000.0),
+    ("a_max_mm_s2", 1e300), ("v_max_mm_s", 1e300),
 ])
 def test_bad_values_name_field_value_and_range(field, value):
     with pytest.raises(ValueError) as exc:
