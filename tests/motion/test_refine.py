@@ -478,10 +478,12 @@ def test_a_solve_the_monotone_barrier_gives_up_is_solved_again_with_the_adaptive
         def stats(self):
             return self.st
 
+    gives_up = True                     # the monotone barrier's solves stop at their start
+
     def nlpsol(name, plugin, problem, opts):
         barriers.append(opts["ipopt.mu_strategy"])
         solver = real(name, plugin, problem, opts)
-        return GivesUp(solver) if opts["ipopt.mu_strategy"] == "monotone" else solver
+        return GivesUp(solver) if gives_up and opts["ipopt.mu_strategy"] == "monotone" else solver
     monkeypatch.setattr(refine_module.ca, "nlpsol", nlpsol)
     _, again = refine_feed(traj, timing, model, P, **kw)
     assert barriers[:2] == ["monotone", "adaptive"] and len(barriers) % 2 == 0
@@ -491,7 +493,6 @@ def test_a_solve_the_monotone_barrier_gives_up_is_solved_again_with_the_adaptive
     assert again.after.rms_um == pytest.approx(plain.after.rms_um, abs=0.05 * (start - plain.after.rms_um))
     # an iteration cap is the caller's: not retried
     barriers.clear()
-    monkeypatch.setattr(refine_module.ca, "nlpsol", lambda *a: (barriers.append(a[3]["ipopt.mu_strategy"]),
-                                                                real(*a))[1])
+    gives_up = False
     _, capped = refine_feed(traj, timing, model, P, max_iter=0, **kw)
     assert capped.status == "Maximum_Iterations_Exceeded" and set(barriers) == {"monotone"}

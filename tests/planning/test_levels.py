@@ -194,8 +194,8 @@ def test_bounded_lstsq_is_scipy_s_bvls_for_every_set(seed, k, shift):
         grad = M[i].T @ (M[i] @ x[i] - y[i])
         scale = np.abs(M[i]).max() * np.abs(y[i]).max() * len(rows)
         low, high = x[i] <= DWELL[0] + 1e-12, x[i] >= DWELL[1] - 1e-12
-        if i % 7:                                               # independent columns
+        if i % 7:                                               # independent columns: one minimiser
             assert np.all(np.abs(grad[~low & ~high]) <= 1e-10 * scale)
             assert np.all(grad[low] >= -1e-10 * scale) and np.all(grad[high] <= 1e-10 * scale)
-        if i % 7 and theirs <= mine + 1e-9 * max(mine, 1.0):    # full column rank: one minimiser
-            assert np.allclose(x[i], ref, rtol=1e-7, atol=1e-9 * DWELL[1])
+            if theirs <= mine + 1e-9 * max(mine, 1.0):
+                assert np.allclose(x[i], ref, rtol=1e-7, atol=1e-9 * DWELL[1])
