@@ -12,6 +12,7 @@ import numpy as np
 
 from ..pipeline.plan import Planned
 from ..verify.simulate import DepthMap
+from ..verify.verifier import UNTOUCHED_SHARE
 from .plot import plot_depth_histogram, plot_face_depth, plot_reach, plot_robot, plot_segmentation
 
 SUMMARY_ROWS = (("sub_regions", "sub-regions", "{:d}"), ("passes", "passes", "{:d}"), ("lifts", "lifts", "{:d}"),
@@ -40,6 +41,21 @@ def _figures_table(summary: dict[str, Any]) -> str:
         d = (fmt.format(p - v) if (v is not None and p is not None) else "-")
         rows.append(f"<tr><td>{html.escape(label)}</td><td><b>{cells[0]}</b></td><td>{cells[1]}</td><td>{d}</td></tr>")
     return "<table>" + head + "".join(rows) + "</table>"
+
+
+def _edge_table(summary: dict[str, Any]) -> str:
+    """The verified depth by the distance to the face's edge (:meth:`~hubopt.verify.verifier.Verification.
+    edge_bands`) as an HTML table (empty without a verification)."""
+    bands = (summary.get("verify") or {}).get("edge_bands")
+    if not bands:
+        return ""
+    head = ("<tr><th>distance to the face's edge [mm]</th><th>share of the area</th><th>within tolerance</th>"
+            "<th>untouched</th><th>mean depth [um]</th></tr>")
+    rows = "".join(f"<tr><td>{b['lo_mm']:g} - {'' if b['hi_mm'] is None else format(b['hi_mm'], 'g')}</td>"
+                   f"<td>{b['area_share']:.1%}</td><td>{b['within_tol']:.1%}</td><td>{b['untouched']:.1%}</td>"
+                   f"<td>{b['mean_um']:.1f}</td></tr>" for b in bands)
+    return ("<h2>Verified depth by the distance to the face's edge</h2><p>Over the reachable face; untouched: "
+            f"the program removes less than {UNTOUCHED_SHARE:.0%} of the wanted depth.</p><table>{head}{rows}</table>")
 
 
 def _rework_line(summary: dict[str, Any]) -> str:
@@ -127,6 +143,7 @@ img{{max-width:100%}}</style></head><body>
 <p>Spacing: {html.escape(summary['spacing'])}; wanted depth {p.target_depth_um:g} um, over-grind limit
 {p.max_over_um:g} um, force {p.force_n:g} N. {html.escape(source)}</p>
 {_figures_table(summary)}
+{_edge_table(summary)}
 {_rework_line(summary)}
 {tighten}
 <p>The verifier does not model: </p><ul>{missing}</ul>

@@ -216,7 +216,8 @@ class FeedRefinement:
     the model's depth (m,) [um] at its points before and after, their statistics over the area's points and
     (None without held points) after over the held points (the model's own figures, not the simulator's),
     and Ipopt's status, iterations and wall time [s]; fixed_um, target_um (m,) [um]: the fixed depth and the
-    wanted depth it planned with (None: none, the process's)."""
+    wanted depth it planned with (None: none, the process's); retried: the solves that the monotone barrier
+    stopped unsolved and that ran again with the adaptive one, retried_solved: how many of those it solved."""
 
     model: FeedModel = field(repr=False)
     speed_mm_s: np.ndarray = field(repr=False)
@@ -230,6 +231,8 @@ class FeedRefinement:
     held_after: DepthStats | None = None
     fixed_um: np.ndarray | None = field(default=None, repr=False)
     target_um: np.ndarray | None = field(default=None, repr=False)
+    retried: int = 0
+    retried_solved: int = 0
 
     def with_feed(self, slowness: np.ndarray, params: ProcessParams) -> FeedRefinement:
         """The refinement with the executed slowness (n,) [s/mm] at the model's waypoints as its feed: the
@@ -652,6 +655,7 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
     # trades them against the mean square.
     hard = np.flatnonzero(lim_o < lim_base)
     A_hard = to_casadi_sparse(sp.csr_matrix(Ao[hard])) if hard.size else None
+    retried = {"runs": 0, "solved": 0}          # the solves run again with the adaptive barrier
 
     def solve(name, rows_, x0):
         f = objective(w, WaK, WbK, w_ref, knot_of[ramped], rows_)
@@ -685,6 +689,8 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
         log.info("feed refinement: %s stopped (%s) with the monotone barrier after %d iterations; solved again "
                  "from the same start with the adaptive one", name, status, iters)
         again, more, y = run("adaptive")
+        retried["runs"] += 1
+        retried["solved"] += again in IPOPT_SOLVED
         return (again, iters + more, y) if again in IPOPT_SOLVED else (status, iters + more, x)
 
 
@@ -764,4 +770,4 @@ def refine_feed(traj: Trajectory, timing: Timing, model: FeedModel, params: Proc
              "tolerance %.1f %% -> %.1f %%, grinding %.0f s -> %.0f s", n, k, status, iters, wall,
              100 * stats[0].within_tol, 100 * stats[1].within_tol, stats[0].time_s, stats[1].time_s)
     return refined, FeedRefinement(model, 1.0 / sig1, before, after, stats[0], stats[1], status, iters, wall,
-                                   held, fixed_um, target_um)
+                                   held, fixed_um, target_um, retried["runs"], retried["solved"])

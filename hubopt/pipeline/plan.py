@@ -650,9 +650,11 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
                                            v_max_mm_s=caps, on_iteration=tick, **refine_settings(config))
         # "before" stays the spacing stage's feed: the refinement's figures compare the executed feed with it.
         first = motion.refinement
+        row["retried_solves"], row["retried_solved"] = refinement.retried, refinement.retried_solved
         refinement = replace(refinement, depth_before_um=first.depth_before_um, before=first.before,
                              iterations=first.iterations + refinement.iterations,
-                             wall_s=first.wall_s + refinement.wall_s)
+                             wall_s=first.wall_s + refinement.wall_s, retried=first.retried + refinement.retried,
+                             retried_solved=first.retried_solved + refinement.retried_solved)
         # The solve moves the feed everywhere, the mend only at the moves that grind the points past the lowered
         # limits; both hold those limits at the model's points.  The one whose model puts more of the face within
         # tolerance is kept: a solve that gives up much of the face to hold a few points is not.  A mend only
@@ -666,7 +668,8 @@ def tighten_motion(motion: Motion, layout: Layout, config: Config, progress: boo
         row["kept"] = "solve"
         if mended is not None and mended[1].after.within_tol > refinement.after.within_tol:
             row["kept"] = "mend"
-            traj, refinement = mended
+            traj, refinement = mended[0], replace(mended[1], retried=refinement.retried,
+                                                  retried_solved=refinement.retried_solved)
         motion = Motion(traj, time_parameterise(traj, p), refinement, motion.clearance)
         mend = r + 1 >= solves                              # the last solve: no tighten round verifies it
         log.info("verify and tighten, round %d: %d verified points over wanted + over-grind - %g um (largest excess "

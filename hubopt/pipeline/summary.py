@@ -28,6 +28,7 @@ def summary(planned: Planned, depth_map=None, verified=None) -> dict[str, Any]:
     ref = planned.refinement
     if ref is not None:
         out["refine"] = {"status": ref.status, "iterations": ref.iterations, "wall_s": ref.wall_s,
+                         "retried_solves": ref.retried, "retried_solved": ref.retried_solved,
                          "model_points": int(ref.model.in_area.sum()),
                          "model_held_points": int((~ref.model.in_area).sum()), "model_poses": ref.model.poses,
                          "model_max_over_um_after": ref.after.max_over_um,

@@ -174,6 +174,12 @@ def _edge_distance(region: shapely.Geometry, xy: np.ndarray) -> np.ndarray:
     return cKDTree(edge_xy).query(xy)[0]
 
 
+EDGE_BANDS_MM = (0.0, 1.0, 2.0, 4.0, 8.0, np.inf)
+"""The bands of distance to the face's edge [mm] over which :meth:`Verification.edge_bands` splits the figures."""
+
+UNTOUCHED_SHARE = 0.01
+"""A point whose depth from the program is below this share of the wanted depth counts as untouched."""
+
 CREASE_DEG = 5.0
 """Convex creases of the face that bend more than this [deg] between neighbouring triangles are lines of
 :func:`line_points` (a tessellated smooth face bends less from one triangle to the next)."""
@@ -255,6 +261,32 @@ class Verification:
         a = self.points.area_mm2
         return float(a[self.reachable].sum() / a.sum())
 
+    def edge_bands(self) -> list[dict]:
+        """The verified depth over the reachable face (the whole face without a map) by the distance to the
+        face's edge in the wheel plane: for each band [lo_mm, hi_mm) of :data:`EDGE_BANDS_MM` [mm] that holds
+        points, its share of that area (``area_share``), the share of the band within tolerance
+        (``within_tol``), the share that the program leaves untouched (``untouched``: its own depth below
+        ``UNTOUCHED_SHARE`` of the wanted, a prior not counted) and the mean depth ``mean_um`` [um].  The
+        bands' area shares sum to 1, and their within-tolerance shares, weighted by them, give the figure over
+        the reachable face (:attr:`reach_stats`)."""
+        p, e = self.params, self.points.edge_mm
+        keep = np.ones(len(self.depth_um), bool) if self.reachable is None or not self.reachable.any() \
+            else np.asarray(self.reachable, bool)
+        a = self.points.area_mm2
+        own = self.depth_um - (0.0 if self.prior_um is None else self.prior_um)
+        out = []
+        for b0, b1 in zip(EDGE_BANDS_MM[:-1], EDGE_BANDS_MM[1:]):
+            m = keep & (e >= b0) & (e < b1) & (a > 0)
+            if not m.any():
+                continue
+            w = a[m]
+            st = depth_stats(self.depth_um[m], p.target_depth_um, p.max_over_um, weights=w)
+            out.append({"lo_mm": b0, "hi_mm": None if np.isinf(b1) else b1,
+                        "area_share": float(w.sum() / a[keep].sum()), "within_tol": st.within_tol,
+                        "untouched": float(np.average(own[m] < UNTOUCHED_SHARE * p.target_depth_um, weights=w)),
+                        "mean_um": float(np.average(self.depth_um[m], weights=w))})
+        return out
+
     def to_dict(self) -> dict:
         """The figures as JSON-ready data."""
         s, e = self.stats, self.edge
@@ -268,7 +300,7 @@ class Verification:
                 "reachable_share": self.reachable_share, "within_tol_reachable": self.reach_stats.within_tol,
                 "within_tol_face": s.within_tol,
                 "program_max_depth_um": float(np.max(self.depth_um - (0 if self.prior_um is None else self.prior_um))),
-                "prior": self.prior_um is not None, **self.prior_figures()}
+                "prior": self.prior_um is not None, "edge_bands": self.edge_bands(), **self.prior_figures()}
 
     def prior_figures(self) -> dict:
         """With a prior (a rework): the points the prior alone puts over the limit (``over_points_before``), those

@@ -491,8 +491,12 @@ def test_a_solve_the_monotone_barrier_gives_up_is_solved_again_with_the_adaptive
     start = plain.before.rms_um
     assert again.after.rms_um < start - 1.0
     assert again.after.rms_um == pytest.approx(plain.after.rms_um, abs=0.05 * (start - plain.after.rms_um))
+    # every solve was retried and solved so, and the refinement says so; the plain one retried none
+    assert again.retried == again.retried_solved == len(barriers) // 2 >= 1
+    assert plain.retried == plain.retried_solved == 0
     # an iteration cap is the caller's: not retried
     barriers.clear()
     gives_up = False
     _, capped = refine_feed(traj, timing, model, P, max_iter=0, **kw)
     assert capped.status == "Maximum_Iterations_Exceeded" and set(barriers) == {"monotone"}
+    assert capped.retried == 0

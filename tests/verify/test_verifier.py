@@ -246,6 +246,35 @@ def test_a_slowed_spot_is_caught_where_a_coarse_cloud_misses_it():
     assert planner.stats.max_over_um == 0.0
 
 
+def test_the_figures_by_distance_to_the_edge_add_up_to_the_face_s_and_find_what_no_pass_touches():
+    """One pass along the middle of a 120 x 100 mm plate: the face's long edges lie 50 mm from it, beyond the
+    footprint's reach (half its width), so part of the band along the edge is untouched, and no band has more
+    untouched than out of tolerance.  Over the whole face and over a strip 10 mm each side of the pass (as the
+    reachable face), the bands' area shares sum to 1 and their within-tolerance shares and mean depths, weighted
+    by them, give the figures over that face; in the strip every band is touched."""
+    region = shapely.box(-60.0, -50.0, 60.0, 50.0)
+    pts = verify_points(region, PLATE, Resolution(), seed=3)
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    strip = np.abs(pts.points_mm[:, 1]) < 10.0
+    for reachable in (None, strip):
+        v = verify(traj, P, PLATE, pts, reachable=reachable)
+        bands = v.edge_bands()
+        keep = np.ones(len(pts), bool) if reachable is None else reachable
+        a = pts.area_mm2[keep]
+        share = np.array([b["area_share"] for b in bands])
+        assert share.sum() == pytest.approx(1.0, abs=1e-12)
+        assert share @ [b["within_tol"] for b in bands] == pytest.approx(v.reach_stats.within_tol, abs=1e-12)
+        assert share @ [b["mean_um"] for b in bands] == pytest.approx(np.average(v.depth_um[keep], weights=a))
+        lows = [b["lo_mm"] for b in bands]
+        assert lows == sorted(lows) and all(b["hi_mm"] is None or b["hi_mm"] > b["lo_mm"] for b in bands)
+        assert all(b["untouched"] <= 1.0 - b["within_tol"] + 1e-12 for b in bands)
+        if reachable is None:
+            assert bands[0]["lo_mm"] == 0.0 and bands[0]["untouched"] > 0.3
+            assert v.to_dict()["edge_bands"] == bands
+        else:
+            assert all(b["untouched"] == 0.0 for b in bands)
+
+
 def test_the_depth_peaks_on_the_lines_along_the_face_s_edges_and_creases():
     """A pass along the top of a roof (two planes at 8 deg each side of a ridge along x): the pad presses
     hardest on the ridge, so the deepest point is on it.  The line points lie on the region's edges (0.01 mm
