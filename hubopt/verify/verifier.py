@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -458,10 +459,12 @@ class _ForceBalance:
     MEMO_POSES = 500_000
     """Solved poses kept (:meth:`solve`), some 100 MB; beyond it the memo starts again."""
 
-    def solve(self, poses: _Poses, chunk: int = 256, force_n: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, poses: _Poses, chunk: int = 256, force_n: np.ndarray | None = None,
+              progress: Callable[[float], None] | None = None) -> np.ndarray:
         """h (k,) [mm] with F(h) = the force (k,) [N] (None: the set force), nan where no element meets the
         part.  Each pose's h depends on its frame and force alone, so a pose solved before (the same frame and
-        force, bit for bit: a verify round that changes only the feed) is taken from the memo."""
+        force, bit for bit: a verify round that changes only the feed) is taken from the memo.  progress : called
+        with the share of the poses to solve done, after every ``chunk`` of them."""
         k = len(poses.contact)
         F = np.broadcast_to(self.p.force_n if force_n is None else np.asarray(force_n, float), (k,))
         rows = np.ascontiguousarray(np.column_stack([poses.axes.reshape(k, 9), poses.centre, F]))
@@ -477,6 +480,8 @@ class _ForceBalance:
             if len(cut):
                 h[cut] = self._newton(g_cut, w_cut, F[sl][cut])
             out[sl] = h
+            if progress is not None:
+                progress(min(s + chunk, len(todo)) / len(todo))
         if len(self._memo) + len(todo) > self.MEMO_POSES:
             self._memo.clear()
         self._memo.update((keys[i], out[i]) for i in todo)
@@ -576,12 +581,14 @@ class _Runs:
         return move, np.clip(u, 0.0, 1.0)
 
 
-def _stations(traj: Trajectory, runs: _Runs, fb: _ForceBalance, quats: np.ndarray, res: Resolution):
+def _stations(traj: Trajectory, runs: _Runs, fb: _ForceBalance, quats: np.ndarray, res: Resolution,
+              progress: Callable[[float], None] | None = None):
     """h solved at stations along the contact runs: every ``step_mm`` of arc and at the runs' ends, and
     between two stations where h is not linear within ``h_tol_mm`` (the second difference at either end, or a
     midpoint off the chord, or contact at one end only), down to 1/32 of the step.  Returns the stations'
     arc positions (m,) and h (m,) (nan: the disc meets nothing), sorted by arc position (the runs are disjoint
-    in arc)."""
+    in arc).  progress : called with the share done (the regular stations' chunks, then each level of
+    midpoints)."""
     R = fb.p.disc_radius_mm
     sa, sb = runs.s_mm[runs.first], runs.s_mm[runs.last]
     n = np.maximum(np.ceil((sb - sa) / res.step_mm).astype(int), 1)
@@ -589,11 +596,11 @@ def _stations(traj: Trajectory, runs: _Runs, fb: _ForceBalance, quats: np.ndarra
     j = np.arange(len(run)) - np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
     s = np.repeat(sa, n + 1) + j * np.repeat((sb - sa) / n, n + 1)
 
-    def solve(run_, s_):
+    def solve(run_, s_, tick=None):
         move, u = runs.locate(run_, s_)
-        return fb.solve(_poses_at(traj, quats, move, u, R))
+        return fb.solve(_poses_at(traj, quats, move, u, R), progress=tick)
 
-    h = solve(run, s)
+    h = solve(run, s, None if progress is None else (lambda f: progress(0.75 * f)))
     # Intervals (i, i + 1) of one run; the first level flags them by the second difference at their ends.
     same = run[1:] == run[:-1]
     d2 = np.zeros(len(h))
@@ -604,11 +611,13 @@ def _stations(traj: Trajectory, runs: _Runs, fb: _ForceBalance, quats: np.ndarra
     bad = (np.maximum(d2[ia], d2[ia + 1]) > res.h_tol_mm) | (np.isnan(h[ia]) != np.isnan(h[ia + 1]))
     a_run, a_s, b_s, a_h, b_h = run[ia][bad], s[ia][bad], s[ia + 1][bad], h[ia][bad], h[ia + 1][bad]
     runs_, ss, hs = [run], [s], [h]
-    for _ in range(_REFINE_LEVELS):
+    for level in range(_REFINE_LEVELS):
         if not len(a_s):
             break
         ms = 0.5 * (a_s + b_s)
         mh = solve(a_run, ms)
+        if progress is not None:
+            progress(0.75 + 0.25 * (level + 1) / _REFINE_LEVELS)
         runs_.append(a_run)
         ss.append(ms)
         hs.append(mh)
@@ -786,9 +795,7 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
     speed = executed_speed(traj, p)
     fb = _ForceBalance.of(part_mesh, p, res.elements)
     runs = _Runs.of(traj)
-    st_s, st_h = _stations(traj, runs, fb, quats, res)
-    if progress is not None:
-        progress(0.4)
+    st_s, st_h = _stations(traj, runs, fb, quats, res, None if progress is None else (lambda f: progress(0.4 * f)))
     # Integration steps: every contact move cut into equal parts at most sub_mm long; h at a step's middle
     # linear in the arc between the stations of its run (nan next to a station that meets nothing).
     P = traj.points_mm

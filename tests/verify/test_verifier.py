@@ -275,6 +275,21 @@ def test_the_figures_by_distance_to_the_edge_add_up_to_the_face_s_and_find_what_
             assert all(b["untouched"] == 0.0 for b in bands)
 
 
+def test_the_progress_moves_while_the_stations_are_solved_and_leaves_the_depth_as_it_is():
+    """The stations' force balances (the verifier's first 40 %) report their progress as they go, chunk by
+    chunk: the reported share never falls, takes several values below 0.4 and ends at 1; the depth is the same,
+    bit for bit, as without a progress callback."""
+    region = shapely.box(-60.0, -50.0, 60.0, 50.0)
+    pts = verify_points(region, PLATE, Resolution(), seed=4)
+    traj = straight_pass(-80.0, 80.0, 0.0, 10.0)
+    res = Resolution(step_mm=0.05)                              # 3,201 stations: 13 chunks of 256
+    seen = []
+    v = verify(traj, P, PLATE, pts, res, progress=seen.append)
+    assert np.all(np.diff(seen) >= 0) and seen[-1] == 1.0
+    assert len({f for f in seen if 0.0 < f < 0.4}) >= 10
+    assert np.array_equal(v.depth_um, verify(traj, P, PLATE, pts, res).depth_um)
+
+
 def test_the_depth_peaks_on_the_lines_along_the_face_s_edges_and_creases():
     """A pass along the top of a roof (two planes at 8 deg each side of a ridge along x): the pad presses
     hardest on the ridge, so the deepest point is on it.  The line points lie on the region's edges (0.01 mm
