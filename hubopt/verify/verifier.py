@@ -247,11 +247,24 @@ class Verification:
     prior_um: np.ndarray | None = field(default=None, repr=False)
 
     @property
+    def reached(self) -> np.ndarray:
+        """(k,) bool: the points of the figures over the reachable face: those that a clear tool pose touches
+        (all without a map, or where the map reaches none)."""
+        if self.reachable is None or not self.reachable.any():
+            return np.ones(len(self.depth_um), bool)
+        return np.asarray(self.reachable, bool)
+
+    @property
+    def program_depth_um(self) -> np.ndarray:
+        """(k,) [um]: the depth that the program removes (the verified depth less a prior)."""
+        return self.depth_um if self.prior_um is None else self.depth_um - self.prior_um
+
+    @property
     def reach_stats(self) -> DepthStats:
         """The figures over the reachable face (the points that a clear tool pose touches; all without a map)."""
-        if self.reachable is None or self.reachable.all() or not self.reachable.any():
+        r, p = self.reached, self.params
+        if r.all():
             return self.stats
-        r, p = self.reachable, self.params
         return depth_stats(self.depth_um[r], p.target_depth_um, p.max_over_um, weights=self.points.area_mm2[r])
 
     @property
@@ -270,11 +283,7 @@ class Verification:
         ``UNTOUCHED_SHARE`` of the wanted, a prior not counted) and the mean depth ``mean_um`` [um].  The
         bands' area shares sum to 1, and their within-tolerance shares, weighted by them, give the figure over
         the reachable face (:attr:`reach_stats`)."""
-        p, e = self.params, self.points.edge_mm
-        keep = np.ones(len(self.depth_um), bool) if self.reachable is None or not self.reachable.any() \
-            else np.asarray(self.reachable, bool)
-        a = self.points.area_mm2
-        own = self.depth_um - (0.0 if self.prior_um is None else self.prior_um)
+        p, e, keep, a, own = self.params, self.points.edge_mm, self.reached, self.points.area_mm2, self.program_depth_um
         out = []
         for b0, b1 in zip(EDGE_BANDS_MM[:-1], EDGE_BANDS_MM[1:]):
             m = keep & (e >= b0) & (e < b1) & (a > 0)
@@ -300,7 +309,7 @@ class Verification:
                 "collisions": self.collisions, "collision_poses": self.collision_poses, "holds": self.holds,
                 "reachable_share": self.reachable_share, "within_tol_reachable": self.reach_stats.within_tol,
                 "within_tol_face": s.within_tol,
-                "program_max_depth_um": float(np.max(self.depth_um - (0 if self.prior_um is None else self.prior_um))),
+                "program_max_depth_um": float(np.max(self.program_depth_um)),
                 "prior": self.prior_um is not None, "edge_bands": self.edge_bands(), **self.prior_figures()}
 
     def prior_figures(self) -> dict:
@@ -316,7 +325,7 @@ class Verification:
         new = (self.depth_um > lim) & ~before
         return {"over_points_before": int(before.sum()), "over_points_new": int(new.sum()),
                 "max_new_over_um": float(np.max(self.depth_um[new] - lim, initial=0.0)),
-                "max_deepened_over_um": float(np.max((self.depth_um - self.prior_um)[before], initial=0.0))}
+                "max_deepened_over_um": float(np.max(self.program_depth_um[before], initial=0.0))}
 
 
 # ------------------------------------------------------------------------------------------ the motion
