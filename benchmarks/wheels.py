@@ -13,6 +13,11 @@ is planned at scale 1.  The folder is optional: without it only the shipped mode
     python benchmarks/wheels.py --json results/wheels.json [--models hub5 deepdish_12spoke_rcscale_mm]
     python benchmarks/wheels.py --merge a.json b.json --models --json results/wheels.json   # join runs
     python benchmarks/wheels.py --config cross.toml --json cross.json     # another configuration
+    python benchmarks/wheels.py --merge results/wheels.json --models --bands OUT --json results/wheels.json
+
+Each row also holds the verified reachable face by distance to the face's edge (``edge_bands``, from the plan's
+``verify.json``); ``--bands OUT`` attaches them to rows planned before they were written, from their plans in
+``OUT`` verified again by ``hubopt verify``, where that verification gives the row's figure exactly.
 """
 from __future__ import annotations
 
@@ -83,7 +88,30 @@ def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float, c
                     "reachable_along_passes_share": s.get("reachable_along_passes_share"),
                     "reachable_held_off_share": s.get("reachable_held_off_share"),
                     "planning_s": s["planning_s"]})
+        row["edge_bands"] = _edge_bands(folder)
     return row
+
+
+def _edge_bands(folder: Path) -> list | None:
+    """The verified reachable face by distance to the face's edge, from the plan's ``verify.json`` (None without
+    one, or from a hubopt that did not write them)."""
+    verify = folder / "verify.json"
+    return json.loads(verify.read_text()).get("edge_bands") if verify.is_file() else None
+
+
+def attach_bands(rows: list[dict], out: Path) -> None:
+    """Attach to each row the edge bands of ``out/wheels_<model>/verify.json`` (``hubopt verify`` run again on
+    the row's own plan) when that verification reproduces the row's share within tolerance over the reachable
+    face exactly; a row whose plan is missing or whose figure differs keeps what it had, and is named."""
+    for row in rows:
+        verify = out / f"wheels_{row['model']}" / "verify.json"
+        v = json.loads(verify.read_text()) if verify.is_file() else {}
+        if v.get("edge_bands") is not None and v.get("within_tol_reachable") == row.get("within_tol_reachable"):
+            row["edge_bands"] = v["edge_bands"]
+        else:
+            print(f"{row['model']}: no edge bands attached ({verify} is missing, has none, or gives "
+                  f"{v.get('within_tol_reachable')!r} within tolerance against the row's "
+                  f"{row.get('within_tol_reachable')!r})")
 
 
 def main() -> None:
@@ -93,6 +121,8 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=5400.0, help="wall-time limit of one plan [s]")
     ap.add_argument("--merge", nargs="*", default=[], help="JSON files of other runs whose rows to add")
     ap.add_argument("--config", help="TOML file passed to every plan's --config (default: none, the defaults)")
+    ap.add_argument("--bands", help="a folder of the rows' plans verified again (hubopt verify): attach their edge "
+                                    "bands to the rows whose figures they reproduce")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     models = all_models()
@@ -115,6 +145,8 @@ def main() -> None:
                   f"um, {row['collisions']} collisions, {row['wall_s']:.0f} s; {row['axis']}")
         else:
             print(f"{name}: not planned: {row['error']}")
+    if args.bands:
+        attach_bands(rows, Path(args.bands))
     rows = sorted(rows, key=lambda r: r["model"])        # the table by name, however the runs were joined
     real = [r for r in rows if r["model"] in real_wheels()]
     not_run = sorted(set(models) - {r["model"] for r in rows})

@@ -165,6 +165,11 @@ def verify(d: dict) -> list[str]:
     return out
 
 
+def _band_head(band: dict) -> str:
+    lo, hi = band["lo_mm"], band["hi_mm"]
+    return f"{lo:g}+ mm" if hi is None else f"{lo:g}-{hi:g} mm"
+
+
 def wheels(d: dict, intro: str = "Every shipped model and the real wheels of `../shared/wheels/`, planned with the "
            "units' scale alone (the wheel frame found by `--axis auto`), judged by the verifier:") -> list[str]:
     out = [intro, ""]
@@ -180,6 +185,14 @@ def wheels(d: dict, intro: str = "Every shipped model and the real wheels of `..
                    "within tol. (face)", "largest over-grind [um]", "points over", "collisions", "wall [s]",
                    "error or warning"], rows)
     out += ["", "Wheel frames found: " + "; ".join(f"{r['model']}: {r['axis']}" for r in d["rows"] if r["axis"])]
+    banded = [r for r in d["rows"] if r.get("edge_bands")]
+    if banded:
+        heads = [_band_head(b) for b in banded[0]["edge_bands"]]
+        out += ["", "The reachable face by distance to the face's edge (`edge_bands` of each plan's `verify.json`): "
+                "each band's share of the area / share within tolerance / share the program leaves untouched:", ""]
+        out += _table(["model"] + heads, [[r["model"]] + [f"{_pct(b['area_share'])} / {_pct(b['within_tol'])} / "
+                                                          f"{_pct(b['untouched'])}" for b in r["edge_bands"]]
+                                          for r in banded])
     if d.get("not_run"):
         out += ["", "Not run: " + ", ".join(d["not_run"])]
     if "targets" in d:
