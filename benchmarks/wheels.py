@@ -88,15 +88,15 @@ def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float, c
                     "reachable_along_passes_share": s.get("reachable_along_passes_share"),
                     "reachable_held_off_share": s.get("reachable_held_off_share"),
                     "planning_s": s["planning_s"]})
-        row["edge_bands"] = _edge_bands(folder)
+        row["edge_bands"] = _verified(folder).get("edge_bands")
     return row
 
 
-def _edge_bands(folder: Path) -> list | None:
-    """The verified reachable face by distance to the face's edge, from the plan's ``verify.json`` (None without
-    one, or from a hubopt that did not write them)."""
+def _verified(folder: Path) -> dict:
+    """The figures of the plan's ``verify.json`` in ``folder`` (empty without one); its ``edge_bands``: the verified
+    reachable face by distance to the face's edge (absent from a hubopt that did not write them)."""
     verify = folder / "verify.json"
-    return json.loads(verify.read_text()).get("edge_bands") if verify.is_file() else None
+    return json.loads(verify.read_text()) if verify.is_file() else {}
 
 
 def attach_bands(rows: list[dict], out: Path) -> None:
@@ -104,12 +104,12 @@ def attach_bands(rows: list[dict], out: Path) -> None:
     the row's own plan) when that verification reproduces the row's share within tolerance over the reachable
     face exactly; a row whose plan is missing or whose figure differs keeps what it had, and is named."""
     for row in rows:
-        verify = out / f"wheels_{row['model']}" / "verify.json"
-        v = json.loads(verify.read_text()) if verify.is_file() else {}
+        folder = out / f"wheels_{row['model']}"
+        v = _verified(folder)
         if v.get("edge_bands") is not None and v.get("within_tol_reachable") == row.get("within_tol_reachable"):
             row["edge_bands"] = v["edge_bands"]
         else:
-            print(f"{row['model']}: no edge bands attached ({verify} is missing, has none, or gives "
+            print(f"{row['model']}: no edge bands attached ({folder / 'verify.json'} is missing, has none, or gives "
                   f"{v.get('within_tol_reachable')!r} within tolerance against the row's "
                   f"{row.get('within_tol_reachable')!r})")
 

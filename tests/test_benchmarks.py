@@ -28,4 +28,4 @@ def test_edge_bands_are_attached_only_to_the_rows_whose_figures_a_new_verificati
     assert rows[2]["edge_bands"] == bands[:1]             # no plan to verify: the row keeps what it had
     said = capsys.readouterr().out
     assert "other:" in said and "gone:" in said and "same:" not in said
-    assert wheels._edge_bands(tmp_path / "wheels_same") == bands and wheels._edge_bands(tmp_path) is None
+    assert wheels._verified(tmp_path / "wheels_same")["edge_bands"] == bands and wheels._verified(tmp_path) == {}
