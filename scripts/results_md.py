@@ -292,6 +292,8 @@ SECTIONS: list[tuple[str, str, str, Callable[[dict], list[str]]]] = [
     ("wheels", "Real wheels", "benchmarks/wheels.py", wheels),
     ("wheels_beside", "Real wheels with the disc beside the passes (`[plan] cross = \"beside\"`)",
      "benchmarks/wheels.py --config", wheels_with_config),
+    ("wheels_amax", "Real wheels with a faster change of feed (`[process] a_max_mm_s2 = 100`)",
+     "benchmarks/wheels.py --config", wheels_with_config),
     ("cell", "The robot cell", "benchmarks/cell.py", cell),
     ("batch", "Batches on Dask", "benchmarks/batch.py", batch),
     ("calibrate", "Measurement and calibration", "benchmarks/calibrate.py", calibrate),
