@@ -187,12 +187,15 @@ def wheels(d: dict, intro: str = "Every shipped model and the real wheels of `..
     out += ["", "Wheel frames found: " + "; ".join(f"{r['model']}: {r['axis']}" for r in d["rows"] if r["axis"])]
     banded = [r for r in d["rows"] if r.get("edge_bands")]
     if banded:
-        heads = [_band_head(b) for b in banded[0]["edge_bands"]]
+        # a plan's verify.json leaves out a band that holds none of its points: the columns are every row's bands
+        heads = sorted({_band_head(b): b["lo_mm"] for r in banded for b in r["edge_bands"]}.items(),
+                       key=lambda kv: kv[1])
         out += ["", "The reachable face by distance to the face's edge (`edge_bands` of each plan's `verify.json`): "
                 "each band's share of the area / share within tolerance / share the program leaves untouched:", ""]
-        out += _table(["model"] + heads, [[r["model"]] + [f"{_pct(b['area_share'])} / {_pct(b['within_tol'])} / "
-                                                          f"{_pct(b['untouched'])}" for b in r["edge_bands"]]
-                                          for r in banded])
+        cells = [{_band_head(b): f"{_pct(b['area_share'])} / {_pct(b['within_tol'])} / {_pct(b['untouched'])}"
+                  for b in r["edge_bands"]} for r in banded]
+        out += _table(["model"] + [h for h, _ in heads],
+                      [[r["model"]] + [c.get(h, "-") for h, _ in heads] for r, c in zip(banded, cells)])
     if d.get("not_run"):
         out += ["", "Not run: " + ", ".join(d["not_run"])]
     if "targets" in d:

@@ -29,3 +29,28 @@ def test_edge_bands_are_attached_only_to_the_rows_whose_figures_a_new_verificati
     said = capsys.readouterr().out
     assert "other:" in said and "gone:" in said and "same:" not in said
     assert wheels._verified(tmp_path / "wheels_same")["edge_bands"] == bands and wheels._verified(tmp_path) == {}
+
+
+def test_the_band_table_puts_each_band_in_its_own_column_when_a_row_has_fewer(tmp_path):
+    """A plan's verify.json leaves out a band that holds none of its points; its row's other bands stay under their
+    own heads and the missing one reads "-"."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import results_md
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+
+    def band(lo, hi, within):
+        return {"lo_mm": lo, "hi_mm": hi, "area_share": 0.5, "within_tol": within, "untouched": 0.0, "mean_um": 80.0}
+    blank = {k: None for k in ("commit", "scale", "exit", "reachable_share", "within_tol_reachable",
+                               "within_tol_face", "max_over_um", "over_points", "collisions", "wall_s", "error")}
+    rows = [{**blank, "model": "wide", "planned": True, "axis": "",
+             "edge_bands": [band(0.0, 1.0, 0.1), band(1.0, 8.0, 0.2), band(8.0, None, 0.3)]},
+            {**blank, "model": "narrow", "planned": True, "axis": "",
+             "edge_bands": [band(0.0, 1.0, 0.4), band(1.0, 8.0, 0.5)]}]
+    lines = results_md.wheels({"rows": rows})
+    table = [line for line in lines if line.startswith("| model | 0-1 mm")]
+    assert table == ["| model | 0-1 mm | 1-8 mm | 8+ mm |"]
+    at = lines.index(table[0])
+    assert lines[at + 2] == "| wide | 50.0 % / 10.0 % / 0.0 % | 50.0 % / 20.0 % / 0.0 % | 50.0 % / 30.0 % / 0.0 % |"
+    assert lines[at + 3] == "| narrow | 50.0 % / 40.0 % / 0.0 % | 50.0 % / 50.0 % / 0.0 % | - |"
