@@ -281,6 +281,11 @@ class MoveParams(_TomlMixin):
                                lo_open=False, hi_open=False)
     lift_mm: float = spec(10.0, "mm", "lift height above the surface for a travel move", lo=0.0, hi=1000.0,
                           lo_open=False, hi_open=False)
+    approach_mm: float = spec(3.0, "mm", "a landing flies at the landing speed down to this far above where the "
+                              "pad first touches the face (its compression under the force at the run's first "
+                              "waypoint), and from there at the run's first feed; a lift flies at the feed until "
+                              "the pad is this far clear, then at the landing speed (an allowance for the part's "
+                              "position and shape)", lo=0.0, hi=1000.0, lo_open=False, hi_open=False)
     start_mm: tuple = spec((0.0, 0.0, 100.0), "mm", "tool start position (x, y, z)")
     hop_mm: float = spec(2.0, "mm", "height of the hop between neighbouring passes (ramps off and on at the "
                          "passes' feeds, across at the travel speed); 0: stay in contact on the surface",

@@ -517,6 +517,21 @@ def approach_many(frames: list[ToolFrames], surface: GapSurface, params: Process
     return out if np.ndim(force_n) else out[:, 0]
 
 
+def least_gaps(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams,
+               grid: DiscGrid = DiscGrid(20, 90), batch: int = 256) -> np.ndarray:
+    """The least gap (k,) [mm] along -z_d from the unloaded pad to ``surface`` at each pose: how far the pad is
+    clear of it (negative: pressed into it; inf: nothing below it), over ``grid``'s elements and as many points
+    on the disc's rim (where the tilted pad is lowest)."""
+    local, _ = _disc_local(grid, params)
+    th = 2.0 * np.pi * np.arange(grid.sectors) / grid.sectors
+    rim = params.disc_radius_mm * np.column_stack([np.cos(th), np.sin(th), np.zeros_like(th)])
+    local = np.vstack([rim, local])
+    out = np.empty(len(frames))
+    for s, gaps in _batched_gaps(frames, surface, local, batch):
+        out[s:s + len(gaps)] = gaps.min(axis=1)
+    return out
+
+
 def approach_at_least(frames: list[ToolFrames], surface: GapSurface, params: ProcessParams, h_mm: float,
                       grid: DiscGrid = DiscGrid(20, 90), batch: int = 256) -> np.ndarray:
     """(k,) bool: the approach h(F) at each pose is at least ``h_mm`` [mm], without solving for it: F(h) grows

@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, polyline_on_surface
-from ..model.contact import DiscGrid, GapSurface, approach_many, tool_axes, tool_frames
+from ..model.contact import DiscGrid, GapSurface, approach_many, least_gaps, tool_axes, tool_frames
 from ..params import MoveParams, ProcessParams
 from ..planning.sequencing import Sequence
 
@@ -315,6 +315,54 @@ def leave_out(traj: Trajectory, keep: np.ndarray, moves: MoveParams, split: np.n
         k = b + 1
     return Trajectory(np.array(P), np.array(N), np.array(D), np.array(V, float), np.array(C, bool),
                       np.array(K, int)), left_out
+
+
+def fly_ramps(traj: Trajectory, surface: GapSurface, params: ProcessParams, moves: MoveParams,
+              step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90)) -> tuple[Trajectory, int]:
+    """The trajectory with its landings and lifts flown at the landing speed where the pad is clear of the face.
+
+    A move between the air and a contact waypoint e (a landing onto it or a lift off it) planned slower than
+    ``moves.landing_mm_s`` (at the run's feed, so that the tool touches down already moving) is sampled every
+    ``step_mm`` from e, the tool posed as at e, and its least gap to ``surface`` (the pad unloaded, along the
+    tool's axis, :func:`~hubopt.model.contact.least_gaps`) found at each sample.  It is split at the sample
+    nearest e beyond which every sample is more than ``moves.approach_mm`` clear: the part nearer e keeps its
+    planned speed, the rest flies at the landing speed.  A move with no such sample (a hop) is left whole.
+    The contact moves and every move's path are unchanged: the tool grinds the same, sooner.  Returns the
+    trajectory and how many moves were split."""
+    c = np.asarray(traj.contact, bool)
+    P = traj.points_mm
+    ks = np.flatnonzero(c[:-1] ^ c[1:])                          # move k -> k + 1 between the air and a contact
+    ks = ks[traj.speed_mm_s[ks + 1] < moves.landing_mm_s]
+    e = np.where(c[ks], ks, ks + 1)                              # its contact end
+    a = np.where(c[ks], ks + 1, ks)                              # its end in the air
+    length = np.linalg.norm(P[a] - P[e], axis=1)
+    count = np.floor(length / step_mm).astype(int)               # samples j = 1..count, j step_mm from e
+    move_of = np.repeat(np.arange(len(ks)), count)
+    j = np.arange(len(move_of)) - np.repeat(np.cumsum(count) - count, count) + 1
+    u = j * step_mm / length[move_of]
+    pts = P[e][move_of] + u[:, None] * (P[a] - P[e])[move_of]
+    frames = [tool_frames(q, traj.normals[k], traj.feed_dir[k], params) for q, k in zip(pts, e[move_of])]
+    clear = least_gaps(frames, surface, params, grid) > moves.approach_mm
+    # per move: the first sample from which every sample on to the air end is clear
+    split_u = np.full(len(ks), np.inf)
+    for m, (cl, um) in enumerate(zip(np.split(clear, np.cumsum(count)[:-1]), np.split(u, np.cumsum(count)[:-1]))):
+        tail = len(cl) if cl.all() else int(np.argmin(cl[::-1]))          # clear samples at the air end
+        if tail:
+            split_u[m] = um[len(cl) - tail]
+    ok = split_u < 1.0
+    ks, e, a, u_s = ks[ok], e[ok], a[ok], split_u[ok]
+    if not len(ks):
+        return traj, 0
+    q = P[e] + u_s[:, None] * (P[a] - P[e])
+    speed = np.array(traj.speed_mm_s, float, copy=True)
+    lift = c[ks]
+    speed[ks[lift] + 1] = moves.landing_mm_s                     # a lift's upper part
+    q_speed = np.where(lift, traj.speed_mm_s[ks + 1], moves.landing_mm_s)   # arriving at q: a lift's lower part
+    at = ks + 1                                                  # at its feed, a landing's upper part fast
+    out = Trajectory(np.insert(P, at, q, axis=0), np.insert(traj.normals, at, traj.normals[e], axis=0),
+                     np.insert(traj.feed_dir, at, traj.feed_dir[e], axis=0), np.insert(speed, at, q_speed),
+                     np.insert(c, at, False), np.insert(traj.cell, at, traj.cell[a]))
+    return out, int(len(ks))
 
 
 def move_poses(traj: Trajectory, first: int, last: int, params: ProcessParams, step_mm: float = 2.0

@@ -56,6 +56,7 @@ from ..motion.trajectory import (
     build_trajectory,
     clear_trajectory,
     drop_bottomed,
+    fly_ramps,
     leave_out,
     safe_air_moves,
     time_parameterise,
@@ -269,6 +270,21 @@ def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motio
     counts.update(_routing_counts(routing))
     traj = turn_limited(traj, p, moves.max_turn_deg_s)
     return Motion(traj, time_parameterise(traj, p), clearance=counts)
+
+
+def fly_landings(motion: Motion, layout: Layout, config: Config) -> Motion:
+    """The motion with its landings and lifts flown at the landing speed until the pad is within
+    ``[moves] approach_mm`` of the part (:func:`~hubopt.motion.trajectory.fly_ramps`, the gaps to the whole part
+    under the disc), timed again; the contact moves, and so the depth, are unchanged."""
+    p = config.process
+    flown, split = fly_ramps(motion.trajectory, layout.face.contact_surface(p.pad_thickness_mm), p, config.moves)
+    if not split:
+        return motion
+    timing = time_parameterise(flown, p)
+    log.info("trajectory: %d landings and lifts flown at %.0f mm/s while the pad is over %.1f mm clear of the part "
+             "(moves %.1f s -> %.1f s)", split, config.moves.landing_mm_s, config.moves.approach_mm,
+             motion.timing.air_s, timing.air_s)
+    return replace(motion, trajectory=flown, timing=timing, clearance={**motion.clearance, "ramps_split": split})
 
 
 _TRIM_ROUNDS = 500
@@ -758,6 +774,7 @@ def plan_hub(model: str | Path | None = None, config: Config = Config(), *, surf
         with iteration_bar(progress, "feed refinement") as tick:
             motion = timed("refine_s", refine_motion, motion, layout, config, prior, on_iteration=tick)
         motion, rounds = timed("tighten_s", tighten_motion, motion, layout, config, progress, prior)
+    motion = timed("sequencing_and_trajectory_s", fly_landings, motion, layout, config)
     robot = timed("cell_s", cell_reach, motion.trajectory, motion.timing, config.process, config.tool, config.cell)
     traj, timing, robot, slowed = joint_limited_air(motion.trajectory, motion.timing, robot, config.process,
                                                     config.cell)

@@ -18,11 +18,12 @@ from hubopt.motion.trajectory import (
     Trajectory,
     acceleration,
     drop_bottomed,
+    fly_ramps,
     share_slowness,
     time_parameterise,
     turn_limited,
 )
-from hubopt.params import ProcessParams
+from hubopt.params import MoveParams, ProcessParams
 
 P = ProcessParams()
 GRID = DiscGrid(20, 90)
@@ -83,6 +84,61 @@ def test_bottomed_waypoints_are_dropped_at_run_ends_only(plate):
     # Nothing to drop: the same trajectory back.
     again, none = drop_bottomed(out, plate, P, GRID)
     assert none == 0 and len(again) == len(out)
+
+
+@pytest.mark.parametrize("approach", [1.0, 3.0, 6.0])
+def test_landings_and_lifts_fly_fast_only_where_the_pad_is_clear(plate, approach):
+    """Runs on the plate at 0.5 mm/s: two joined by a 2 mm hop, landed on from 10 mm up and 10 mm behind and
+    lifted off 10 mm up and ahead (both ramps at the feed), and a third landed on the same way and lifted off at
+    12 mm/s, faster than landing.  On a plane the pad's least gap along the tilted axis is the rise over
+    cos(tilt): each slow ramp is split where it first exceeds ``approach`` on the way to the air (within the
+    1 mm sampling), the part below at the feed, the part above at the landing speed; a hop whose top is not
+    that clear and the fast lift stay whole; the contact moves are unchanged and the program is only faster."""
+    moves = MoveParams(approach_mm=approach)
+    feed = 0.5
+    def on_plate(x):
+        return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    r1, r2, r3 = np.arange(120.0, 140.1, 1.0), np.arange(142.0, 160.1, 1.0), np.arange(165.0, 170.1, 1.0)
+    pts = np.vstack([[[110.0, 0.0, 10.0]], on_plate(r1), [[142.0, 0.0, 2.0]], [[140.0, 0.0, 2.0]], on_plate(r2),
+                     [[170.0, 0.0, 10.0]], [[155.0, 0.0, 10.0]], on_plate(r3), [[170.0, 0.0, 10.0]]])
+    k = len(pts)
+    contact = np.r_[False, np.ones(len(r1), bool), False, False, np.ones(len(r2), bool), False, False,
+                    np.ones(len(r3), bool), False]
+    speed = np.where(contact, feed, 20.0)
+    speed[1] = feed                                          # the landing at the run's first feed
+    speed[len(r1) + 1] = feed                                # the hop: off at the feed, across, on at the feed
+    speed[len(r1) + len(r2) + 3] = feed                      # the lift at the run's last feed
+    speed[-1] = 12.0                                         # a lift faster than landing
+    traj = Trajectory(pts.copy(), np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([1.0, 0.0, 0.0], (k, 1)), speed,
+                      contact, np.zeros(k, int))
+    out, split = fly_ramps(traj, plate, P, moves)
+    hop_clear = 2.0 / np.cos(P.tilt_rad) > approach
+    assert split == 3 + 2 * hop_clear
+    new = np.ones(len(out), bool)
+    i = 0
+    for j, q in enumerate(out.points_mm):                    # the original waypoints, in order
+        if i < k and np.allclose(q, pts[i]):
+            new[j], i = False, i + 1
+    np.testing.assert_array_equal(out.points_mm[~new], pts)                    # every waypoint kept, in order
+    np.testing.assert_array_equal(out.contact[~new], contact)
+    np.testing.assert_array_equal(out.speed_mm_s[out.contact], speed[contact])  # the feed is the plan's
+    assert not out.contact[new].any()
+    rise_per_mm = 1.0 / np.sqrt(2.0)                         # the ramps climb at 45 degrees
+    for q in np.flatnonzero(new):
+        a, b = out.points_mm[q - 1], out.points_mm[q + 1]
+        assert np.linalg.norm(np.cross(b - a, out.points_mm[q] - a)) < 1e-9           # on the move it splits
+        gap = out.points_mm[q, 2] / np.cos(P.tilt_rad)
+        assert approach < gap <= approach + rise_per_mm / np.cos(P.tilt_rad) + 0.05
+        landing = out.contact[q + 1]
+        assert out.speed_mm_s[q] == (moves.landing_mm_s if landing else feed)   # the upper part fast
+        assert out.speed_mm_s[q + 1] == (feed if landing else moves.landing_mm_s)
+    before, after = time_parameterise(traj, P), time_parameterise(out, P)
+    assert after.contact_s == pytest.approx(before.contact_s, rel=1e-12)
+    assert after.air_s < before.air_s
+    # nothing slow to split: the same trajectory back
+    fast = Trajectory(traj.points_mm, traj.normals, traj.feed_dir, np.maximum(speed, moves.landing_mm_s), contact,
+                      traj.cell)
+    assert fly_ramps(fast, plate, P, moves) == (fast, 0)
 
 
 def test_every_contact_waypoint_lies_on_the_surface(planned):
