@@ -87,7 +87,7 @@ def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float, c
                     "gate_passed": s["gate"]["passed"], "clearance": s.get("clearance"),
                     "reachable_along_passes_share": s.get("reachable_along_passes_share"),
                     "reachable_held_off_share": s.get("reachable_held_off_share"),
-                    "planning_s": s["planning_s"]})
+                    "planning_s": s["planning_s"], "program_s": s.get("total_s"), "air_s": s.get("air_s")})
         row["edge_bands"] = _verified(folder).get("edge_bands")
     return row
 

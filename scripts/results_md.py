@@ -179,11 +179,12 @@ def wheels(d: dict, intro: str = "Every shipped model and the real wheels of `..
                      _f(r["exit"]), _pct(r["reachable_share"]), _pct(r.get("reachable_along_passes_share")),
                      _pct(r["within_tol_reachable"]),
                      _pct(r["within_tol_face"]), _f(r["max_over_um"], 2), _f(r["over_points"]), _f(r["collisions"]),
-                     _f(r["wall_s"], 0), (r["error"] or "").replace("|", "/")[:160]])
+                     _f(r.get("program_s"), 0), _f(r.get("air_s"), 0), _f(r["wall_s"], 0),
+                     (r["error"] or "").replace("|", "/")[:160]])
     out += _table(["model", "commit", "scale", "planned", "exit", "reachable", "reachable along the passes",
                    "within tol. (reachable)",
-                   "within tol. (face)", "largest over-grind [um]", "points over", "collisions", "wall [s]",
-                   "error or warning"], rows)
+                   "within tol. (face)", "largest over-grind [um]", "points over", "collisions", "program [s]",
+                   "in the air [s]", "wall [s]", "error or warning"], rows)
     out += ["", "Wheel frames found: " + "; ".join(f"{r['model']}: {r['axis']}" for r in d["rows"] if r["axis"])]
     banded = [r for r in d["rows"] if r.get("edge_bands")]
     if banded:
