@@ -30,9 +30,15 @@ from ..motion.trajectory import Timing, Trajectory, contact_runs, time_parameter
 from ..params import ProcessParams
 from .robots import Arm, CellParams, ToolData, tool_data
 
+EXACT_SOLVES = 1_500_000
+"""The placement search solves every waypoint at every candidate placement when that takes at most this many
+inverse kinematics solves in all (with the default cell's 72 rotations, plans up to about 20,000 waypoints): a
+sample's estimate ranks placements by how often its stride meets a few unreached waypoints, and can pass over the
+one placement that reaches them all."""
+
 SEARCH_POSES = 2000
-"""The placement search solves at most this many waypoints (every k-th) per candidate rotation, over all its
-candidate positions together (at least 200 per position)."""
+"""Beyond :data:`EXACT_SOLVES`, the placement search solves at most this many waypoints (every k-th) per
+candidate rotation, over all its candidate positions together (at least 200 per position)."""
 
 CONFIRM = 6
 """The placements that the search's sample ranks best and that are then solved on every waypoint, the best of
@@ -317,10 +323,11 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
                ) -> CellReach:
     """The cell's arm against a trajectory (see the module).  The wheel's placement is searched first: every
     rotation ``rotation_step_deg`` apart (``[cell] rotation = "auto"``) at every position of
-    :meth:`~hubopt.cell.robots.CellParams.offsets`, each judged on an even sample of the waypoints (at most
-    :data:`SEARCH_POSES` in all the candidates' solves, at least 200 each) by the waypoints it leaves out of
-    reach, then by its worst margin, then by how little it moves the wheel; the :data:`CONFIRM` best are solved
-    on every waypoint and the best of them by the same order is kept."""
+    :meth:`~hubopt.cell.robots.CellParams.offsets`, each judged by the waypoints it leaves out of reach, then by
+    its worst margin, then by how little it moves the wheel.  Each is solved on every waypoint when all of them
+    take at most :data:`EXACT_SOLVES` solves; otherwise on an even sample of the waypoints (at most
+    :data:`SEARCH_POSES` in all the candidates' solves, at least 200 each), and the :data:`CONFIRM` best are
+    then solved on every waypoint and the best of them by the same order is kept."""
     t0 = time.perf_counter()
     arm = cell.arm
     kin = arm.kinematics()
@@ -340,7 +347,8 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
     best = (0, 0)
     full = {}                                   # (position, rotation) -> (poses, solution) on every waypoint
     if len(rotations) * len(offsets) > 1:
-        per = max(200, SEARCH_POSES // len(offsets))
+        exact = len(rotations) * len(offsets) * n <= EXACT_SOLVES
+        per = n if exact else max(200, SEARCH_POSES // len(offsets))
         stride = max(1, -(-n // per))
         sample = np.arange(0, n, stride)
         cuts = segments(contact[sample], traj.points_mm[sample, 2])

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import RigidTransform, Rotation
 
+from hubopt.cell import reach
 from hubopt.cell.reach import base_poses, cell_reach, choose_branches, joint_limited_air, segments, wheel_poses
 from hubopt.cell.robots import ARMS, CellParams, tool_data
 from hubopt.errors import InputError
@@ -188,10 +189,26 @@ def test_rotation_search_turns_the_far_side_in():
     assert len(auto.rotations_deg) == 72 and auto.rotation_unreached[0] > 0
 
 
-def test_the_search_s_best_placements_are_solved_on_every_waypoint():
-    """The search ranks the rotations on a sample of the waypoints (here every other one); the kept rotation's
-    figures are those of every waypoint: its count of unreached waypoints and its worst margin are the ones the
-    arm has with the wheel fixed at that rotation."""
+def test_every_placement_is_solved_on_every_waypoint_when_the_search_can_afford_it():
+    """Within EXACT_SOLVES the search's count of unreached waypoints at each rotation is exactly the arm's with
+    the wheel fixed there, and the kept rotation is one that leaves the fewest."""
+    traj = ring(radius_mm=250.0, n=2400, span_deg=(-60.0, 60.0))
+    tm = time_parameterise(traj, PROCESS)
+    cell = CellParams(wheel_position_mm=(1800.0, 0.0, 300.0))
+    auto = cell_reach(traj, tm, PROCESS, TOOL, cell)
+    assert auto.rotation_unreached.max() > auto.rotation_unreached.min()       # the rotation matters here
+    for j in range(0, len(auto.rotations_deg), 9):
+        fixed = cell_reach(traj, tm, PROCESS, TOOL, dataclasses.replace(cell, rotation="fixed",
+                                                                       rotation_deg=auto.rotations_deg[j]))
+        assert auto.rotation_unreached[j] == fixed.unreachable_waypoints
+    assert auto.unreachable_waypoints == auto.rotation_unreached.min()
+
+
+def test_the_search_s_best_placements_are_solved_on_every_waypoint(monkeypatch):
+    """Beyond EXACT_SOLVES the search ranks the rotations on a sample of the waypoints (here every other one);
+    the kept rotation's figures are those of every waypoint: its count of unreached waypoints and its worst
+    margin are the ones the arm has with the wheel fixed at that rotation."""
+    monkeypatch.setattr(reach, "EXACT_SOLVES", 0)
     traj = ring(radius_mm=250.0, n=2400, span_deg=(-60.0, 60.0))
     tm = time_parameterise(traj, PROCESS)
     far = (1800.0, 0.0, 300.0)
