@@ -327,8 +327,9 @@ def fly_ramps(traj: Trajectory, surface: GapSurface, params: ProcessParams, move
     tool's axis, :func:`~hubopt.model.contact.least_gaps`) found at each sample.  It is split at the sample
     nearest e beyond which every sample is more than ``moves.approach_mm`` clear: the part nearer e keeps its
     planned speed, the rest flies at the landing speed.  A move with no such sample (a hop) is left whole.
-    The contact moves and every move's path are unchanged: the tool grinds the same, sooner.  Returns the
-    trajectory and how many moves were split."""
+    The waypoint added takes the orientation between its move's ends (the normal and tilt direction
+    interpolated), so the contact moves and every move's path are unchanged: the tool grinds the same, sooner.
+    Returns the trajectory and how many moves were split."""
     c = np.asarray(traj.contact, bool)
     P = traj.points_mm
     ks = np.flatnonzero(c[:-1] ^ c[1:])                          # move k -> k + 1 between the air and a contact
@@ -354,13 +355,18 @@ def fly_ramps(traj: Trajectory, surface: GapSurface, params: ProcessParams, move
     if not len(ks):
         return traj, 0
     q = P[e] + u_s[:, None] * (P[a] - P[e])
+
+    def between(v: np.ndarray) -> np.ndarray:
+        """The unit vectors at q between those at e and a (the orientation the robot has there on the move)."""
+        w = (1.0 - u_s)[:, None] * v[e] + u_s[:, None] * v[a]
+        return w / np.linalg.norm(w, axis=1, keepdims=True)
     speed = np.array(traj.speed_mm_s, float, copy=True)
     lift = c[ks]
     speed[ks[lift] + 1] = moves.landing_mm_s                     # a lift's upper part
     q_speed = np.where(lift, traj.speed_mm_s[ks + 1], moves.landing_mm_s)   # arriving at q: a lift's lower part
     at = ks + 1                                                  # at its feed, a landing's upper part fast
-    out = Trajectory(np.insert(P, at, q, axis=0), np.insert(traj.normals, at, traj.normals[e], axis=0),
-                     np.insert(traj.feed_dir, at, traj.feed_dir[e], axis=0), np.insert(speed, at, q_speed),
+    out = Trajectory(np.insert(P, at, q, axis=0), np.insert(traj.normals, at, between(traj.normals), axis=0),
+                     np.insert(traj.feed_dir, at, between(traj.feed_dir), axis=0), np.insert(speed, at, q_speed),
                      np.insert(c, at, False), np.insert(traj.cell, at, traj.cell[a]))
     return out, int(len(ks))
 

@@ -10,6 +10,7 @@ import pytest
 import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation, Slerp
 
 from hubopt.errors import InputError
 from hubopt.geometry.passes import SurfaceLifter
@@ -109,8 +110,9 @@ def test_landings_and_lifts_fly_fast_only_where_the_pad_is_clear(plate, approach
     speed[len(r1) + 1] = feed                                # the hop: off at the feed, across, on at the feed
     speed[len(r1) + len(r2) + 3] = feed                      # the lift at the run's last feed
     speed[-1] = 12.0                                         # a lift faster than landing
-    traj = Trajectory(pts.copy(), np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([1.0, 0.0, 0.0], (k, 1)), speed,
-                      contact, np.zeros(k, int))
+    normals = np.tile([0.0, 0.0, 1.0], (k, 1))
+    normals[0] = [np.sin(np.radians(3.0)), 0.0, np.cos(np.radians(3.0))]    # the tool turns 3 deg as it lands
+    traj = Trajectory(pts.copy(), normals, np.tile([1.0, 0.0, 0.0], (k, 1)), speed, contact, np.zeros(k, int))
     out, split = fly_ramps(traj, plate, P, moves)
     hop_clear = 2.0 / np.cos(P.tilt_rad) > approach
     assert split == 3 + 2 * hop_clear
@@ -132,6 +134,10 @@ def test_landings_and_lifts_fly_fast_only_where_the_pad_is_clear(plate, approach
         landing = out.contact[q + 1]
         assert out.speed_mm_s[q] == (moves.landing_mm_s if landing else feed)   # the upper part fast
         assert out.speed_mm_s[q + 1] == (feed if landing else moves.landing_mm_s)
+        # the orientation the robot has there on the move: the slerp between the move's ends
+        quat = Rotation.from_quat(out.orientations(P)[q - 1:q + 2][:, [1, 2, 3, 0]])
+        u = np.linalg.norm(out.points_mm[q] - a) / np.linalg.norm(b - a)
+        assert (Slerp([0.0, 1.0], quat[[0, 2]])(u) * quat[1].inv()).magnitude() < np.radians(0.01)
     before, after = time_parameterise(traj, P), time_parameterise(out, P)
     assert after.contact_s == pytest.approx(before.contact_s, rel=1e-12)
     assert after.air_s < before.air_s
