@@ -299,6 +299,15 @@ def joint_speed_ratio(joints_deg: np.ndarray, reached: np.ndarray, starts: np.nd
     return speed
 
 
+def _contact_over_speed(joints_deg: np.ndarray, reached: np.ndarray, starts: np.ndarray, timing: Timing,
+                        contact: np.ndarray, arm: Arm) -> float:
+    """How far the fastest joint exceeds its speed limit on a contact move (ratio - 1, 0 within the limits): the
+    moves in the air are slowed to their limits afterwards (:func:`joint_limited_air`), the feed is not."""
+    ratio = joint_speed_ratio(joints_deg, reached, starts, timing, arm)
+    c = np.asarray(contact, bool)
+    return float(max(np.max(ratio[1:][c[1:] & c[:-1]], initial=0.0) - 1.0, 0.0))
+
+
 def joint_limited_air(traj: Trajectory, timing: Timing, robot: CellReach, process: ProcessParams, cell: CellParams
                       ) -> tuple[Trajectory, Timing, CellReach, int]:
     """The program with every move in the air (landings, lifts, hops and travel) slowed to where no joint of
@@ -324,10 +333,11 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
     """The cell's arm against a trajectory (see the module).  The wheel's placement is searched first: every
     rotation ``rotation_step_deg`` apart (``[cell] rotation = "auto"``) at every position of
     :meth:`~hubopt.cell.robots.CellParams.offsets`, each judged by the waypoints it leaves out of reach, then by
-    its worst margin, then by how little it moves the wheel.  Each is solved on every waypoint when all of them
-    take at most :data:`EXACT_SOLVES` solves; otherwise on an even sample of the waypoints (at most
-    :data:`SEARCH_POSES` in all the candidates' solves, at least 200 each), and the :data:`CONFIRM` best are
-    then solved on every waypoint and the best of them by the same order is kept."""
+    how far a joint exceeds its speed limit along the contact moves, then by its worst margin, then by how little
+    it moves the wheel.  Each is solved on every waypoint when all of them take at most :data:`EXACT_SOLVES`
+    solves; otherwise on an even sample of the waypoints (at most :data:`SEARCH_POSES` in all the candidates'
+    solves, at least 200 each; the joint speeds not judged), and the :data:`CONFIRM` best are then solved on
+    every waypoint and the best of them by the same order is kept."""
     t0 = time.perf_counter()
     arm = cell.arm
     kin = arm.kinematics()
@@ -352,20 +362,22 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
         stride = max(1, -(-n // per))
         sample = np.arange(0, n, stride)
         cuts = segments(contact[sample], traj.points_mm[sample, 2])
-        score = np.zeros((len(offsets), len(rotations), 2))
+        score = np.zeros((len(offsets), len(rotations), 3))      # unreached, worst margin, contact over speed
         for i, off in enumerate(offsets):
             placed = dataclasses.replace(cell, wheel_position_mm=tuple(home + off))
             for j, rot in enumerate(rotations):
                 res = kin.reach(base_poses(in_wheel[sample], placed, float(rot)), arm.limits, ee_transform=ee)
-                _, _, unreached, worst = choose_branches(res.joints, cuts, arm, cell)
-                score[i, j] = unreached * stride, worst
+                br, q, unreached, worst = choose_branches(res.joints, cuts, arm, cell)
+                over = _contact_over_speed(q, br >= 0, cuts, timing, contact, arm) if exact else 0.0
+                score[i, j] = unreached * stride, worst, over
         turn = np.abs(((rotations - cell.rotation_deg) + 180.0) % 360.0 - 180.0)
         moved = np.repeat(np.linalg.norm(offsets, axis=1), len(rotations))
 
         def ranked(k: np.ndarray) -> np.ndarray:
-            """The placements k (flat indices) best first: fewest unreached, largest worst margin, least moved."""
+            """The placements k (flat indices) best first: fewest unreached, no joint over its speed limit along
+            the contact moves (the least excess), largest worst margin, least moved."""
             return k[np.lexsort((np.tile(turn, len(offsets))[k], moved[k], -score[..., 1].ravel()[k],
-                                 score[..., 0].ravel()[k]))]
+                                 score[..., 2].ravel()[k], score[..., 0].ravel()[k]))]
         flat = ranked(np.arange(score[..., 0].size))
         # the sample's count is an estimate: the best few placements are solved on every waypoint, and the
         # best of those by the same order is kept (their rows of the search's figures become exact)
@@ -374,8 +386,8 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
                 placed = dataclasses.replace(cell, wheel_position_mm=tuple(float(v) for v in home + offsets[i]))
                 poses = base_poses(in_wheel, placed, float(rotations[j]))
                 res = kin.reach(poses, arm.limits, ee_transform=ee)
-                _, _, unreached, worst = choose_branches(res.joints, starts, arm, cell)
-                score[i, j] = unreached, worst
+                br, q, unreached, worst = choose_branches(res.joints, starts, arm, cell)
+                score[i, j] = unreached, worst, _contact_over_speed(q, br >= 0, starts, timing, contact, arm)
                 full[i, j] = poses, res
             flat = ranked(flat[:CONFIRM])
         best = divmod(int(flat[0]), len(rotations))

@@ -204,6 +204,27 @@ def test_every_placement_is_solved_on_every_waypoint_when_the_search_can_afford_
     assert auto.unreachable_waypoints == auto.rotation_unreached.min()
 
 
+def test_among_placements_that_reach_as_much_the_search_keeps_one_whose_joints_keep_up_with_the_feed():
+    """An arc near the axis, timed so fast that at every rotation a joint turns past its speed limit on the
+    contact moves (the feed, which is not slowed for the arm): among the rotations that leave the fewest waypoints
+    unreached, the search keeps one with the least excess, whatever its margin."""
+    traj = ring(radius_mm=60.0, n=1200, span_deg=(-60.0, 60.0))
+    tm = time_parameterise(traj, PROCESS)
+    c = traj.contact
+    cm = np.r_[False, c[1:] & c[:-1]]
+    cell = CellParams()
+    fixed = [cell_reach(traj, tm, PROCESS, TOOL, dataclasses.replace(cell, rotation="fixed", rotation_deg=r))
+             for r in np.arange(0.0, 360.0, cell.rotation_step_deg)]
+    fewest = min(f.unreachable_waypoints for f in fixed)
+    ratio = np.array([f.speed_ratio[cm].max() for f in fixed if f.unreachable_waypoints == fewest])
+    assert np.ptp(ratio) > 0.05 * ratio.min()               # the rotation matters to the joints' speed
+    k = 1.2 / ratio.min()                                  # every rotation 20 % or more over the limit
+    fast = dataclasses.replace(tm, time_s=tm.time_s / k)
+    auto = cell_reach(traj, fast, PROCESS, TOOL, cell)
+    assert auto.unreachable_waypoints == fewest
+    assert auto.speed_ratio[cm].max() == pytest.approx(1.2, rel=1e-9)
+
+
 def test_the_search_s_best_placements_are_solved_on_every_waypoint(monkeypatch):
     """Beyond EXACT_SOLVES the search ranks the rotations on a sample of the waypoints (here every other one);
     the kept rotation's figures are those of every waypoint: its count of unreached waypoints and its worst
