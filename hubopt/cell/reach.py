@@ -300,12 +300,12 @@ def joint_speed_ratio(joints_deg: np.ndarray, reached: np.ndarray, starts: np.nd
 
 
 def _contact_over_speed(joints_deg: np.ndarray, reached: np.ndarray, starts: np.ndarray, timing: Timing,
-                        contact: np.ndarray, arm: Arm) -> float:
-    """How far the fastest joint exceeds its speed limit on a contact move (ratio - 1, 0 within the limits): the
-    moves in the air are slowed to their limits afterwards (:func:`joint_limited_air`), the feed is not."""
+                        contact_moves: np.ndarray, arm: Arm) -> float:
+    """How far the fastest joint exceeds its speed limit on a contact move (``contact_moves`` (n - 1,) bool,
+    :attr:`~hubopt.motion.trajectory.Trajectory.contact_moves`): ratio - 1, 0 within the limits.  The moves in
+    the air are slowed to their limits afterwards (:func:`joint_limited_air`), the feed is not."""
     ratio = joint_speed_ratio(joints_deg, reached, starts, timing, arm)
-    c = np.asarray(contact, bool)
-    return float(max(np.max(ratio[1:][c[1:] & c[:-1]], initial=0.0) - 1.0, 0.0))
+    return float(max(np.max(ratio[1:][contact_moves], initial=0.0) - 1.0, 0.0))
 
 
 def joint_limited_air(traj: Trajectory, timing: Timing, robot: CellReach, process: ProcessParams, cell: CellParams
@@ -368,7 +368,7 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
             for j, rot in enumerate(rotations):
                 res = kin.reach(base_poses(in_wheel[sample], placed, float(rot)), arm.limits, ee_transform=ee)
                 br, q, unreached, worst = choose_branches(res.joints, cuts, arm, cell)
-                over = _contact_over_speed(q, br >= 0, cuts, timing, contact, arm) if exact else 0.0
+                over = _contact_over_speed(q, br >= 0, cuts, timing, traj.contact_moves, arm) if exact else 0.0
                 score[i, j] = unreached * stride, worst, over
         turn = np.abs(((rotations - cell.rotation_deg) + 180.0) % 360.0 - 180.0)
         moved = np.repeat(np.linalg.norm(offsets, axis=1), len(rotations))
@@ -387,7 +387,8 @@ def cell_reach(traj: Trajectory, timing: Timing, process: ProcessParams, tool: T
                 poses = base_poses(in_wheel, placed, float(rotations[j]))
                 res = kin.reach(poses, arm.limits, ee_transform=ee)
                 br, q, unreached, worst = choose_branches(res.joints, starts, arm, cell)
-                score[i, j] = unreached, worst, _contact_over_speed(q, br >= 0, starts, timing, contact, arm)
+                score[i, j] = unreached, worst, _contact_over_speed(q, br >= 0, starts, timing, traj.contact_moves,
+                                                                    arm)
                 full[i, j] = poses, res
             flat = ranked(flat[:CONFIRM])
         best = divmod(int(flat[0]), len(rotations))

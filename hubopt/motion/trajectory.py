@@ -346,7 +346,8 @@ def fly_ramps(traj: Trajectory, surface: GapSurface, params: ProcessParams, move
     clear = least_gaps(frames, surface, params, grid) > moves.approach_mm
     # per move: the first sample from which every sample on to the air end is clear
     split_u = np.full(len(ks), np.inf)
-    for m, (cl, um) in enumerate(zip(np.split(clear, np.cumsum(count)[:-1]), np.split(u, np.cumsum(count)[:-1]))):
+    bounds = np.cumsum(count)[:-1]
+    for m, (cl, um) in enumerate(zip(np.split(clear, bounds), np.split(u, bounds))):
         tail = len(cl) if cl.all() else int(np.argmin(cl[::-1]))          # clear samples at the air end
         if tail:
             split_u[m] = um[len(cl) - tail]
