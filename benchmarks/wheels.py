@@ -15,9 +15,10 @@ is planned at scale 1.  The folder is optional: without it only the shipped mode
     python benchmarks/wheels.py --config cross.toml --json cross.json     # another configuration
     python benchmarks/wheels.py --merge results/wheels.json --models --bands OUT --json results/wheels.json
 
-Each row also holds the verified reachable face by distance to the face's edge (``edge_bands``, from the plan's
-``verify.json``); ``--bands OUT`` attaches them to rows planned before they were written, from their plans in
-``OUT`` verified again by ``hubopt verify``, where that verification gives the row's figure exactly.
+Each row also holds the verified reachable face by distance to the face's edge and to a joint between
+sub-regions (``edge_bands``, ``joint_bands``, from the plan's ``verify.json``); ``--bands OUT`` attaches them to
+rows planned before they were written, from their plans in ``OUT`` verified again by ``hubopt verify``, where
+that verification gives the row's figure exactly.
 """
 from __future__ import annotations
 
@@ -34,6 +35,8 @@ from _common import ROOT, commit, parser, write_json  # noqa: E402
 
 WHEELS = ROOT.parent / "shared" / "wheels"
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")
+BANDS = ("edge_bands", "joint_bands")
+"""The band tables of a plan's verify.json that a row holds: by distance to the face's edge, to a joint."""
 
 
 def real_wheels(folder: Path = WHEELS) -> dict[str, tuple[Path, float]]:
@@ -88,28 +91,30 @@ def plan_one(name: str, path: Path, scale: float, out: Path, timeout_s: float, c
                     "reachable_along_passes_share": s.get("reachable_along_passes_share"),
                     "reachable_held_off_share": s.get("reachable_held_off_share"),
                     "planning_s": s["planning_s"], "program_s": s.get("total_s"), "air_s": s.get("air_s")})
-        row["edge_bands"] = _verified(folder).get("edge_bands")
+        v = _verified(folder)
+        row.update({key: v.get(key) for key in BANDS})
     return row
 
 
 def _verified(folder: Path) -> dict:
-    """The figures of the plan's ``verify.json`` in ``folder`` (empty without one); its ``edge_bands``: the verified
-    reachable face by distance to the face's edge (absent from a hubopt that did not write them)."""
+    """The figures of the plan's ``verify.json`` in ``folder`` (empty without one); its :data:`BANDS`: the verified
+    reachable face by distance to the face's edge and to a joint (absent from a hubopt that did not write them)."""
     verify = folder / "verify.json"
     return json.loads(verify.read_text()) if verify.is_file() else {}
 
 
 def attach_bands(rows: list[dict], out: Path) -> None:
-    """Attach to each row the edge bands of ``out/wheels_<model>/verify.json`` (``hubopt verify`` run again on
-    the row's own plan) when that verification reproduces the row's share within tolerance over the reachable
-    face exactly; a row whose plan is missing or whose figure differs keeps what it had, and is named."""
+    """Attach to each row the band tables (:data:`BANDS`) of ``out/wheels_<model>/verify.json`` (``hubopt verify``
+    run again on the row's own plan) when that verification reproduces the row's share within tolerance over the
+    reachable face exactly; a row whose plan is missing or whose figure differs keeps what it had, and is named."""
     for row in rows:
         folder = out / f"wheels_{row['model']}"
         v = _verified(folder)
-        if v.get("edge_bands") is not None and v.get("within_tol_reachable") == row.get("within_tol_reachable"):
-            row["edge_bands"] = v["edge_bands"]
+        within = v.get("within_tol_reachable")
+        if within is not None and within == row.get("within_tol_reachable"):
+            row.update({key: v[key] for key in BANDS if v.get(key) is not None})
         else:
-            print(f"{row['model']}: no edge bands attached ({folder / 'verify.json'} is missing, has none, or gives "
+            print(f"{row['model']}: no bands attached ({folder / 'verify.json'} is missing, or gives "
                   f"{v.get('within_tol_reachable')!r} within tolerance against the row's "
                   f"{row.get('within_tol_reachable')!r})")
 
@@ -122,7 +127,7 @@ def main() -> None:
     ap.add_argument("--merge", nargs="*", default=[], help="JSON files of other runs whose rows to add")
     ap.add_argument("--config", help="TOML file passed to every plan's --config (default: none, the defaults)")
     ap.add_argument("--bands", help="a folder of the rows' plans verified again (hubopt verify): attach their edge "
-                                    "bands to the rows whose figures they reproduce")
+                                    "and joint bands to the rows whose figures they reproduce")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     models = all_models()

@@ -186,15 +186,16 @@ def wheels(d: dict, intro: str = "Every shipped model and the real wheels of `..
                    "within tol. (face)", "largest over-grind [um]", "points over", "collisions", "program [s]",
                    "in the air [s]", "wall [s]", "error or warning"], rows)
     out += ["", "Wheel frames found: " + "; ".join(f"{r['model']}: {r['axis']}" for r in d["rows"] if r["axis"])]
-    banded = [r for r in d["rows"] if r.get("edge_bands")]
-    if banded:
+    for key, what in (("edge_bands", "the face's edge"), ("joint_bands", "a joint between sub-regions")):
+        banded = [r for r in d["rows"] if r.get(key)]
+        if not banded:
+            continue
         # a plan's verify.json leaves out a band that holds none of its points: the columns are every row's bands
-        heads = sorted({_band_head(b): b["lo_mm"] for r in banded for b in r["edge_bands"]}.items(),
-                       key=lambda kv: kv[1])
-        out += ["", "The reachable face by distance to the face's edge (`edge_bands` of each plan's `verify.json`): "
-                "each band's share of the area / share within tolerance / share the program leaves untouched:", ""]
+        heads = sorted({_band_head(b): b["lo_mm"] for r in banded for b in r[key]}.items(), key=lambda kv: kv[1])
+        out += ["", f"The reachable face by distance to {what} (`{key}` of each plan's `verify.json`): each band's "
+                "share of the area / share within tolerance / share the program leaves untouched:", ""]
         cells = [{_band_head(b): f"{_pct(b['area_share'])} / {_pct(b['within_tol'])} / {_pct(b['untouched'])}"
-                  for b in r["edge_bands"]} for r in banded]
+                  for b in r[key]} for r in banded]
         out += _table(["model"] + [h for h, _ in heads],
                       [[r["model"]] + [c.get(h, "-") for h, _ in heads] for r, c in zip(banded, cells)])
     if d.get("not_run"):

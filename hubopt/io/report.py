@@ -43,19 +43,32 @@ def _figures_table(summary: dict[str, Any]) -> str:
     return "<table>" + head + "".join(rows) + "</table>"
 
 
-def _edge_table(summary: dict[str, Any]) -> str:
-    """The verified depth by the distance to the face's edge (:meth:`~hubopt.verify.verifier.Verification.
-    edge_bands`) as an HTML table (empty without a verification)."""
-    bands = (summary.get("verify") or {}).get("edge_bands")
-    if not bands:
-        return ""
-    head = ("<tr><th>distance to the face's edge [mm]</th><th>share of the area</th><th>within tolerance</th>"
-            "<th>untouched</th><th>mean depth [um]</th></tr>")
-    rows = "".join(f"<tr><td>{b['lo_mm']:g} - {'' if b['hi_mm'] is None else format(b['hi_mm'], 'g')}</td>"
-                   f"<td>{b['area_share']:.1%}</td><td>{b['within_tol']:.1%}</td><td>{b['untouched']:.1%}</td>"
-                   f"<td>{b['mean_um']:.1f}</td></tr>" for b in bands)
-    return ("<h2>Verified depth by the distance to the face's edge</h2><p>Over the reachable face; untouched: "
-            f"the program removes less than {UNTOUCHED_SHARE:.0%} of the wanted depth.</p><table>{head}{rows}</table>")
+BAND_TABLES = (("edge_bands", "the face's edge", ""),
+               ("joint_bands", "a joint between sub-regions",
+                " A point belongs to the sub-region of its nearest contact waypoint (cross patches are sub-regions "
+                "of their own); its distance to a joint is a lower bound, half the difference of its distances to "
+                "the nearest waypoint of another sub-region and of its own."))
+"""The verification's band tables: (key in verify.json, what the distance is to, a note)."""
+
+
+def _band_tables(summary: dict[str, Any]) -> str:
+    """The verified depth by the distance to the face's edge and to a joint between sub-regions
+    (:meth:`~hubopt.verify.verifier.Verification.edge_bands`, ``joint_bands``) as HTML tables (none without a
+    verification, or for a key it lacks)."""
+    out = []
+    for key, what, note in BAND_TABLES:
+        bands = (summary.get("verify") or {}).get(key)
+        if not bands:
+            continue
+        head = (f"<tr><th>distance to {html.escape(what)} [mm]</th><th>share of the area</th><th>within tolerance"
+                "</th><th>untouched</th><th>mean depth [um]</th></tr>")
+        rows = "".join(f"<tr><td>{b['lo_mm']:g} - {'' if b['hi_mm'] is None else format(b['hi_mm'], 'g')}</td>"
+                       f"<td>{b['area_share']:.1%}</td><td>{b['within_tol']:.1%}</td><td>{b['untouched']:.1%}</td>"
+                       f"<td>{b['mean_um']:.1f}</td></tr>" for b in bands)
+        out.append(f"<h2>Verified depth by the distance to {html.escape(what)}</h2><p>Over the reachable face; "
+                   f"untouched: the program removes less than {UNTOUCHED_SHARE:.0%} of the wanted depth."
+                   f"{html.escape(note)}</p><table>{head}{rows}</table>")
+    return "".join(out)
 
 
 def _rework_line(summary: dict[str, Any]) -> str:
@@ -143,7 +156,7 @@ img{{max-width:100%}}</style></head><body>
 <p>Spacing: {html.escape(summary['spacing'])}; wanted depth {p.target_depth_um:g} um, over-grind limit
 {p.max_over_um:g} um, force {p.force_n:g} N. {html.escape(source)}</p>
 {_figures_table(summary)}
-{_edge_table(summary)}
+{_band_tables(summary)}
 {_rework_line(summary)}
 {tighten}
 <p>The verifier does not model: </p><ul>{missing}</ul>

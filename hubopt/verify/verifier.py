@@ -176,7 +176,36 @@ def _edge_distance(region: shapely.Geometry, xy: np.ndarray) -> np.ndarray:
 
 
 EDGE_BANDS_MM = (0.0, 1.0, 2.0, 4.0, 8.0, np.inf)
-"""The bands of distance to the face's edge [mm] over which :meth:`Verification.edge_bands` splits the figures."""
+"""The bands of distance [mm] to the face's edge (:meth:`Verification.edge_bands`) and to a joint between
+sub-regions (:meth:`Verification.joint_bands`) over which the figures are split."""
+
+
+def joint_distance(traj: Trajectory, xy: np.ndarray, reach_mm: float = EDGE_BANDS_MM[-2]) -> np.ndarray:
+    """How far (k,) [mm] in the wheel plane points (k, 2) lie at least from a joint between sub-regions.
+
+    A point belongs to the sub-region of its nearest contact waypoint (cross patches are sub-regions of their
+    own; moves between sub-regions belong to none); a joint is where that changes.  With a the distance to that
+    waypoint and b the distance to the nearest contact waypoint of any other sub-region, every point of a joint
+    lies at least (b - a) / 2 away (triangle inequality); that bound is given (the distance itself for a point
+    between two passes' waypoints on the line that joins them).  inf where b - a exceeds 2 ``reach_mm`` or the
+    program grinds one sub-region only."""
+    own = traj.contact & (traj.cell >= 0)
+    wp, cell = np.asarray(traj.points_mm, float)[own, :2], np.asarray(traj.cell)[own]
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    out = np.full(len(xy), np.inf)
+    cells = np.unique(cell)
+    if len(cells) < 2 or not len(xy):
+        return out
+    a, nearest = cKDTree(wp).query(xy)
+    label = cell[nearest]
+    b = np.full(len(xy), np.inf)
+    for c in cells:
+        other = label != c
+        if other.any():
+            bound = float(a[other].max() + 2.0 * reach_mm)
+            b[other] = np.minimum(b[other], cKDTree(wp[cell == c]).query(xy[other], distance_upper_bound=bound)[0])
+    d = 0.5 * (b - a)
+    return np.where(d <= reach_mm, d, np.inf)
 
 UNTOUCHED_SHARE = 0.01
 """A point whose depth from the program is below this share of the wanted depth counts as untouched."""
@@ -223,7 +252,8 @@ class Verification:
     reachable (k,) bool : which points a clear tool pose touches (None: no map); params : the process; holds :
     the touch-downs whose holds were replayed (with a landing transient); basis : the depth split by the wear
     clock (:class:`RemovalBasis`, when asked for); prior_um (k,) [um] : the depth the points had before the
-    program (a rework), counted in depth_um and the figures (None: none).
+    program (a rework), counted in depth_um and the figures (None: none); joint_mm (k,) [mm] : how far each
+    point lies at least from a joint between sub-regions (:func:`joint_distance`; None: not computed).
     """
 
     points: VerifyPoints = field(repr=False)
@@ -245,6 +275,7 @@ class Verification:
     holds: int = 0
     basis: "RemovalBasis | None" = field(default=None, repr=False)
     prior_um: np.ndarray | None = field(default=None, repr=False)
+    joint_mm: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def reached(self) -> np.ndarray:
@@ -277,16 +308,27 @@ class Verification:
 
     def edge_bands(self) -> list[dict]:
         """The verified depth over the reachable face (the whole face without a map) by the distance to the
-        face's edge in the wheel plane: for each band [lo_mm, hi_mm) of :data:`EDGE_BANDS_MM` [mm] that holds
-        points, its share of that area (``area_share``), the share of the band within tolerance
+        face's edge in the wheel plane (:meth:`bands`)."""
+        return self.bands(self.points.edge_mm)
+
+    def joint_bands(self) -> list[dict]:
+        """The verified depth over the reachable face by the distance to a joint between sub-regions
+        (:func:`joint_distance`, :meth:`bands`); [] without the distances."""
+        return [] if self.joint_mm is None else self.bands(self.joint_mm)
+
+    def bands(self, distance_mm: np.ndarray) -> list[dict]:
+        """The verified depth over the reachable face (the whole face without a map) by ``distance_mm`` (k,)
+        [mm] of the points: for each band [lo_mm, hi_mm) of :data:`EDGE_BANDS_MM` [mm] that holds points (inf in
+        the last), its share of that area (``area_share``), the share of the band within tolerance
         (``within_tol``), the share that the program leaves untouched (``untouched``: its own depth below
         ``UNTOUCHED_SHARE`` of the wanted, a prior not counted) and the mean depth ``mean_um`` [um].  The
         bands' area shares sum to 1, and their within-tolerance shares, weighted by them, give the figure over
         the reachable face (:attr:`reach_stats`)."""
-        p, e, keep, a, own = self.params, self.points.edge_mm, self.reached, self.points.area_mm2, self.program_depth_um
+        p, e, keep, a, own = self.params, np.asarray(distance_mm, float), self.reached, self.points.area_mm2, \
+            self.program_depth_um
         out = []
         for b0, b1 in zip(EDGE_BANDS_MM[:-1], EDGE_BANDS_MM[1:]):
-            m = keep & (e >= b0) & (e < b1) & (a > 0)
+            m = keep & (e >= b0) & ((e < b1) | np.isinf(b1)) & (a > 0)
             if not m.any():
                 continue
             w = a[m]
@@ -310,7 +352,8 @@ class Verification:
                 "reachable_share": self.reachable_share, "within_tol_reachable": self.reach_stats.within_tol,
                 "within_tol_face": s.within_tol,
                 "program_max_depth_um": float(np.max(self.program_depth_um)),
-                "prior": self.prior_um is not None, "edge_bands": self.edge_bands(), **self.prior_figures()}
+                "prior": self.prior_um is not None, "edge_bands": self.edge_bands(),
+                "joint_bands": self.joint_bands(), **self.prior_figures()}
 
     def prior_figures(self) -> dict:
         """With a prior (a rework): the points the prior alone puts over the limit (``over_points_before``), those
@@ -894,7 +937,8 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
         progress(1.0)
     out = Verification(points, depth, stats, over, solved, len(h), hr, bottomed, int((~live).sum()), edge, res,
                        time.perf_counter() - t0, hits, tested, reachable, p, holds, basis,
-                       None if prior_um is None else np.asarray(prior_um, float))
+                       None if prior_um is None else np.asarray(prior_um, float),
+                       joint_distance(traj, points.points_mm[:, :2]))
     rise = f" ({rising} in a moving touch-down's force rise)" if rising else ""
     log.info("verifier: %d stations, %d steps%s, %d points; %.1f %% within tolerance, largest over-grind %.2f um "
              "(%d points), %.1f s", solved, len(h), rise, len(pts), 100 * stats.within_tol, stats.max_over_um, over,

@@ -72,3 +72,18 @@ def test_the_reach_map_draws_each_point_once_in_its_class():
                      "clear, but the pad rests on the part around it": int((held & ~reachable).sum()),
                      "unreachable with this tool": int((~reachable & ~held).sum())}
     assert sum(drawn.values()) == len(pts)
+
+
+def test_the_report_shows_each_band_table_the_verification_holds():
+    """The report's band tables: one per band list in the summary's verification (the face's edge, a joint
+    between sub-regions), with each band's figures; none without a verification or for a list it lacks."""
+    from hubopt.io.report import _band_tables
+    band = {"lo_mm": 8.0, "hi_mm": None, "area_share": 0.25, "within_tol": 0.875, "untouched": 0.0625,
+            "mean_um": 81.25}
+    both = _band_tables({"verify": {"edge_bands": [band], "joint_bands": [{**band, "within_tol": 0.5}]}})
+    assert both.count("<table>") == 2
+    assert "distance to the face&#x27;s edge [mm]" in both and "distance to a joint between sub-regions [mm]" in both
+    assert "<td>8 - </td><td>25.0%</td><td>87.5%</td><td>6.2%</td><td>81.2</td>" in both and "<td>50.0%</td>" in both
+    edge_only = _band_tables({"verify": {"edge_bands": [band]}})
+    assert edge_only.count("<table>") == 1 and "joint" not in edge_only
+    assert _band_tables({}) == "" and _band_tables({"verify": None}) == ""

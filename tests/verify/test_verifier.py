@@ -9,22 +9,27 @@ import json
 import numpy as np
 import pytest
 import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import quad
 from scipy.optimize import brentq
+from scipy.spatial import cKDTree
 
 from hubopt.cli import main
 from hubopt.errors import InputError
 from hubopt.geometry.cloud import FaceCloud
 from hubopt.model.contact import DiscGrid, MeshSurface
-from hubopt.motion.trajectory import time_parameterise
+from hubopt.motion.trajectory import Trajectory, time_parameterise
 from hubopt.params import ProcessParams
 from hubopt.verify.simulate import simulate
 from hubopt.verify.verifier import (
+    EDGE_BANDS_MM,
     Resolution,
     VerifyPoints,
     _ForceBalance,
     _poses_at,
     executed_speed,
+    joint_distance,
     line_points,
     verify,
     verify_points,
@@ -273,6 +278,70 @@ def test_the_figures_by_distance_to_the_edge_add_up_to_the_face_s_and_find_what_
             assert v.to_dict()["edge_bands"] == bands
         else:
             assert all(b["untouched"] == 0.0 for b in bands)
+
+
+def _two_cells(gap_mm: float, feed_mm_s: float = 10.0) -> Trajectory:
+    """Two passes along +x, y = -gap/2 (sub-region 0) and y = +gap/2 (sub-region 1), with a travel waypoint
+    between them that belongs to no sub-region."""
+    a, b = straight_pass(-80.0, 80.0, -gap_mm / 2, feed_mm_s), straight_pass(-80.0, 80.0, gap_mm / 2, feed_mm_s)
+    up = np.array([[0.0, 0.0, 1.0]])
+    return Trajectory(np.vstack([a.points_mm, [[0.0, 0.0, 30.0]], b.points_mm]),
+                      np.vstack([a.normals, up, b.normals]), np.vstack([a.feed_dir, [[1.0, 0.0, 0.0]], b.feed_dir]),
+                      np.concatenate([a.speed_mm_s, [20.0], b.speed_mm_s]),
+                      np.concatenate([a.contact, [False], b.contact]),
+                      np.concatenate([a.cell, [-1], b.cell + 1]))
+
+
+def test_the_joint_between_two_parallel_passes_lies_midway_and_further_than_the_bands_is_inf():
+    """Between two sub-regions' parallel passes 20 mm apart the joint is the midline y = 0: a point between
+    them (away from the passes' ends) lies |y| from it, to within the waypoints' 1 mm spacing; beyond the last
+    band's start (8 mm) the distance is inf, and so it is everywhere when one sub-region grinds alone."""
+    traj = _two_cells(20.0)
+    y = np.linspace(-9.9, 9.9, 199)
+    xy = np.column_stack([np.full_like(y, 3.3), y])
+    d = joint_distance(traj, xy)
+    near = np.abs(y) < EDGE_BANDS_MM[-2] - 0.1
+    assert np.allclose(d[near], np.abs(y[near]), atol=0.02)
+    assert np.all(np.isinf(d[np.abs(y) > EDGE_BANDS_MM[-2] + 0.1]))
+    assert np.all(np.isinf(joint_distance(straight_pass(-80.0, 80.0, 0.0, 10.0), xy)))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.integers(2, 5))
+def test_two_points_of_different_sub_regions_lie_at_least_their_two_joint_distances_apart(seed, n_cells):
+    """Any two points whose nearest contact waypoints belong to different sub-regions have a joint between
+    them, so they lie at least the sum of their distances to a joint apart (each capped at the bands' reach)."""
+    rng = np.random.default_rng(seed)
+    wp = rng.uniform(-40.0, 40.0, (60, 2))
+    cell = rng.integers(0, n_cells, 60)
+    traj = Trajectory(np.column_stack([wp, np.zeros(60)]), np.tile([0.0, 0.0, 1.0], (60, 1)),
+                      np.tile([1.0, 0.0, 0.0], (60, 1)), np.full(60, 10.0), np.ones(60, bool), cell)
+    xy = rng.uniform(-50.0, 50.0, (300, 2))
+    d = np.minimum(joint_distance(traj, xy), EDGE_BANDS_MM[-2])
+    assert np.all(d >= 0.0)
+    label = cell[cKDTree(wp).query(xy)[1]]
+    i, j = np.triu_indices(len(xy), 1)
+    other = label[i] != label[j]
+    gap = np.linalg.norm(xy[i] - xy[j], axis=1)
+    assert other.any() and np.all(gap[other] >= d[i][other] + d[j][other] - 1e-9)
+
+
+def test_the_joint_bands_split_the_reachable_face_as_the_edge_bands_do():
+    """Two sub-regions' passes 24 mm apart on the plate: the joint bands' area shares sum to 1, their
+    within-tolerance shares and mean depths weighted by them give the figures over the face, every band is
+    there, and verify.json holds them; the points far from the joint (the last band) lie beyond 8 mm."""
+    region = shapely.box(-60.0, -30.0, 60.0, 30.0)
+    pts = verify_points(region, PLATE, Resolution(), seed=5)
+    v = verify(_two_cells(24.0), P, PLATE, pts)
+    bands = v.joint_bands()
+    share = np.array([b["area_share"] for b in bands])
+    assert [b["lo_mm"] for b in bands] == list(EDGE_BANDS_MM[:-1])
+    assert share.sum() == pytest.approx(1.0, abs=1e-12)
+    assert share @ [b["within_tol"] for b in bands] == pytest.approx(v.reach_stats.within_tol, abs=1e-12)
+    assert share @ [b["mean_um"] for b in bands] == pytest.approx(np.average(v.depth_um, weights=pts.area_mm2))
+    assert v.to_dict()["joint_bands"] == bands
+    far = ~(v.joint_mm < EDGE_BANDS_MM[-2])
+    assert far.any() and np.all(np.abs(pts.points_mm[far, 1]) >= EDGE_BANDS_MM[-2] - 0.5)
 
 
 def test_the_progress_moves_while_the_stations_are_solved_and_leaves_the_depth_as_it_is():
