@@ -16,7 +16,8 @@ is planned at scale 1.  The folder is optional: without it only the shipped mode
     python benchmarks/wheels.py --merge results/wheels.json --models --bands OUT --json results/wheels.json
 
 Each row also holds the verified reachable face by distance to the face's edge and to a joint between
-sub-regions (``edge_bands``, ``joint_bands``, from the plan's ``verify.json``); ``--bands OUT`` attaches them to
+sub-regions, over the reachable face and over its part away from the edge (``edge_bands``, ``joint_bands``,
+``joint_bands_off_edge``, from the plan's ``verify.json``); ``--bands OUT`` attaches them to
 rows planned before they were written, from their plans in ``OUT`` verified again by ``hubopt verify``, where
 that verification gives the row's figure exactly.
 """
@@ -35,8 +36,9 @@ from _common import ROOT, commit, parser, write_json  # noqa: E402
 
 WHEELS = ROOT.parent / "shared" / "wheels"
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")
-BANDS = ("edge_bands", "joint_bands")
-"""The band tables of a plan's verify.json that a row holds: by distance to the face's edge, to a joint."""
+BANDS = ("edge_bands", "joint_bands", "joint_bands_off_edge")
+"""The band tables of a plan's verify.json that a row holds: by distance to the face's edge, to a joint, and to a
+joint over the face away from its edge."""
 
 
 def real_wheels(folder: Path = WHEELS) -> dict[str, tuple[Path, float]]:

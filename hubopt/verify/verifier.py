@@ -179,6 +179,10 @@ EDGE_BANDS_MM = (0.0, 1.0, 2.0, 4.0, 8.0, np.inf)
 """The bands of distance [mm] to the face's edge (:meth:`Verification.edge_bands`) and to a joint between
 sub-regions (:meth:`Verification.joint_bands`) over which the figures are split."""
 
+OFF_EDGE_MM = 4.0
+"""The joint bands are also given over the reachable face at least this far [mm] from the face's edge, where
+the edge does not count in them (joints often meet the edge: at a window, a spoke's root)."""
+
 
 def joint_distance(traj: Trajectory, xy: np.ndarray, reach_mm: float = EDGE_BANDS_MM[-2]) -> np.ndarray:
     """How far (k,) [mm] in the wheel plane points (k, 2) lie at least from a joint between sub-regions.
@@ -311,21 +315,30 @@ class Verification:
         face's edge in the wheel plane (:meth:`bands`)."""
         return self.bands(self.points.edge_mm)
 
-    def joint_bands(self) -> list[dict]:
-        """The verified depth over the reachable face by the distance to a joint between sub-regions
-        (:func:`joint_distance`, :meth:`bands`); [] without the distances."""
-        return [] if self.joint_mm is None else self.bands(self.joint_mm)
+    def joint_bands(self, off_edge_mm: float = 0.0) -> list[dict]:
+        """The verified depth over the reachable face, its points at least ``off_edge_mm`` [mm] from the face's
+        edge, by the distance to a joint between sub-regions (:func:`joint_distance`, :meth:`bands`); [] without
+        the distances or such points."""
+        if self.joint_mm is None:
+            return []
+        return self.bands(self.joint_mm, self.points.edge_mm >= off_edge_mm)
 
-    def bands(self, distance_mm: np.ndarray) -> list[dict]:
-        """The verified depth over the reachable face (the whole face without a map) by ``distance_mm`` (k,)
-        [mm] of the points: for each band [lo_mm, hi_mm) of :data:`EDGE_BANDS_MM` [mm] that holds points (inf in
-        the last), its share of that area (``area_share``), the share of the band within tolerance
-        (``within_tol``), the share that the program leaves untouched (``untouched``: its own depth below
-        ``UNTOUCHED_SHARE`` of the wanted, a prior not counted) and the mean depth ``mean_um`` [um].  The
-        bands' area shares sum to 1, and their within-tolerance shares, weighted by them, give the figure over
-        the reachable face (:attr:`reach_stats`)."""
+    def bands(self, distance_mm: np.ndarray, among: np.ndarray | None = None) -> list[dict]:
+        """The verified depth over the reachable face (the whole face without a map), or over those of its
+        points that ``among`` (k,) bool keeps, by ``distance_mm`` (k,) [mm] of the points.
+
+        For each band [lo_mm, hi_mm) of :data:`EDGE_BANDS_MM` [mm] that holds points (inf in the last): its
+        share of that area (``area_share``), the share of the band within tolerance (``within_tol``), the share
+        that the program leaves untouched (``untouched``: its own depth below ``UNTOUCHED_SHARE`` of the wanted,
+        a prior not counted) and the mean depth ``mean_um`` [um].  The bands' area shares sum to 1, and their
+        within-tolerance shares, weighted by them, give the figure over the reachable face (:attr:`reach_stats`;
+        over the points kept, with ``among``); [] when no point is kept."""
         p, e, keep, a, own = self.params, np.asarray(distance_mm, float), self.reached, self.points.area_mm2, \
             self.program_depth_um
+        if among is not None:
+            keep = keep & np.asarray(among, bool)
+        if not (keep & (a > 0)).any():
+            return []
         out = []
         for b0, b1 in zip(EDGE_BANDS_MM[:-1], EDGE_BANDS_MM[1:]):
             m = keep & (e >= b0) & ((e < b1) | np.isinf(b1)) & (a > 0)
@@ -353,7 +366,8 @@ class Verification:
                 "within_tol_face": s.within_tol,
                 "program_max_depth_um": float(np.max(self.program_depth_um)),
                 "prior": self.prior_um is not None, "edge_bands": self.edge_bands(),
-                "joint_bands": self.joint_bands(), **self.prior_figures()}
+                "joint_bands": self.joint_bands(), "joint_bands_off_edge": self.joint_bands(OFF_EDGE_MM),
+                "off_edge_mm": OFF_EDGE_MM, **self.prior_figures()}
 
     def prior_figures(self) -> dict:
         """With a prior (a rework): the points the prior alone puts over the limit (``over_points_before``), those

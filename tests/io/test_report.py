@@ -80,8 +80,9 @@ def test_the_report_shows_each_band_table_the_verification_holds():
     from hubopt.io.report import _band_tables
     band = {"lo_mm": 8.0, "hi_mm": None, "area_share": 0.25, "within_tol": 0.875, "untouched": 0.0625,
             "mean_um": 81.25}
-    both = _band_tables({"verify": {"edge_bands": [band], "joint_bands": [{**band, "within_tol": 0.5}]}})
-    assert both.count("<table>") == 2
+    both = _band_tables({"verify": {"edge_bands": [band], "joint_bands": [{**band, "within_tol": 0.5}],
+                                    "joint_bands_off_edge": [band], "off_edge_mm": 4.0}})
+    assert both.count("<table>") == 3 and "Only the points at least 4 mm from the face&#x27;s edge." in both
     assert "distance to the face&#x27;s edge [mm]" in both and "distance to a joint between sub-regions [mm]" in both
     assert "<td>8 - </td><td>25.0%</td><td>87.5%</td><td>6.2%</td><td>81.2</td>" in both and "<td>50.0%</td>" in both
     edge_only = _band_tables({"verify": {"edge_bands": [band]}})

@@ -340,6 +340,16 @@ def test_the_joint_bands_split_the_reachable_face_as_the_edge_bands_do():
     assert share @ [b["within_tol"] for b in bands] == pytest.approx(v.reach_stats.within_tol, abs=1e-12)
     assert share @ [b["mean_um"] for b in bands] == pytest.approx(np.average(v.depth_um, weights=pts.area_mm2))
     assert v.to_dict()["joint_bands"] == bands
+    inner = pts.points_mm[:, 0] > 0.0                     # any subset: here the half at x > 0
+    half = v.bands(v.joint_mm, inner)
+    share = np.array([b["area_share"] for b in half])
+    assert share.sum() == pytest.approx(1.0, abs=1e-12)
+    assert share @ [b["within_tol"] for b in half] == pytest.approx(
+        np.average((v.depth_um[inner] >= P.target_depth_um - 10.0)
+                   & (v.depth_um[inner] <= P.target_depth_um + P.max_over_um), weights=pts.area_mm2[inner]))
+    off = v.to_dict()
+    assert off["joint_bands_off_edge"] == v.joint_bands(off["off_edge_mm"]) != bands    # the edge bands left out
+    assert v.bands(v.joint_mm, np.zeros(len(pts), bool)) == []
     far = ~(v.joint_mm < EDGE_BANDS_MM[-2])
     assert far.any() and np.all(np.abs(pts.points_mm[far, 1]) >= EDGE_BANDS_MM[-2] - 0.5)
 
