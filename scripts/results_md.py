@@ -186,9 +186,10 @@ def wheels(d: dict, intro: str = "Every shipped model and the real wheels of `..
                    "within tol. (face)", "largest over-grind [um]", "points over", "collisions", "program [s]",
                    "in the air [s]", "wall [s]", "error or warning"], rows)
     out += ["", "Wheel frames found: " + "; ".join(f"{r['model']}: {r['axis']}" for r in d["rows"] if r["axis"])]
+    from hubopt.verify.verifier import OFF_EDGE_MM
     for key, what in (("edge_bands", "the face's edge"), ("joint_bands", "a joint between sub-regions"),
-                      ("joint_bands_off_edge", "a joint between sub-regions, over the points at least 4 mm from the "
-                       "face's edge")):
+                      ("joint_bands_off_edge", f"a joint between sub-regions, over the points at least "
+                       f"{OFF_EDGE_MM:g} mm from the face's edge")):
         banded = [r for r in d["rows"] if r.get(key)]
         if not banded:
             continue
