@@ -183,6 +183,13 @@ OFF_EDGE_MM = 4.0
 """The joint bands are also given over the reachable face at least this far [mm] from the face's edge, where
 the edge does not count in them (joints often meet the edge: at a window, a spoke's root)."""
 
+UNTOUCHED_SHARE = 0.01
+"""A point whose depth from the program is below this share of the wanted depth counts as untouched."""
+
+CREASE_DEG = 5.0
+"""Convex creases of the face that bend more than this [deg] between neighbouring triangles are lines of
+:func:`line_points` (a tessellated smooth face bends less from one triangle to the next)."""
+
 
 def joint_distance(traj: Trajectory, xy: np.ndarray, reach_mm: float = EDGE_BANDS_MM[-2]) -> np.ndarray:
     """How far (k,) [mm] in the wheel plane points (k, 2) lie at least from a joint between sub-regions.
@@ -210,13 +217,6 @@ def joint_distance(traj: Trajectory, xy: np.ndarray, reach_mm: float = EDGE_BAND
             b[other] = np.minimum(b[other], cKDTree(wp[cell == c]).query(xy[other], distance_upper_bound=bound)[0])
     d = 0.5 * (b - a)
     return np.where(d <= reach_mm, d, np.inf)
-
-UNTOUCHED_SHARE = 0.01
-"""A point whose depth from the program is below this share of the wanted depth counts as untouched."""
-
-CREASE_DEG = 5.0
-"""Convex creases of the face that bend more than this [deg] between neighbouring triangles are lines of
-:func:`line_points` (a tessellated smooth face bends less from one triangle to the next)."""
 
 
 def line_points(region: shapely.Geometry, face_mesh: trimesh.Trimesh, spacing_mm: float,
