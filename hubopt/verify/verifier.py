@@ -211,10 +211,13 @@ def joint_distance(traj: Trajectory, xy: np.ndarray, reach_mm: float = EDGE_BAND
     label = cell[nearest]
     b = np.full(len(xy), np.inf)
     for c in cells:
-        other = label != c
-        if other.any():
-            bound = float(a[other].max() + 2.0 * reach_mm)
-            b[other] = np.minimum(b[other], cKDTree(wp[cell == c]).query(xy[other], distance_upper_bound=bound)[0])
+        mine = wp[cell == c]
+        # only the points of other sub-regions within a + 2 reach of this one's bounding box can have b there
+        gap = np.linalg.norm(np.maximum(np.maximum(mine.min(axis=0) - xy, xy - mine.max(axis=0)), 0.0), axis=1)
+        ask = np.flatnonzero((label != c) & (gap <= a + 2.0 * reach_mm))
+        if len(ask):
+            bound = float(a[ask].max() + 2.0 * reach_mm)
+            b[ask] = np.minimum(b[ask], cKDTree(mine).query(xy[ask], distance_upper_bound=bound)[0])
     d = 0.5 * (b - a)
     return np.where(d <= reach_mm, d, np.inf)
 
