@@ -13,7 +13,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 from scipy.optimize import brentq
-from scipy.spatial import cKDTree
 
 from hubopt.cli import main
 from hubopt.errors import InputError
@@ -309,17 +308,25 @@ def test_the_joint_between_two_parallel_passes_lies_midway_and_further_than_the_
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2 ** 31 - 1), st.integers(2, 5))
 def test_two_points_of_different_sub_regions_lie_at_least_their_two_joint_distances_apart(seed, n_cells):
-    """Any two points whose nearest contact waypoints belong to different sub-regions have a joint between
-    them, so they lie at least the sum of their distances to a joint apart (each capped at the bands' reach)."""
+    """The distance is the brute-force (b - a) / 2 where that is within the bands' reach (inf beyond); and any two
+    points whose nearest contact waypoints belong to different sub-regions have a joint between them, so they
+    lie at least the sum of their distances to a joint apart (each capped at the reach)."""
     rng = np.random.default_rng(seed)
     wp = rng.uniform(-40.0, 40.0, (60, 2))
     cell = rng.integers(0, n_cells, 60)
     traj = Trajectory(np.column_stack([wp, np.zeros(60)]), np.tile([0.0, 0.0, 1.0], (60, 1)),
                       np.tile([1.0, 0.0, 0.0], (60, 1)), np.full(60, 10.0), np.ones(60, bool), cell)
     xy = rng.uniform(-50.0, 50.0, (300, 2))
-    d = np.minimum(joint_distance(traj, xy), EDGE_BANDS_MM[-2])
+    exact = joint_distance(traj, xy)
+    dist = np.linalg.norm(xy[:, None, :] - wp[None, :, :], axis=2)          # (points, waypoints), brute force
+    label = cell[np.argmin(dist, axis=1)]
+    a = dist.min(axis=1)
+    b = np.where(cell[None, :] != label[:, None], dist, np.inf).min(axis=1)
+    bound = 0.5 * (b - a)
+    assert np.array_equal(np.isinf(exact), bound > EDGE_BANDS_MM[-2])
+    assert np.allclose(exact[np.isfinite(exact)], bound[np.isfinite(exact)], rtol=0, atol=1e-9)
+    d = np.minimum(exact, EDGE_BANDS_MM[-2])
     assert np.all(d >= 0.0)
-    label = cell[cKDTree(wp).query(xy)[1]]
     i, j = np.triu_indices(len(xy), 1)
     other = label[i] != label[j]
     gap = np.linalg.norm(xy[i] - xy[j], axis=1)
