@@ -162,13 +162,17 @@ def die_once(job, out):
             "report": "", "pid": os.getpid()}
 
 
-def test_a_killed_worker_s_plan_still_completes(tmp_path, client):
+def test_a_killed_worker_s_plan_still_completes(tmp_path):
     """A study of 2 forces x 2 spacings on the cluster, every plan's first attempt killing its worker: all four
-    plans complete, named and configured as the grid says, each in another process than its first attempt."""
+    plans complete, named and configured as the grid says, each in another process than its first attempt.  The
+    cluster is the test's own: the shared one's later tests do not wait for the killed workers' restart."""
+    from dask.distributed import Client, LocalCluster
     manifest = _manifest(tmp_path, '[[models]]\nname = "a"\n[study]\n"process.force_n" = [10, 14]\n'
                                    '"plan.spacing" = ["greedy", "global"]\n')
     out = tmp_path / "out"
-    result = run(manifest, out, client=client, task=die_once)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster) as client:
+        result = run(manifest, out, client=client, task=die_once)
     assert [r["name"] for r in result.rows] == ["a__force_n=10__spacing=greedy", "a__force_n=10__spacing=global",
                                                 "a__force_n=14__spacing=greedy", "a__force_n=14__spacing=global"]
     assert [r["status"] for r in result.rows] == ["done"] * 4
@@ -176,7 +180,6 @@ def test_a_killed_worker_s_plan_still_completes(tmp_path, client):
     for r in result.rows:
         first = int((out / f"{r['name']}.attempted").read_text())
         assert r["pid"] != first                # the second attempt ran in another (or a restarted) worker
-    client.wait_for_workers(2, timeout=300)     # the killed workers restarted (slow when the cores are busy)
 
 
 def die_always(job, out):
