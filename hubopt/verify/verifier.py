@@ -37,6 +37,7 @@ robot's path deviations.  Its figures are a simulation, not a measurement.
 """
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -259,8 +260,8 @@ class Verification:
     reachable (k,) bool : which points a clear tool pose touches (None: no map); params : the process; holds :
     the touch-downs whose holds were replayed (with a landing transient); basis : the depth split by the wear
     clock (:class:`RemovalBasis`, when asked for); prior_um (k,) [um] : the depth the points had before the
-    program (a rework), counted in depth_um and the figures (None: none); joint_mm (k,) [mm] : how far each
-    point lies at least from a joint between sub-regions (:func:`joint_distance`; None: not computed).
+    program (a rework), counted in depth_um and the figures (None: none); program : the trajectory replayed (for
+    :attr:`joint_mm`; None: not kept).
     """
 
     points: VerifyPoints = field(repr=False)
@@ -282,7 +283,13 @@ class Verification:
     holds: int = 0
     basis: "RemovalBasis | None" = field(default=None, repr=False)
     prior_um: np.ndarray | None = field(default=None, repr=False)
-    joint_mm: np.ndarray | None = field(default=None, repr=False)
+    program: Trajectory | None = field(default=None, repr=False)
+
+    @functools.cached_property
+    def joint_mm(self) -> np.ndarray | None:
+        """(k,) [mm]: how far each point lies at least from a joint between sub-regions (:func:`joint_distance`),
+        computed when first asked for (the verify-and-tighten rounds do not); None without the program."""
+        return None if self.program is None else joint_distance(self.program, self.points.points_mm[:, :2])
 
     @property
     def reached(self) -> np.ndarray:
@@ -954,8 +961,7 @@ def verify(traj: Trajectory, params: ProcessParams, part_mesh: trimesh.Trimesh, 
         progress(1.0)
     out = Verification(points, depth, stats, over, solved, len(h), hr, bottomed, int((~live).sum()), edge, res,
                        time.perf_counter() - t0, hits, tested, reachable, p, holds, basis,
-                       None if prior_um is None else np.asarray(prior_um, float),
-                       joint_distance(traj, points.points_mm[:, :2]))
+                       None if prior_um is None else np.asarray(prior_um, float), traj)
     rise = f" ({rising} in a moving touch-down's force rise)" if rising else ""
     log.info("verifier: %d stations, %d steps%s, %d points; %.1f %% within tolerance, largest over-grind %.2f um "
              "(%d points), %.1f s", solved, len(h), rise, len(pts), 100 * stats.within_tol, stats.max_over_um, over,
