@@ -34,10 +34,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import ROOT, commit, parser, write_json  # noqa: E402
 
+from hubopt.verify.verifier import BAND_TABLES  # noqa: E402
+
 WHEELS = ROOT.parent / "shared" / "wheels"
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")
-BANDS = ("edge_bands", "joint_bands", "joint_bands_off_edge")
-"""The band tables of a plan's verify.json that a row holds: by distance to the face's edge, to a joint, and to a
+BANDS = tuple(key for key, _, _ in BAND_TABLES)
+"""The band lists of a plan's verify.json that a row holds: by distance to the face's edge, to a joint, and to a
 joint over the face away from its edge."""
 
 

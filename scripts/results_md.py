@@ -186,17 +186,15 @@ def wheels(d: dict, intro: str = "Every shipped model and the real wheels of `..
                    "within tol. (face)", "largest over-grind [um]", "points over", "collisions", "program [s]",
                    "in the air [s]", "wall [s]", "error or warning"], rows)
     out += ["", "Wheel frames found: " + "; ".join(f"{r['model']}: {r['axis']}" for r in d["rows"] if r["axis"])]
-    from hubopt.verify.verifier import OFF_EDGE_MM
-    for key, what in (("edge_bands", "the face's edge"), ("joint_bands", "a joint between sub-regions"),
-                      ("joint_bands_off_edge", f"a joint between sub-regions, over the points at least "
-                       f"{OFF_EDGE_MM:g} mm from the face's edge")):
+    from hubopt.verify.verifier import BAND_TABLES
+    for key, what, note in BAND_TABLES:
         banded = [r for r in d["rows"] if r.get(key)]
         if not banded:
             continue
         # a plan's verify.json leaves out a band that holds none of its points: the columns are every row's bands
         heads = sorted({_band_head(b): b["lo_mm"] for r in banded for b in r[key]}.items(), key=lambda kv: kv[1])
         out += ["", f"The reachable face by distance to {what} (`{key}` of each plan's `verify.json`): each band's "
-                "share of the area / share within tolerance / share the program leaves untouched:", ""]
+                f"share of the area / share within tolerance / share the program leaves untouched.{note}", ""]
         cells = [{_band_head(b): f"{_pct(b['area_share'])} / {_pct(b['within_tol'])} / {_pct(b['untouched'])}"
                   for b in r[key]} for r in banded]
         out += _table(["model"] + [h for h, _ in heads],

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..pipeline.plan import Planned
 from ..verify.simulate import DepthMap
-from ..verify.verifier import UNTOUCHED_SHARE
+from ..verify.verifier import BAND_TABLES, UNTOUCHED_SHARE
 from .plot import plot_depth_histogram, plot_face_depth, plot_reach, plot_robot, plot_segmentation
 
 SUMMARY_ROWS = (("sub_regions", "sub-regions", "{:d}"), ("passes", "passes", "{:d}"), ("lifts", "lifts", "{:d}"),
@@ -43,25 +43,16 @@ def _figures_table(summary: dict[str, Any]) -> str:
     return "<table>" + head + "".join(rows) + "</table>"
 
 
-JOINTS = (" A point belongs to the sub-region of its nearest contact waypoint (cross patches are sub-regions of "
-          "their own); its distance to a joint is a lower bound, half the difference of its distances to the nearest "
-          "waypoint of another sub-region and of its own.")
-BAND_TABLES = (("edge_bands", "the face's edge", ""), ("joint_bands", "a joint between sub-regions", JOINTS),
-               ("joint_bands_off_edge", "a joint between sub-regions, away from the face's edge",
-                JOINTS + " Only the points at least {off_edge_mm:g} mm from the face's edge."))
-"""The verification's band tables: (key in verify.json, what the distance is to, a note)."""
-
-
 def _band_tables(summary: dict[str, Any]) -> str:
     """The verified depth by the distance to the face's edge and to a joint between sub-regions, the latter also
     away from the edge (:meth:`~hubopt.verify.verifier.Verification.edge_bands`, ``joint_bands``; the tables of
-    :data:`BAND_TABLES`) as HTML tables (none without a verification, or for a key it lacks)."""
+    :data:`~hubopt.verify.verifier.BAND_TABLES`) as HTML tables (none without a verification, or for a key it
+    lacks)."""
     out, verify = [], summary.get("verify") or {}
     for key, what, note in BAND_TABLES:
         bands = verify.get(key)
         if not bands:
             continue
-        note = note.format(off_edge_mm=verify.get("off_edge_mm", float("nan")))
         head = (f"<tr><th>distance to {html.escape(what)} [mm]</th><th>share of the area</th><th>within tolerance"
                 "</th><th>untouched</th><th>mean depth [um]</th></tr>")
         rows = "".join(f"<tr><td>{b['lo_mm']:g} - {'' if b['hi_mm'] is None else format(b['hi_mm'], 'g')}</td>"

@@ -184,6 +184,14 @@ OFF_EDGE_MM = 4.0
 """The joint bands are also given over the reachable face at least this far [mm] from the face's edge, where
 the edge does not count in them (joints often meet the edge: at a window, a spoke's root)."""
 
+_JOINTS = (" A point belongs to the sub-region of its nearest contact waypoint (cross patches are sub-regions of "
+           "their own); its distance to a joint is a lower bound, half the difference of its distances to the "
+           "nearest waypoint of another sub-region and of its own.")
+BAND_TABLES = (("edge_bands", "the face's edge", ""), ("joint_bands", "a joint between sub-regions", _JOINTS),
+               ("joint_bands_off_edge", "a joint between sub-regions, away from the face's edge",
+                _JOINTS + f" Only the points at least {OFF_EDGE_MM:g} mm from the face's edge."))
+"""The band lists of :meth:`Verification.to_dict`: (key, what the distance is to, a note for the reader)."""
+
 UNTOUCHED_SHARE = 0.01
 """A point whose depth from the program is below this share of the wanted depth counts as untouched."""
 
