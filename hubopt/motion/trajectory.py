@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..geometry.passes import CellPath, Pass, SurfaceLifter, polyline_on_surface
-from ..model.contact import DiscGrid, GapSurface, approach_many, least_gaps, tool_axes, tool_frames
+from ..model.contact import DiscGrid, GapSurface, ToolFrames, approach_many, least_gaps, tool_axes, tool_frames
 from ..params import MoveParams, ProcessParams
 from ..planning.sequencing import Sequence
 
@@ -323,8 +323,9 @@ def fly_ramps(traj: Trajectory, surface: GapSurface, params: ProcessParams, move
 
     A move between the air and a contact waypoint e (a landing onto it or a lift off it) planned slower than
     ``moves.landing_mm_s`` (at the run's feed, so that the tool touches down already moving) is sampled every
-    ``step_mm`` from e, the tool posed as at e, and its least gap to ``surface`` (the pad unloaded, along the
-    tool's axis, :func:`~hubopt.model.contact.least_gaps`) found at each sample.  It is split at the sample
+    ``step_mm`` from e, the tool posed at each sample as the robot has it there (the disc's frame slerped
+    between the move's ends, as in :func:`frames_along`), and its least gap to ``surface`` (the pad unloaded,
+    along the tool's axis, :func:`~hubopt.model.contact.least_gaps`) found at each sample.  It is split at the sample
     nearest e beyond which every sample is more than ``moves.approach_mm`` clear: the part nearer e keeps its
     planned speed, the rest flies at the landing speed.  A move with no such sample (a hop) is left whole.
     The waypoint added takes the orientation between its move's ends (the normal and tilt direction
@@ -338,11 +339,16 @@ def fly_ramps(traj: Trajectory, surface: GapSurface, params: ProcessParams, move
     a = np.where(c[ks], ks + 1, ks)                              # its end in the air
     length = np.linalg.norm(P[a] - P[e], axis=1)
     count = np.floor(length / step_mm).astype(int)               # samples j = 1..count, j step_mm from e
+    if not count.any():
+        return traj, 0
     move_of = np.repeat(np.arange(len(ks)), count)
     j = np.arange(len(move_of)) - np.repeat(np.cumsum(count) - count, count) + 1
     u = j * step_mm / length[move_of]
     pts = P[e][move_of] + u[:, None] * (P[a] - P[e])[move_of]
-    frames = [tool_frames(q, traj.normals[k], traj.feed_dir[k], params) for q, k in zip(pts, e[move_of])]
+    c_e, d_e, _ = tool_axes(P[e], traj.normals[e], traj.feed_dir[e], params)
+    c_a, d_a, _ = tool_axes(P[a], traj.normals[a], traj.feed_dir[a], params)
+    C, D = (slerp_frames(f_e[move_of], f_a[move_of], u) for f_e, f_a in ((c_e, c_a), (d_e, d_a)))
+    frames = [ToolFrames(q, c_q, d_q, q - params.disc_radius_mm * d_q[:, 0]) for q, c_q, d_q in zip(pts, C, D)]
     clear = least_gaps(frames, surface, params, grid) > moves.approach_mm
     # per move: the first sample from which every sample on to the air end is clear
     split_u = np.full(len(ks), np.inf)
@@ -393,10 +399,16 @@ def frames_along(points_mm: np.ndarray, d_axes: np.ndarray, radius_mm: float, st
     u = np.concatenate([(np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m)) / np.repeat(m, m), [1.0]])
     if len(P) == 1:
         return d_axes, P - radius_mm * d_axes[:, :, 0]
-    r0, r1 = Rotation.from_matrix(d_axes[move]), Rotation.from_matrix(d_axes[move + 1])
-    R = (r0 * Rotation.from_rotvec((r0.inv() * r1).as_rotvec() * u[:, None])).as_matrix()
+    R = slerp_frames(d_axes[move], d_axes[move + 1], u)
     c = P[move] + u[:, None] * (P[move + 1] - P[move])
     return R, c - radius_mm * R[:, :, 0]
+
+
+def slerp_frames(start: np.ndarray, end: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The frames (k, 3, 3) a fraction ``u`` (k,) of the way from the frames ``start`` to ``end`` (k, 3, 3) each
+    (the rotation between them scaled, as the robot interpolates orientation along a linear move)."""
+    r0, r1 = Rotation.from_matrix(start), Rotation.from_matrix(end)
+    return (r0 * Rotation.from_rotvec((r0.inv() * r1).as_rotvec() * np.asarray(u, float)[:, None])).as_matrix()
 
 
 _ESCAPE_OFF_MM = (25.0, 50.0, 100.0)

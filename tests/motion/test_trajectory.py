@@ -14,7 +14,16 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from hubopt.errors import InputError
 from hubopt.geometry.passes import SurfaceLifter
-from hubopt.model.contact import JUMP_MM, DiscGrid, MeshSurface, approach_along, approach_many, tool_frames
+from hubopt.model.contact import (
+    JUMP_MM,
+    DiscGrid,
+    MeshSurface,
+    ToolFrames,
+    approach_along,
+    approach_many,
+    least_gaps,
+    tool_frames,
+)
 from hubopt.motion.trajectory import (
     Trajectory,
     acceleration,
@@ -145,6 +154,57 @@ def test_landings_and_lifts_fly_fast_only_where_the_pad_is_clear(plate, approach
     fast = Trajectory(traj.points_mm, traj.normals, traj.feed_dir, np.maximum(speed, moves.landing_mm_s), contact,
                       traj.cell)
     assert fly_ramps(fast, plate, P, moves) == (fast, 0)
+
+
+@pytest.fixture(scope="module")
+def ledge() -> MeshSurface:
+    """The plate with a ledge 12 mm high on it over x in [20, 60]: under the tilted disc's far rim (75 mm behind
+    its contact point, 15.6 mm above it) when the tool lands at x = 120."""
+    box = trimesh.creation.box(extents=(200.0, 200.0, 10.0))
+    box.apply_translation([100.0, 0.0, -5.0])
+    block = trimesh.creation.box(extents=(40.0, 200.0, 12.0))
+    block.apply_translation([40.0, 0.0, 6.0])
+    return MeshSurface(trimesh.util.concatenate([box, block]))
+
+
+@pytest.mark.parametrize("turn_deg", [-8.0, -5.0, 5.0])
+def test_ramps_are_split_where_the_pad_as_the_robot_turns_it_is_clear(ledge, turn_deg):
+    """A landing at x = 120 and a lift at x = 160, each from 10 mm up, whose air ends have the tool turned
+    ``turn_deg`` about y (negative: less tilted).  Along the move the robot turns the disc with it (slerp), so
+    on the landing its far rim dips towards the ledge.  Posed as the robot has it, the pad is more than
+    ``approach_mm`` clear everywhere on the fast part of a split move (checked every 0.25 mm, from the program's
+    quaternions), and 1 mm nearer the contact it is not.  (Posed as at the contact end, the landing at -5 deg
+    would fly fast down to 1.7 mm from the ledge.)"""
+    moves = MoveParams()
+    run = np.arange(120.0, 160.1, 1.0)
+    pts = np.vstack([[[110.0, 0.0, 10.0]], np.column_stack([run, np.zeros((len(run), 2))]), [[170.0, 0.0, 10.0]]])
+    k = len(pts)
+    contact = np.r_[False, np.ones(len(run), bool), False]
+    turned = Rotation.from_rotvec([0.0, np.radians(turn_deg), 0.0]).apply([0.0, 0.0, 1.0])
+    normals = np.tile([0.0, 0.0, 1.0], (k, 1))
+    normals[[0, -1]] = turned
+    traj = Trajectory(pts, normals, np.tile([1.0, 0.0, 0.0], (k, 1)), np.full(k, 0.5), contact, np.zeros(k, int))
+    out, split = fly_ramps(traj, ledge, P, moves)
+    assert split >= 1 and out.contact[-3] and not out.contact[-2]    # the lift, at least, is split
+    quat = out.orientations(P)[:, [1, 2, 3, 0]]
+    flip = np.array([1.0, -1.0, -1.0])
+
+    def gaps(q: int, u: np.ndarray) -> np.ndarray:
+        """The pad's least gaps at fractions u of the move q -> q + 1, posed as the robot has it there."""
+        d = Slerp([0.0, 1.0], Rotation.from_quat(quat[[q, q + 1]]))(u).as_matrix() * flip
+        x = out.points_mm[q] + u[:, None] * (out.points_mm[q + 1] - out.points_mm[q])
+        return least_gaps([ToolFrames(p, a, a, p - P.disc_radius_mm * a[:, 0]) for p, a in zip(x, d)], ledge, P)
+
+    for q in np.flatnonzero(~out.contact[1:-1]) + 1:         # the waypoints added, one on each ramp
+        landing = out.contact[q + 1]
+        fast = (q - 1, q) if landing else (q, q + 1)           # the move flown at the landing speed
+        length = np.linalg.norm(out.points_mm[fast[1]] - out.points_mm[fast[0]])
+        g = gaps(fast[0], np.linspace(0.0, 1.0, int(length / 0.25) + 1))
+        assert g.min() > moves.approach_mm
+        slow = (q, q + 1) if landing else (q - 1, q)
+        step = 1.0 / np.linalg.norm(out.points_mm[slow[1]] - out.points_mm[slow[0]])   # one sample, 1 mm
+        before = gaps(slow[0], np.array([1.0 - step if landing else step]))
+        assert before[0] <= moves.approach_mm
 
 
 def test_every_contact_waypoint_lies_on_the_surface(planned):
