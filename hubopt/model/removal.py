@@ -13,6 +13,7 @@ matrix are computed, on the true positions of the workpiece points.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -21,7 +22,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..params import ProcessParams
-from .contact import Contact, DiscGrid, GapSurface, ToolFrames, solve_contact, tool_frames
+from .contact import Contact, DiscGrid, GapSurface, Plane, ToolFrames, plane_frames, solve_contact, tool_frames
 
 
 def preston_rate(pressure_mpa: np.ndarray, speed_mm_s: np.ndarray, params: ProcessParams) -> np.ndarray:
@@ -188,6 +189,14 @@ def footprint(contact: Contact, params: ProcessParams, spacing_mm: float = 0.25,
     if todo.any():
         rate[todo] = _cell_rates(contact, params, uu[todo], vv[todo], spacing_mm, oversample, surface)
     return Footprint(u, v, rate)
+
+
+@lru_cache(maxsize=16)
+def plane_footprint_length_mm(params: ProcessParams) -> float:
+    """The length [mm] along the feed of the footprint on a plane in the paper's pose (the tilted disc's patch
+    behind its contact edge): 6.75 mm for the default process."""
+    plane = Plane(np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    return footprint(solve_contact(plane_frames(params), plane, params), params).extent()[0]
 
 
 def _shadow(frames: ToolFrames, radius_mm: float) -> tuple[tuple[float, float], tuple[float, float]]:

@@ -214,6 +214,89 @@ def drop_bottomed(traj: Trajectory, surface: GapSurface, params: ProcessParams, 
     return out, dropped
 
 
+def overrun_edges(traj: Trajectory, region, surface: GapSurface, clearance, params: ProcessParams,
+                  length_mm: float, step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90)
+                  ) -> tuple[Trajectory, int]:
+    """The trajectory with its contact runs continued past the face's edge where they leave it with the disc's
+    body behind them, and how many run ends were continued.
+
+    A run that ends (or starts) at the face's edge with the disc's contact edge leading off the face (its tilt
+    direction within 45 deg of the way out, so that the body of the disc lies behind, over the face) leaves the
+    last ``L`` mm before the edge short: the footprint lies behind the contact point (``L`` its length along the
+    feed, 6.75 mm on a plane with the default tool), so those points are under it for only part of its length
+    (on a plane: 2 % of the depth inside at the edge, 44 % 3-4 mm in).  Such a run is continued straight on in
+    its last tangent plane, every ``step_mm`` up to ``length_mm`` past its end, at its end feed, over the void
+    while the pad still presses on the face behind: the waypoints kept are those up to the first where the pad
+    touches nothing, bottoms out (h above its thickness) or the tool strikes the part (``clearance``).  The run's
+    ramp into the air (or the hop) moves with its end, so it keeps its shape.  A run that enters the face at
+    its edge (the body over the void, where the pad's sliver presses hard) is left as it is.
+
+    region : the face's projection (shapely, mm); a run's end is at the edge where the point ``step_mm`` on
+    along its direction lies outside it.  surface : the whole part, for h(F)."""
+    import shapely
+    c = np.asarray(traj.contact, bool)
+    n = len(traj)
+    P = traj.points_mm
+    if not length_mm > 0 or not c.any():
+        return traj, 0
+    c_axes, _, _ = tool_axes(P, traj.normals, traj.feed_dir, params)
+    ends = []                                    # (waypoint, the waypoint before it in the run, sense)
+    for a, b in contact_runs(c):
+        if b > a:
+            ends += [(b, b - 1, 1), (a, a + 1, -1)]
+    ends = np.array(ends, int).reshape(-1, 3)
+    if not len(ends):
+        return traj, 0
+    k, j = ends[:, 0], ends[:, 1]
+    z = traj.normals[k]
+    d = P[k] - P[j]
+    d -= np.einsum("ij,ij->i", d, z)[:, None] * z                 # in the tangent plane at the end
+    norm = np.linalg.norm(d, axis=1)
+    ok = norm > 1e-9
+    d = d / np.where(ok, norm, 1.0)[:, None]
+    leads = np.einsum("ij,ij->i", c_axes[k, :, 0], d) > np.cos(np.radians(45.0))    # the contact edge leads out
+    beyond = P[k, :2] + step_mm * d[:, :2]
+    off = ~shapely.contains_xy(region, beyond[:, 0], beyond[:, 1])
+    pick = np.flatnonzero(ok & leads & off)
+    if not len(pick):
+        return traj, 0
+    u = np.arange(1, int(np.floor(length_mm / step_mm + 1e-9)) + 1) * step_mm
+    if not len(u) or u[-1] < length_mm - 1e-9:
+        u = np.r_[u, length_mm]
+    q = (P[k[pick]][:, None, :] + u[None, :, None] * d[pick][:, None, :]).reshape(-1, 3)
+    kk = np.repeat(k[pick], len(u))
+    frames = [tool_frames(p_, traj.normals[i], traj.feed_dir[i], params) for p_, i in zip(q, kk)]
+    h = approach_many(frames, surface, params, grid)
+    good = (h <= params.pad_thickness_mm) & ~clearance.collides(q, traj.normals[kk], traj.feed_dir[kk], params)
+    good = good.reshape(len(pick), len(u))
+    count = np.where(good.all(axis=1), len(u), np.argmin(good, axis=1))   # the clear prefix of each end
+    if not count.any():
+        return traj, 0
+    shift = np.zeros((n, 3))                     # the ramp (or hop) into the air beside a continued end moves with it
+    before: dict[int, np.ndarray] = {}           # waypoint -> the overrun points before it (a run's start) ...
+    after: dict[int, np.ndarray] = {}            # ... or after it (a run's end)
+    for e, m in zip(pick, count):
+        if not m:
+            continue
+        w, _, sense = ends[e]
+        (after if sense > 0 else before)[int(w)] = P[w] + u[:m, None] * d[e]
+        if 0 <= w + sense < n and not c[w + sense]:
+            shift[w + sense] += u[m - 1] * d[e]
+    src, pts = [], []                            # for every waypoint of the result: the waypoint it copies, its point
+    none = np.zeros((0, 3))
+    for i in range(n):
+        here = [*before.get(i, none)[::-1], P[i] + shift[i], *after.get(i, none)]
+        src += [i] * len(here)
+        pts += here
+    src = np.array(src)
+    out = Trajectory(np.array(pts), traj.normals[src], traj.feed_dir[src], traj.speed_mm_s[src], c[src],
+                     traj.cell[src])
+    continued = len(before) + len(after)
+    log.info("trajectory: %d run ends continued past the face's edge (%d waypoints, up to %.1f mm), where the "
+             "disc's body lies behind over the face", continued, len(out) - n, length_mm)
+    return out, continued
+
+
 def contact_runs(contact: np.ndarray) -> list[tuple[int, int]]:
     """[first, last] waypoint of every run of True in ``contact`` (n,) bool."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(contact, int), [0]])))

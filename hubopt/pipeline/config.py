@@ -131,6 +131,11 @@ class PlanConfig(_TomlMixin):
                              "tolerance; below it, or with any verified point over the limit or any collision, "
                              "hubopt plan warns and exits with status 3", lo=0.0, hi=1.0, lo_open=False,
                              hi_open=False)
+    overrun: str = choice("footprint", ("footprint", "off"), "runs that leave the face across its edge with the "
+                          "disc's body behind them (over the face) run on past the edge, over the void, by half the "
+                          "footprint's length along the feed on a plane (from the contact model: 3.4 mm for the "
+                          "default tool), so that the last mm before the edge are ground as those inside; off: runs "
+                          "end at the edge")
     cross: str = choice("lines", ("off", "lines", "beside"), "cross passes: where the reachability map finds the "
                         "tool clear of the part at a point, but not feeding along the sweep family's curves, the "
                         "patches of such points are ground by straight passes in the feed direction (every 45 deg, "

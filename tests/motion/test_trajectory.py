@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import shapely
 import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -24,16 +25,20 @@ from hubopt.model.contact import (
     least_gaps,
     tool_frames,
 )
+from hubopt.model.removal import plane_footprint_length_mm
 from hubopt.motion.trajectory import (
     Trajectory,
     acceleration,
+    contact_runs,
     drop_bottomed,
     fly_ramps,
+    overrun_edges,
     share_slowness,
     time_parameterise,
     turn_limited,
 )
 from hubopt.params import MoveParams, ProcessParams
+from hubopt.verify.verifier import Resolution, verify, verify_points
 
 P = ProcessParams()
 GRID = DiscGrid(20, 90)
@@ -208,11 +213,102 @@ def test_ramps_are_split_where_the_pad_as_the_robot_turns_it_is_clear(ledge, tur
 
 
 def test_every_contact_waypoint_lies_on_the_surface(planned):
+    """Every contact waypoint lies on the face, except a run's overrun past the face's edge: a few waypoints at
+    the run's end (or start), off the face, in the tangent plane of its last waypoint on the face, at most half
+    the plane footprint's length from it."""
     t = planned.plan.trajectory
-    pts = t.points_mm[t.contact]
-    z, _, hit = SurfaceLifter(planned.face.mesh).lift(pts[:, :2])
-    assert hit.all()
-    assert np.max(np.abs(z[:, 2] - pts[:, 2])) < 1e-6
+    reach = plane_footprint_length_mm(planned.plan.config.process) / 2.0 + 1e-6
+    lifter = SurfaceLifter(planned.face.mesh)
+    overrun = 0
+    for a, b in contact_runs(t.contact):
+        ks = np.arange(a, b + 1)
+        z, _, hit = lifter.lift(t.points_mm[ks, :2])
+        on = hit & (np.abs(z[:, 2] - t.points_mm[ks, 2]) < 1e-6)
+        assert on.any()
+        first, last = np.flatnonzero(on)[[0, -1]]
+        assert on[first:last + 1].all()                       # off the face only at the ends
+        for end, off in ((ks[first], ks[:first]), (ks[last], ks[last + 1:])):
+            if len(off):
+                step = t.points_mm[off] - t.points_mm[end]
+                assert np.linalg.norm(step, axis=1).max() <= reach
+                assert np.abs(step @ t.normals[end]).max() < 1e-9
+                overrun += len(off)
+    assert overrun > 0                                        # the small hub's spokes have edges to leave
+
+
+@pytest.fixture(scope="module")
+def edge_points(plate):
+    """The verifier's points on the plate within 40 mm of its edge x = 0, |y| < 10 mm (0.5 mm apart)."""
+    pts = verify_points(shapely.box(0.0, -10.0, 40.0, 10.0), plate.mesh, Resolution(spacing_mm=0.5))
+    return pts
+
+
+def _edge_runs(sense: float, overrun: bool, plate, clearance=None) -> tuple[Trajectory, int]:
+    """Five runs on the plate 20 mm apart in y, at 10 mm/s between x = 60 and its edge x = 0, feeding -x
+    (``sense`` -1: they leave the plate at its edge) or +x (1: they start there), each landed on and lifted off
+    10 mm up; with their ends at the edge continued (:func:`overrun_edges`) when ``overrun``."""
+    pts, con = [], []
+    for y in (-40.0, -20.0, 0.0, 20.0, 40.0):
+        x = np.arange(60.0, -1e-9, -1.0)[::-1 if sense > 0 else 1]
+        run = np.column_stack([x, np.full_like(x, y), np.zeros_like(x)])
+        pts += [run[0] + [-sense * 10.0, 0.0, 10.0], *run, run[-1] + [sense * 10.0, 0.0, 10.0]]
+        con += [False, *[True] * len(run), False]
+    k = len(pts)
+    traj = Trajectory(np.array(pts), np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([sense, 0.0, 0.0], (k, 1)),
+                      np.where(con, 10.0, 20.0), np.array(con), np.zeros(k, int))
+    if not overrun:
+        return traj, 0
+    clear = clearance if clearance is not None else _NoStrike()
+    return overrun_edges(traj, shapely.box(0.0, -100.0, 200.0, 100.0), plate, clear, P,
+                         plane_footprint_length_mm(P) / 2.0)
+
+
+class _NoStrike:
+    def collides(self, contact, normal, feed, params):
+        return np.zeros(len(contact), bool)
+
+
+def _edge_profile(traj: Trajectory, plate, points) -> tuple[np.ndarray, float]:
+    """The verified mean depth [um] in the bands 0-1, 1-2, 2-4, 4-8 mm from the edge, and inside (20-40 mm)."""
+    v = verify(traj, P, plate.mesh, points)
+    x, d = points.points_mm[:, 0], v.depth_um
+    bands = np.array([d[(x >= a) & (x < b)].mean() for a, b in ((0, 1), (1, 2), (2, 4), (4, 8))])
+    return bands, float(d[(x >= 20) & (x < 40)].mean())
+
+
+def test_runs_that_leave_the_face_at_its_edge_run_on_past_it(plate, edge_points):
+    """Runs leaving the plate's edge with the disc's body behind them: ended at the edge, the last mm are
+    under the footprint (6.75 mm long, behind the contact edge) for a fraction of its length, so the band
+    0-1 mm gets under a tenth of the depth inside; continued by half the footprint's length over the void,
+    it gets at least 70 % of it, and no band within 8 mm exceeds 125 %.  The continued waypoints are contact
+    waypoints in the run's line past the edge, the ramps off moved with them; runs that start at the edge
+    (the body over the void) are not continued."""
+    ended, _ = _edge_runs(-1.0, False, plate)
+    bands0, inside0 = _edge_profile(ended, plate, edge_points)
+    assert bands0[0] < 0.1 * inside0
+    run_on, ends = _edge_runs(-1.0, True, plate)
+    assert ends == 5 and len(run_on) == len(ended) + 5 * 4           # 1, 2, 3 and 3.375 mm past the edge
+    past = run_on.points_mm[:, 0] < 0
+    assert run_on.contact[past & (run_on.points_mm[:, 2] == 0.0)].all()
+    assert np.allclose(run_on.points_mm[past & run_on.contact, 1:] % 20.0, 0.0)
+    lifts = run_on.points_mm[~run_on.contact & (run_on.points_mm[:, 0] < -5)]
+    assert np.allclose(lifts[:, 0], -10.0 - plane_footprint_length_mm(P) / 2.0)
+    bands, inside = _edge_profile(run_on, plate, edge_points)
+    assert inside == pytest.approx(inside0, rel=0.02)
+    assert bands[0] >= 0.7 * inside and bands.max() <= 1.25 * inside
+    entering, _ = _edge_runs(1.0, False, plate)
+    same, none = _edge_runs(1.0, True, plate)
+    assert none == 0 and np.array_equal(same.points_mm, entering.points_mm)
+
+
+def test_overrun_stops_where_the_tool_would_strike(plate):
+    """A clearance that reports a strike from 2 mm past the edge on: each run keeps the 1 mm waypoint only."""
+    class StrikesPast2:
+        def collides(self, contact, normal, feed, params):
+            return contact[:, 0] < -1.5
+    out, ends = _edge_runs(-1.0, True, plate, StrikesPast2())
+    assert ends == 5
+    assert np.sort(np.unique(out.points_mm[out.contact & (out.points_mm[:, 0] < 0), 0])).tolist() == [-1.0]
 
 
 def test_feed_and_acceleration_within_limits(planned):
