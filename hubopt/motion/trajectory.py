@@ -22,6 +22,7 @@ import logging
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import shapely
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
@@ -224,16 +225,16 @@ def overrun_edges(traj: Trajectory, region, surface: GapSurface, clearance, para
     direction within 45 deg of the way out, so that the body of the disc lies behind, over the face) leaves the
     last ``L`` mm before the edge short: the footprint lies behind the contact point (``L`` its length along the
     feed, 6.75 mm on a plane with the default tool), so those points are under it for only part of its length
-    (on a plane: 2 % of the depth inside at the edge, 44 % 3-4 mm in).  Such a run is continued straight on in
-    its last tangent plane, every ``step_mm`` up to ``length_mm`` past its end, at its end feed, over the void
-    while the pad still presses on the face behind: the waypoints kept are those up to the first where the pad
-    touches nothing, bottoms out (h above its thickness) or the tool strikes the part (``clearance``).  The run's
-    ramp into the air (or the hop) moves with its end, so it keeps its shape.  A run that enters the face at
-    its edge (the body over the void, where the pad's sliver presses hard) is left as it is.
+    (on a plate, runs 20 mm apart: 5 % of the depth inside 0-1 mm from the edge, 51 % 2-4 mm from it).  Such a
+    run is continued straight on in its last tangent plane, every ``step_mm`` up to ``length_mm`` past its end,
+    at its end feed, over the void while the pad still presses on the face behind: the waypoints kept are those
+    up to the first where the pad touches nothing, bottoms out (h above its thickness) or the tool strikes the
+    part (``clearance``).  The run's ramp into the air (or the hop) moves with its end, so it keeps its shape.
+    A run that enters the face at its edge (the body over the void, where the pad's sliver presses hard) is
+    left as it is.
 
     region : the face's projection (shapely, mm); a run's end is at the edge where the point ``step_mm`` on
     along its direction lies outside it.  surface : the whole part, for h(F)."""
-    import shapely
     c = np.asarray(traj.contact, bool)
     n = len(traj)
     P = traj.points_mm
