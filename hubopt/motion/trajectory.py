@@ -215,7 +215,7 @@ def drop_bottomed(traj: Trajectory, surface: GapSurface, params: ProcessParams, 
     return out, dropped
 
 
-def overrun_edges(traj: Trajectory, region, surface: GapSurface, clearance, params: ProcessParams,
+def overrun_edges(traj: Trajectory, region: shapely.Geometry, surface: GapSurface, clearance, params: ProcessParams,
                   length_mm: float, step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90)
                   ) -> tuple[Trajectory, int]:
     """The trajectory with its contact runs continued past the face's edge where they leave it with the disc's
@@ -235,12 +235,13 @@ def overrun_edges(traj: Trajectory, region, surface: GapSurface, clearance, para
 
     region : the face's projection (shapely, mm); a run's end is at the edge where the point ``step_mm`` on
     along its direction lies outside it.  surface : the whole part, for h(F)."""
+    if not step_mm > 0:
+        raise InputError(f"overrun step = {step_mm!r} mm: expected a positive step")
     c = np.asarray(traj.contact, bool)
     n = len(traj)
     P = traj.points_mm
     if not length_mm > 0 or not c.any():
         return traj, 0
-    c_axes, _, _ = tool_axes(P, traj.normals, traj.feed_dir, params)
     ends = []                                    # (waypoint, the waypoint before it in the run, sense)
     for a, b in contact_runs(c):
         if b > a:
@@ -255,7 +256,8 @@ def overrun_edges(traj: Trajectory, region, surface: GapSurface, clearance, para
     norm = np.linalg.norm(d, axis=1)
     ok = norm > 1e-9
     d = d / np.where(ok, norm, 1.0)[:, None]
-    leads = np.einsum("ij,ij->i", c_axes[k, :, 0], d) > np.cos(np.radians(45.0))    # the contact edge leads out
+    c_axes, _, _ = tool_axes(P[k], z, traj.feed_dir[k], params)
+    leads = np.einsum("ij,ij->i", c_axes[:, :, 0], d) > np.cos(np.radians(45.0))    # the contact edge leads out
     beyond = P[k, :2] + step_mm * d[:, :2]
     off = ~shapely.contains_xy(region, beyond[:, 0], beyond[:, 1])
     pick = np.flatnonzero(ok & leads & off)
