@@ -22,20 +22,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..params import ProcessParams
-from .contact import (
-    Contact,
-    DiscGrid,
-    GapSurface,
-    Plane,
-    ToolFrames,
-    element_gaps,
-    element_points,
-    element_weights,
-    plane_frames,
-    solve_contact,
-    solve_h,
-    tool_frames,
-)
+from .contact import Contact, DiscGrid, GapSurface, Plane, ToolFrames, plane_frames, solve_contact, tool_frames
 
 
 def preston_rate(pressure_mpa: np.ndarray, speed_mm_s: np.ndarray, params: ProcessParams) -> np.ndarray:
@@ -210,78 +197,6 @@ def plane_footprint_length_mm(params: ProcessParams) -> float:
     behind its contact edge): 6.75 mm for the default process."""
     plane = Plane(np.zeros(3), np.array([0.0, 0.0, 1.0]))
     return footprint(solve_contact(plane_frames(params), plane, params), params).extent()[0]
-
-
-@lru_cache(maxsize=256)
-def entry_inset_mm(params: ProcessParams, angle_deg: float = 0.0, step_mm: float = 0.25,
-                   band_mm: float = 1.0) -> float:
-    """How far inside a face's edge [mm], along the run, a run that enters the face there should start, so that
-    the first ``band_mm`` from the edge get the depth of the face inside (on a plane, in the paper's pose);
-    ``angle_deg`` [deg]: the angle between the run and the edge's normal (0: the run crosses the edge square).
-
-    A run that enters the face across its edge with the disc's contact edge leading in has the body of the
-    disc over the void behind it: at its start only a sliver of the footprint (which lies behind the contact
-    point) rests on the face, and under the set force that sliver presses hard (started at a square edge,
-    about three times the depth inside within 0.5 mm of it).  Started ``s`` inside the edge, the patch at the
-    start covers the ``s`` mm next to the edge, and grows to the full footprint as the run moves on.  The
-    depth next to the edge falls as ``s`` grows; this is the ``s`` at which its mean over the band, along the
-    edge, equals the depth inside (runs side by side, so a line along an oblique edge is crossed by a run
-    every gap / cos(angle) [mm]).  The force balance is solved with the plane cut off at the edge, every
-    ``step_mm`` of the run; the depth of the run is the rate summed along it (the feed's size cancels).
-    An oblique edge meets the footprint's side first, so the sliver is wider and presses less: the inset
-    shrinks with the angle, and is 0 where even a start at the edge leaves the band short (from about 35 deg
-    with the default tool).  As the sliver only widens with the angle, an angle 5 deg past one whose inset is 0
-    has 0 too (so 90 deg, a run along the edge, has 0), without the force balances along the long oblique
-    crossing."""
-    if not (step_mm > 0 and band_mm > 0 and 0.0 <= angle_deg <= 90.0):
-        raise InputError(f"entry inset angle = {angle_deg!r} deg, step = {step_mm!r} mm, band = {band_mm!r} mm: "
-                         f"expected 0 <= angle <= 90 and step, band > 0")
-    if angle_deg >= 5.0 and entry_inset_mm(params, angle_deg - 5.0, step_mm, band_mm) == 0.0:
-        return 0.0
-    frames = plane_frames(params)
-    plane = Plane(np.zeros(3), np.array([0.0, 0.0, 1.0]))
-    full = solve_contact(frames, plane, params)
-    length, width = footprint(full, params).extent()
-    phi = np.radians(angle_deg)
-    outward = np.array([-np.cos(phi), np.sin(phi)])              # the edge's normal, towards the void
-    along = np.array([np.sin(phi), np.cos(phi)])                 # the edge's direction
-    xi = (np.arange(10) + 0.5) * band_mm / 10                    # the band's lines, from the edge [mm]
-    dl = 0.1
-    ell = np.arange(-3 * params.disc_radius_mm, 3 * params.disc_radius_mm + 1e-9, dl)   # along them [mm]
-    reach = length + 0.5 * width * np.tan(phi) + band_mm / np.cos(phi) + step_mm
-    ws = np.arange(step_mm, reach + step_mm, step_mm)            # how far the run has gone past the edge
-    elements, _, _, area = element_points(frames, params, DiscGrid())
-    gaps = element_gaps(frames, plane, params, DiscGrid())       # the pose is the same all along: the edge moves
-    under = (elements - gaps[:, None] * frames.axis)[:, :2] @ outward             # where each element meets z = 0
-    weights = element_weights(area, params)
-    lines = (-xi[:, None, None] * outward + ell[None, :, None] * along).reshape(-1, 2)
-    rows = []
-    for w in ws:                                                 # the band's rate with the edge at (-w, 0)
-        off = under > -w * outward[0]                            # the element meets the plane beyond the edge
-        if off.all():
-            rows.append(np.zeros(len(xi)))                       # no element over the face yet
-            continue
-        h = full.h_mm if not off.any() else solve_h(params.force_n, np.where(off, np.inf, gaps), weights,
-                                                     params.beta)
-        X = lines + np.array([-w, 0.0])
-        near = (X[:, 0] >= -2.0 * params.disc_radius_mm - 1.0) & (X[:, 0] <= 1.0) & \
-            (np.abs(X[:, 1]) <= params.disc_radius_mm + 1.0)    # under the disc's shadow
-        r = np.zeros(len(X))
-        r[near] = rate_at(np.column_stack([X[near], np.zeros(near.sum())]), frames, h, params)
-        rows.append(r.reshape(len(xi), len(ell)).sum(axis=1) * dl)
-    rows = np.array(rows) * step_mm * np.cos(phi)                # (w, xi): per gap of runs along the edge
-    dx = 0.1
-    X, Y = np.meshgrid(np.arange(-2 * params.disc_radius_mm, 0.5, dx), ell, indexing="ij")
-    inside = rate_at(np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)]), frames, full.h_mm,
-                     params).sum() * dx * dl                      # a line inside, across the run
-    # a run started at ws[i] leaves at the band the rates of ws[i:]
-    ratio = np.cumsum(rows[::-1].mean(axis=1))[::-1] / inside
-    if ratio[0] <= 1.0:
-        return 0.0
-    i = int(np.argmax(ratio <= 1.0))
-    if ratio[i] > 1.0:
-        return float(ws[-1])
-    return float(np.interp(1.0, [ratio[i], ratio[i - 1]], [ws[i], ws[i - 1]]))
 
 
 def _shadow(frames: ToolFrames, radius_mm: float) -> tuple[tuple[float, float], tuple[float, float]]:

@@ -19,7 +19,6 @@ there; :func:`drop_bottomed` moves its touch-down to the first waypoint where h(
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -216,155 +215,89 @@ def drop_bottomed(traj: Trajectory, surface: GapSurface, params: ProcessParams, 
     return out, dropped
 
 
-def fit_edges(traj: Trajectory, region: shapely.Geometry, surface: GapSurface, clearance, params: ProcessParams,
-              overrun_mm: float, inset: Callable[[float], float] | None = None, lifter: SurfaceLifter | None = None,
-              step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90)) -> tuple[Trajectory, dict]:
-    """The trajectory with its contact runs' ends fitted to the face's edge: continued past it where they leave
-    the face with the disc's body behind them, started (or ended) inside it where the body hangs over the void;
-    and the counts ``{"ends_overrun", "ends_inset"}``.
+def overrun_edges(traj: Trajectory, region: shapely.Geometry, surface: GapSurface, clearance, params: ProcessParams,
+                  length_mm: float, step_mm: float = 1.0, grid: DiscGrid = DiscGrid(20, 90)
+                  ) -> tuple[Trajectory, int]:
+    """The trajectory with its contact runs continued past the face's edge where they leave it with the disc's
+    body behind them, and how many run ends were continued.
 
-    A run end lies at the face's edge where the point ``step_mm`` on along the run's direction there (out of
-    the run) lies outside ``region``.  The disc's footprint lies behind its contact point (``L`` its length
-    along the feed, 6.75 mm on a plane with the default tool); so the end's physics depends on which way the
-    disc's contact edge points (its tilt direction, within 45 deg of the way out or of the way in):
+    A run that ends (or starts) at the face's edge with the disc's contact edge leading off the face (its tilt
+    direction within 45 deg of the way out, so that the body of the disc lies behind, over the face) leaves the
+    last ``L`` mm before the edge short: the footprint lies behind the contact point (``L`` its length along the
+    feed, 6.75 mm on a plane with the default tool), so those points are under it for only part of its length
+    (on a plate, runs 20 mm apart: 5 % of the depth inside 0-1 mm from the edge, 51 % 2-4 mm from it).  Such a
+    run is continued straight on in its last tangent plane, every ``step_mm`` up to ``length_mm`` past its end,
+    at its end feed, over the void while the pad still presses on the face behind: the waypoints kept are those
+    up to the first where the pad touches nothing, bottoms out (h above its thickness) or the tool strikes the
+    part (``clearance``).  The run's ramp into the air (or the hop) moves with its end, so it keeps its shape.
+    A run that enters the face at its edge (the body over the void, where the pad's sliver presses hard) is
+    left as it is.
 
-    - Contact edge leading off the face, the disc's body over the face behind it: the last ``L`` mm before the
-      edge are under the footprint for only part of its length (on a plate, runs 20 mm apart: 5 % of the depth
-      inside 0-1 mm from the edge, 51 % 2-4 mm from it).  Such a run is continued straight on in its last
-      tangent plane, every ``step_mm`` up to ``overrun_mm`` past its end, at its end feed, over the void while
-      the pad still presses on the face behind: the waypoints kept are those up to the first where the pad
-      touches nothing, bottoms out (h above its thickness) or the tool strikes the part (``clearance``).
-    - Contact edge leading into the face, the body over the void: at the edge only a sliver of the footprint
-      rests on the face, and under the set force it presses hard (on a plate, about 3 times the depth inside
-      within 0.5 mm of a square edge; less where the edge is oblique to the run).  Such a run starts (or ends)
-      ``inset(angle)`` [mm] inside the edge, along the run, the angle [deg] between the run and the edge's
-      normal there, to the nearest 5 deg (:func:`~hubopt.model.removal.entry_inset_mm`: where the first mm
-      gets the depth inside); the waypoints before that are left out and one is placed there (on the face by
-      ``lifter``, with its normal; else on the run's chord).  A run shorter than twice the inset is left as it
-      is.
-
-    The run's ramp into the air (or the hop) moves with its end, so it keeps its shape.  region : the face's
-    projection (shapely, mm).  surface : the whole part, for h(F)."""
+    region : the face's projection (shapely, mm); a run's end is at the edge where the point ``step_mm`` on
+    along its direction lies outside it.  surface : the whole part, for h(F)."""
     if not step_mm > 0:
-        raise InputError(f"edge overrun step = {step_mm!r} mm: expected a positive step")
-    counts = {"ends_overrun": 0, "ends_inset": 0}
+        raise InputError(f"overrun step = {step_mm!r} mm: expected a positive step")
     c = np.asarray(traj.contact, bool)
     n = len(traj)
     P = traj.points_mm
-    if not (overrun_mm > 0 or inset is not None) or not c.any():
-        return traj, counts
-    ends = []                                    # (waypoint, the waypoint before it in the run, sense, run)
-    runs = [(a, b) for a, b in contact_runs(c) if b > a]
-    for r, (a, b) in enumerate(runs):
-        ends += [(b, b - 1, 1, r), (a, a + 1, -1, r)]
-    ends = np.array(ends, int).reshape(-1, 4)
+    if not length_mm > 0 or not c.any():
+        return traj, 0
+    ends = []                                    # (waypoint, the waypoint before it in the run, sense)
+    for a, b in contact_runs(c):
+        if b > a:
+            ends += [(b, b - 1, 1), (a, a + 1, -1)]
+    ends = np.array(ends, int).reshape(-1, 3)
     if not len(ends):
-        return traj, counts
+        return traj, 0
     k, j = ends[:, 0], ends[:, 1]
     z = traj.normals[k]
     d = P[k] - P[j]
-    d -= np.einsum("ij,ij->i", d, z)[:, None] * z                 # in the tangent plane at the end, out of the run
+    d -= np.einsum("ij,ij->i", d, z)[:, None] * z                 # in the tangent plane at the end
     norm = np.linalg.norm(d, axis=1)
     ok = norm > 1e-9
     d = d / np.where(ok, norm, 1.0)[:, None]
     c_axes, _, _ = tool_axes(P[k], z, traj.feed_dir[k], params)
-    lead = np.einsum("ij,ij->i", c_axes[:, :, 0], d)              # cos of the contact edge's angle to the way out
+    leads = np.einsum("ij,ij->i", c_axes[:, :, 0], d) > np.cos(np.radians(45.0))    # the contact edge leads out
     beyond = P[k, :2] + step_mm * d[:, :2]
-    ok &= ~shapely.contains_xy(region, beyond[:, 0], beyond[:, 1])
-    cos45 = np.cos(np.radians(45.0))
-    shift = np.zeros((n, 3))                     # the ramp (or hop) into the air beside a fitted end moves with it
+    off = ~shapely.contains_xy(region, beyond[:, 0], beyond[:, 1])
+    pick = np.flatnonzero(ok & leads & off)
+    if not len(pick):
+        return traj, 0
+    u = np.arange(1, int(np.floor(length_mm / step_mm + 1e-9)) + 1) * step_mm
+    if not len(u) or u[-1] < length_mm - 1e-9:
+        u = np.r_[u, length_mm]
+    q = (P[k[pick]][:, None, :] + u[None, :, None] * d[pick][:, None, :]).reshape(-1, 3)
+    kk = np.repeat(k[pick], len(u))
+    frames = [tool_frames(p_, traj.normals[i], traj.feed_dir[i], params) for p_, i in zip(q, kk)]
+    h = approach_many(frames, surface, params, grid)
+    good = (h <= params.pad_thickness_mm) & ~clearance.collides(q, traj.normals[kk], traj.feed_dir[kk], params)
+    good = good.reshape(len(pick), len(u))
+    count = np.where(good.all(axis=1), len(u), np.argmin(good, axis=1))   # the clear prefix of each end
+    if not count.any():
+        return traj, 0
+    shift = np.zeros((n, 3))                     # the ramp (or hop) into the air beside a continued end moves with it
     before: dict[int, np.ndarray] = {}           # waypoint -> the overrun points before it (a run's start) ...
     after: dict[int, np.ndarray] = {}            # ... or after it (a run's end)
-    moved: dict[int, tuple[np.ndarray, np.ndarray]] = {}     # waypoint -> (point, normal) of an inset end
-    drop = np.zeros(n, bool)
-    pick = np.flatnonzero(ok & (lead > cos45)) if overrun_mm > 0 else np.zeros(0, int)
-    if len(pick):
-        u = np.arange(1, int(np.floor(overrun_mm / step_mm + 1e-9)) + 1) * step_mm
-        if not len(u) or u[-1] < overrun_mm - 1e-9:
-            u = np.r_[u, overrun_mm]
-        q = (P[k[pick]][:, None, :] + u[None, :, None] * d[pick][:, None, :]).reshape(-1, 3)
-        kk = np.repeat(k[pick], len(u))
-        frames = [tool_frames(p_, traj.normals[i], traj.feed_dir[i], params) for p_, i in zip(q, kk)]
-        h = approach_many(frames, surface, params, grid)
-        good = (h <= params.pad_thickness_mm) & ~clearance.collides(q, traj.normals[kk], traj.feed_dir[kk], params)
-        good = good.reshape(len(pick), len(u))
-        count = np.where(good.all(axis=1), len(u), np.argmin(good, axis=1))   # the clear prefix of each end
-        for e, m in zip(pick, count):
-            if not m:
-                continue
-            w, _, sense, _ = ends[e]
-            (after if sense > 0 else before)[int(w)] = P[w] + u[:m, None] * d[e]
-            if 0 <= w + sense < n and not c[w + sense]:
-                shift[w + sense] += u[m - 1] * d[e]
-    entering = np.flatnonzero(ok & (lead < -cos45)) if inset is not None else np.zeros(0, int)
-    angle = _edge_angle_deg(region, P[k[entering], :2], d[entering, :2])
-    for e, phi in zip(entering, angle):
-        w, _, sense, r = ends[e]
-        a, b = runs[r]
-        inset_mm = float(inset(5.0 * round(phi / 5.0)))
-        run = np.arange(b, a - 1, -1) if sense > 0 else np.arange(a, b + 1)     # from this end inwards
-        seg = np.linalg.norm(np.diff(P[run], axis=0), axis=1)
-        along = np.r_[0.0, np.cumsum(seg)]
-        if not inset_mm > 0 or along[-1] <= 2.0 * inset_mm:
+    for e, m in zip(pick, count):
+        if not m:
             continue
-        i = int(np.searchsorted(along, inset_mm))                  # along[i - 1] < inset <= along[i]
-        f = (inset_mm - along[i - 1]) / seg[i - 1]
-        point = (1.0 - f) * P[run[i - 1]] + f * P[run[i]]
-        normal = (1.0 - f) * traj.normals[run[i - 1]] + f * traj.normals[run[i]]
-        if lifter is not None:
-            on, up, hit = lifter.lift(point[None, :2])
-            if hit[0]:
-                point, normal = on[0], up[0]
-        drop[run[1:i]] = True
-        if along[i] - inset_mm < 1e-6:                             # the inset falls on a waypoint: it is the end
-            drop[w] = True
-            point = P[run[i]]
-        else:
-            moved[int(w)] = (point, normal / np.linalg.norm(normal))
+        w, _, sense = ends[e]
+        (after if sense > 0 else before)[int(w)] = P[w] + u[:m, None] * d[e]
         if 0 <= w + sense < n and not c[w + sense]:
-            shift[w + sense] += point - P[w]
-        counts["ends_inset"] += 1
-    counts["ends_overrun"] = len(before) + len(after)
-    if not (counts["ends_overrun"] or counts["ends_inset"]):
-        return traj, counts
-    src, pts, nrm = [], [], []                   # for every waypoint of the result: the waypoint it copies, its point
+            shift[w + sense] += u[m - 1] * d[e]
+    src, pts = [], []                            # for every waypoint of the result: the waypoint it copies, its point
     none = np.zeros((0, 3))
     for i in range(n):
-        if drop[i]:
-            continue
-        here = [*before.get(i, none)[::-1], moved.get(i, (P[i] + shift[i],))[0], *after.get(i, none)]
+        here = [*before.get(i, none)[::-1], P[i] + shift[i], *after.get(i, none)]
         src += [i] * len(here)
         pts += here
-        nrm += [traj.normals[i]] * len(here)
-        if i in moved:
-            nrm[-1 - len(after.get(i, none))] = moved[i][1]
     src = np.array(src)
-    out = Trajectory(np.array(pts), np.array(nrm), traj.feed_dir[src], traj.speed_mm_s[src], c[src], traj.cell[src])
-    log.info("trajectory: %d run ends continued past the face's edge (up to %.1f mm), where the disc's body lies "
-             "behind over the face; %d started or ended inside it, where the body hangs over the void",
-             counts["ends_overrun"], overrun_mm, counts["ends_inset"])
-    return out, counts
-
-
-def _edge_angle_deg(region: shapely.Geometry, xy: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """The angle [deg] (k,) between the directions (k, 2) and the normal of the edge of ``region`` nearest each
-    point (k, 2) [mm] (0: square to the edge, 90: along it); the edge's direction from its points 0.5 mm either
-    side of the nearest one, on the same ring."""
-    if not len(xy):
-        return np.zeros(0)
-    rings = shapely.get_parts(region.boundary)
-    pts = shapely.points(np.asarray(xy, float))
-    near = np.argmin(np.stack([shapely.distance(r, pts) for r in rings]), axis=0)
-    out = np.zeros(len(xy))
-    for i, (pt, ring) in enumerate(zip(pts, rings[near])):
-        at = shapely.line_locate_point(ring, pt)
-        a, b = shapely.line_interpolate_point(ring, [at - 0.5, at + 0.5])
-        t = np.array([b.x - a.x, b.y - a.y])
-        u = np.asarray(direction[i], float)
-        nt, nu = np.linalg.norm(t), np.linalg.norm(u)
-        if nt > 1e-9 and nu > 1e-9:
-            out[i] = np.degrees(np.arccos(np.clip(abs(u[0] * t[1] - u[1] * t[0]) / (nt * nu), 0.0, 1.0)))
-    return out
+    out = Trajectory(np.array(pts), traj.normals[src], traj.feed_dir[src], traj.speed_mm_s[src], c[src],
+                     traj.cell[src])
+    continued = len(before) + len(after)
+    log.info("trajectory: %d run ends continued past the face's edge (%d waypoints, up to %.1f mm), where the "
+             "disc's body lies behind over the face", continued, len(out) - n, length_mm)
+    return out, continued
 
 
 def contact_runs(contact: np.ndarray) -> list[tuple[int, int]]:

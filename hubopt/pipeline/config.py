@@ -136,12 +136,6 @@ class PlanConfig(_TomlMixin):
                           "footprint's length along the feed on a plane (from the contact model: 3.4 mm for the "
                           "default tool), so that the last mm before the edge are ground as those inside; off: runs "
                           "end at the edge")
-    entry: str = choice("inset", ("inset", "edge"), "runs that enter the face across its edge with the disc's body "
-                        "over the void (its contact edge leading in): inset: they start inside the edge, along the "
-                        "run, by the distance at which, on a plane, the first mm from the edge gets the depth inside "
-                        "(from the contact model and the edge's angle to the run: 2.7 mm at a square edge, 0 from "
-                        "40 deg on, for the default tool; started at the edge, the footprint's sliver over-grinds "
-                        "it); edge: they start at the edge")
     cross: str = choice("lines", ("off", "lines", "beside"), "cross passes: where the reachability map finds the "
                         "tool clear of the part at a point, but not feeding along the sweep family's curves, the "
                         "patches of such points are ground by straight passes in the feed direction (every 45 deg, "

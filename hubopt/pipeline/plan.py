@@ -25,7 +25,6 @@ import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +41,7 @@ from ..measure.prior import Prior
 from ..model import dynamics as dyn
 from ..model.feasibility import check_force
 from ..model.figures import BELOW_TOL_UM, depth_stats
-from ..model.removal import entry_inset_mm, plane_footprint_length_mm
+from ..model.removal import plane_footprint_length_mm
 from ..motion.refine import (
     FeedModel,
     FeedRefinement,
@@ -58,9 +57,9 @@ from ..motion.trajectory import (
     build_trajectory,
     clear_trajectory,
     drop_bottomed,
-    fit_edges,
     fly_ramps,
     leave_out,
+    overrun_edges,
     safe_air_moves,
     time_parameterise,
     turn_limited,
@@ -249,10 +248,10 @@ class Motion:
 def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motion:
     """The waypoints of the sequenced paths with landings, lifts and travel, with the tool kept clear of the
     part (each run's tilt side chosen, what still strikes left out; moves in the air that would strike it
-    routed over the part's top + ``lift_mm``), the runs' ends at the face's edge fitted to it (continued past it,
-    ``[plan] overrun``, or started inside it, ``[plan] entry``: :func:`~hubopt.motion.trajectory.fit_edges`),
-    less the waypoints that would bottom out the pad, timed under the feed and acceleration limits.  A start
-    position below the part's top + ``lift_mm`` is raised to it."""
+    routed over the part's top + ``lift_mm``), the runs that leave the face at its edge continued past it
+    (``[plan] overrun``, :func:`~hubopt.motion.trajectory.overrun_edges`), less the waypoints that would bottom
+    out the pad, timed under the feed and acceleration limits.  A start position below the part's top +
+    ``lift_mm`` is raised to it."""
     p, moves = config.process, config.moves
     safe_z = float(layout.face.part_mesh.bounds[1, 2]) + moves.lift_mm
     if moves.start_mm[2] < safe_z:
@@ -271,10 +270,9 @@ def trajectory_of(sequenced: Sequenced, layout: Layout, config: Config) -> Motio
                          f"nothing of this face can be ground with this tool; {hint}give a smaller tool in [tool] and "
                          f"[process], or check the wheel's axis (--axis)")
     surface = layout.face.contact_surface(p.pad_thickness_mm)
-    overrun = plane_footprint_length_mm(p) / 2.0 if config.plan.overrun == "footprint" else 0.0
-    inset = partial(entry_inset_mm, p) if config.plan.entry == "inset" else None
-    traj, fitted = fit_edges(traj, layout.face.region, surface, clear, p, overrun, inset, layout.lifter)
-    counts.update(fitted)
+    if config.plan.overrun == "footprint":
+        traj, counts["ends_overrun"] = overrun_edges(traj, layout.face.region, surface, clear, p,
+                                                     plane_footprint_length_mm(p) / 2.0)
     traj, _ = drop_bottomed(traj, surface, p)
     traj, routing = safe_air_moves(traj, clear, p, moves, safe_z)
     counts.update(_routing_counts(routing))

@@ -5,8 +5,6 @@ touches, so h(F) jumps: h along poses must not be interpolated across the jump, 
 keep a waypoint where the pad would bottom out (h above its thickness)."""
 from __future__ import annotations
 
-from functools import partial
-
 import numpy as np
 import pytest
 import shapely
@@ -27,14 +25,14 @@ from hubopt.model.contact import (
     least_gaps,
     tool_frames,
 )
-from hubopt.model.removal import entry_inset_mm, plane_footprint_length_mm
+from hubopt.model.removal import plane_footprint_length_mm
 from hubopt.motion.trajectory import (
     Trajectory,
     acceleration,
     contact_runs,
     drop_bottomed,
-    fit_edges,
     fly_ramps,
+    overrun_edges,
     share_slowness,
     time_parameterise,
     turn_limited,
@@ -217,25 +215,16 @@ def test_ramps_are_split_where_the_pad_as_the_robot_turns_it_is_clear(ledge, tur
 def test_every_contact_waypoint_lies_on_the_surface(planned):
     """Every contact waypoint lies on the face, except a run's overrun past the face's edge: a few waypoints at
     the run's end (or start), off the face, in the tangent plane of its last waypoint on the face, at most half
-    the plane footprint's length from it; or, where the over-grind trim left out the run's last moves on the
-    face, the overrun alone: a straight run within that length of the face's edge."""
+    the plane footprint's length from it."""
     t = planned.plan.trajectory
     reach = plane_footprint_length_mm(planned.plan.config.process) / 2.0 + 1e-6
     lifter = SurfaceLifter(planned.face.mesh)
-    region = planned.face.region
     overrun = 0
     for a, b in contact_runs(t.contact):
         ks = np.arange(a, b + 1)
         z, _, hit = lifter.lift(t.points_mm[ks, :2])
         on = hit & (np.abs(z[:, 2] - t.points_mm[ks, 2]) < 1e-6)
-        if not on.any():                                      # an overrun left alone
-            xy = t.points_mm[ks, :2]
-            assert np.all(shapely.distance(region, shapely.points(xy)) <= reach)
-            assert np.linalg.norm(t.points_mm[b] - t.points_mm[a]) <= reach
-            steps = np.diff(t.points_mm[ks], axis=0)
-            assert np.allclose(np.cross(steps, steps[:1]), 0.0, atol=1e-9)
-            overrun += len(ks)
-            continue
+        assert on.any()
         first, last = np.flatnonzero(on)[[0, -1]]
         assert on[first:last + 1].all()                       # off the face only at the ends
         for end, off in ((ks[first], ks[:first]), (ks[last], ks[last + 1:])):
@@ -254,11 +243,10 @@ def edge_points(plate):
     return pts
 
 
-def _edge_runs(sense: float, fit: bool, plate, clearance=None) -> tuple[Trajectory, dict]:
+def _edge_runs(sense: float, overrun: bool, plate, clearance=None) -> tuple[Trajectory, int]:
     """Five runs on the plate 20 mm apart in y, at 10 mm/s between x = 60 and its edge x = 0, feeding -x
     (``sense`` -1: they leave the plate at its edge) or +x (1: they start there), each landed on and lifted off
-    10 mm up; with their ends at the edge fitted to it (:func:`fit_edges`: the overrun of half the footprint's
-    length and the model's entry inset) when ``fit``."""
+    10 mm up; with their ends at the edge continued (:func:`overrun_edges`) when ``overrun``."""
     pts, con = [], []
     for y in (-40.0, -20.0, 0.0, 20.0, 40.0):
         x = np.arange(60.0, -1e-9, -1.0)[::-1 if sense > 0 else 1]
@@ -268,11 +256,11 @@ def _edge_runs(sense: float, fit: bool, plate, clearance=None) -> tuple[Trajecto
     k = len(pts)
     traj = Trajectory(np.array(pts), np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([sense, 0.0, 0.0], (k, 1)),
                       np.where(con, 10.0, 20.0), np.array(con), np.zeros(k, int))
-    if not fit:
-        return traj, {"ends_overrun": 0, "ends_inset": 0}
+    if not overrun:
+        return traj, 0
     clear = clearance if clearance is not None else _NoStrike()
-    return fit_edges(traj, shapely.box(0.0, -100.0, 200.0, 100.0), plate, clear, P,
-                     plane_footprint_length_mm(P) / 2.0, partial(entry_inset_mm, P))
+    return overrun_edges(traj, shapely.box(0.0, -100.0, 200.0, 100.0), plate, clear, P,
+                         plane_footprint_length_mm(P) / 2.0)
 
 
 class _NoStrike:
@@ -293,13 +281,13 @@ def test_runs_that_leave_the_face_at_its_edge_run_on_past_it(plate, edge_points)
     under the footprint (6.75 mm long, behind the contact edge) for a fraction of its length, so the band
     0-1 mm gets under a tenth of the depth inside; continued by half the footprint's length over the void,
     it gets at least 70 % of it, and no band within 8 mm exceeds 125 %.  The continued waypoints are contact
-    waypoints in the run's line past the edge, the ramps off moved with them."""
+    waypoints in the run's line past the edge, the ramps off moved with them; runs that start at the edge
+    (the body over the void) are not continued."""
     ended, _ = _edge_runs(-1.0, False, plate)
     bands0, inside0 = _edge_profile(ended, plate, edge_points)
     assert bands0[0] < 0.1 * inside0
     run_on, ends = _edge_runs(-1.0, True, plate)
-    assert ends == {"ends_overrun": 5, "ends_inset": 0}
-    assert len(run_on) == len(ended) + 5 * 4                         # 1, 2, 3 and 3.375 mm past the edge
+    assert ends == 5 and len(run_on) == len(ended) + 5 * 4           # 1, 2, 3 and 3.375 mm past the edge
     past = run_on.points_mm[:, 0] < 0
     assert run_on.contact[past & (run_on.points_mm[:, 2] == 0.0)].all()
     assert np.allclose(run_on.points_mm[past & run_on.contact, 1:] % 20.0, 0.0)
@@ -308,78 +296,9 @@ def test_runs_that_leave_the_face_at_its_edge_run_on_past_it(plate, edge_points)
     bands, inside = _edge_profile(run_on, plate, edge_points)
     assert inside == pytest.approx(inside0, rel=0.02)
     assert bands[0] >= 0.7 * inside and bands.max() <= 1.25 * inside
-
-
-def test_runs_that_enter_the_face_at_its_edge_start_inside_it(plate, edge_points):
-    """Runs entering the plate's edge with the disc's body over the void: started at the edge, the footprint's
-    sliver presses hard there and the band 0-1 mm gets over 1.5 times the depth inside; started at the model's
-    inset (the plane with its edge, :func:`entry_inset_mm`; checked here by the verifier on the plate's mesh),
-    every band within 8 mm gets 85-125 % of it.  The waypoints before the inset are left out, one is placed at
-    it, and the landings move with it; the runs' far ends (leaving the plate nowhere) are as they were."""
     entering, _ = _edge_runs(1.0, False, plate)
-    bands0, inside0 = _edge_profile(entering, plate, edge_points)
-    assert bands0[0] > 1.5 * inside0
-    inset = entry_inset_mm(P)
-    assert 0.0 < inset < plane_footprint_length_mm(P)
-    started, ends = _edge_runs(1.0, True, plate)
-    assert ends == {"ends_overrun": 0, "ends_inset": 5}
-    x = started.points_mm[:, 0]
-    firsts = np.flatnonzero(started.contact[1:] & ~started.contact[:-1]) + 1
-    assert np.allclose(x[firsts], inset) and np.allclose(x[firsts - 1], inset - 10.0)
-    assert started.contact[x < inset - 1e-9].sum() == 0
-    assert len(started) == len(entering) - 5 * (int(np.ceil(inset)) - 1)
-    assert np.array_equal(started.points_mm[x > inset + 1e-9], entering.points_mm[entering.points_mm[:, 0] > inset])
-    bands, inside = _edge_profile(started, plate, edge_points)
-    assert inside == pytest.approx(inside0, rel=0.02)
-    assert bands.min() >= 0.85 * inside and bands.max() <= 1.25 * inside
-
-
-def test_runs_that_enter_an_oblique_edge_start_inside_it_by_the_inset_at_its_angle():
-    """An edge whose normal lies 20 deg off the runs (the plate's face x >= y tan 20 deg): the sliver is wider than
-    at a square edge and presses less, so the model's inset is shorter; each run starts that far along it from
-    where it crosses the edge, and the verifier (on the plate's mesh) gives the band 0-1 mm from the edge
-    85-115 % of the depth inside, against over 1.5 times started at the edge."""
-    tan = np.tan(np.radians(20.0))
-    face = shapely.Polygon([(-80 * tan, -80), (150, -80), (150, 80), (80 * tan, 80)])
-    mesh = trimesh.creation.extrude_polygon(face, 10.0)
-    mesh.apply_translation([0.0, 0.0, -10.0])
-    region = shapely.Polygon([(-60 * tan, -60), (120, -60), (120, 60), (60 * tan, 60)])
-    points = verify_points(region, mesh, Resolution(spacing_mm=0.5))
-    pts, con, x0s = [], [], []
-    for y in (-40.0, -20.0, 0.0, 20.0, 40.0):
-        x = y * tan + np.arange(0.0, 80.01, 1.0)
-        run = np.column_stack([x, np.full_like(x, y), np.zeros_like(x)])
-        pts += [run[0] + [-10.0, 0.0, 10.0], *run, run[-1] + [10.0, 0.0, 10.0]]
-        con += [False, *[True] * len(run), False]
-        x0s.append(y * tan)
-    k = len(pts)
-    traj = Trajectory(np.array(pts), np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([1.0, 0.0, 0.0], (k, 1)),
-                      np.where(con, 10.0, 20.0), np.array(con), np.zeros(k, int))
-    inset = entry_inset_mm(P, 20.0)
-    assert 0.0 < inset < entry_inset_mm(P, 0.0)
-    started, ends = fit_edges(traj, region, MeshSurface(mesh), _NoStrike(), P, 0.0, partial(entry_inset_mm, P))
-    assert ends == {"ends_overrun": 0, "ends_inset": 5}
-    firsts = np.flatnonzero(started.contact[1:] & ~started.contact[:-1]) + 1
-    assert np.allclose(started.points_mm[firsts, 0], np.array(x0s) + inset)
-
-    def band(t: Trajectory) -> float:
-        d = verify(t, P, mesh, points).depth_um
-        q = points.points_mm
-        dist = (q[:, 0] - q[:, 1] * tan) * np.cos(np.radians(20.0))          # from the edge [mm]
-        mid = np.abs(q[:, 1]) < 30.0
-        return float(d[mid & (dist < 1.0)].mean() / d[mid & (dist > 20.0) & (dist < 40.0)].mean())
-    assert band(traj) > 1.5
-    assert 0.85 <= band(started) <= 1.15
-
-
-def test_entry_inset_refuses_an_angle_step_or_band_out_of_range():
-    assert entry_inset_mm(P, 90.0) == 0.0                     # a run along the edge does not enter it
-    with pytest.raises(InputError, match="angle = 95"):
-        entry_inset_mm(P, 95.0)
-    with pytest.raises(InputError, match="step = 0.0 mm"):
-        entry_inset_mm(P, step_mm=0.0)
-    with pytest.raises(InputError, match="band = -1"):
-        entry_inset_mm(P, band_mm=-1.0)
+    same, none = _edge_runs(1.0, True, plate)
+    assert none == 0 and np.array_equal(same.points_mm, entering.points_mm)
 
 
 def test_overrun_stops_where_the_tool_would_strike(plate):
@@ -388,7 +307,7 @@ def test_overrun_stops_where_the_tool_would_strike(plate):
         def collides(self, contact, normal, feed, params):
             return contact[:, 0] < -1.5
     out, ends = _edge_runs(-1.0, True, plate, StrikesPast2())
-    assert ends["ends_overrun"] == 5
+    assert ends == 5
     assert np.sort(np.unique(out.points_mm[out.contact & (out.points_mm[:, 0] < 0), 0])).tolist() == [-1.0]
 
 
