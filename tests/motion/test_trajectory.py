@@ -301,6 +301,42 @@ def test_runs_that_leave_the_face_at_its_edge_run_on_past_it(plate, edge_points)
     assert none == 0 and np.array_equal(same.points_mm, entering.points_mm)
 
 
+def test_runs_that_leave_an_oblique_edge_run_on_past_it():
+    """An edge whose normal lies 30 deg off the runs (the plate's face x >= y tan 30 deg): runs ended where they
+    cross it leave the band 0-1 mm from the edge (square to it) under half the depth inside; continued by half
+    the footprint's length along the run, it gets at least 70 % of it, and no band within 8 mm over 125 %
+    (the verifier on the plate's mesh)."""
+    tan = np.tan(np.radians(30.0))
+    mesh = trimesh.creation.extrude_polygon(shapely.Polygon([(-80 * tan, -80), (150, -80), (150, 80), (80 * tan, 80)]),
+                                            10.0)
+    mesh.apply_translation([0.0, 0.0, -10.0])
+    region = shapely.Polygon([(-60 * tan, -60), (120, -60), (120, 60), (60 * tan, 60)])
+    points = verify_points(region, mesh, Resolution(spacing_mm=0.5))
+    pts, con = [], []
+    for y in (-40.0, -20.0, 0.0, 20.0, 40.0):
+        x = y * tan + np.arange(80.0, -1e-9, -1.0)
+        run = np.column_stack([x, np.full_like(x, y), np.zeros_like(x)])
+        pts += [run[0] + [10.0, 0.0, 10.0], *run, run[-1] + [-10.0, 0.0, 10.0]]
+        con += [False, *[True] * len(run), False]
+    k = len(pts)
+    ended = Trajectory(np.array(pts), np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([-1.0, 0.0, 0.0], (k, 1)),
+                       np.where(con, 10.0, 20.0), np.array(con), np.zeros(k, int))
+    run_on, ends = overrun_edges(ended, region, MeshSurface(mesh), _NoStrike(), P, plane_footprint_length_mm(P) / 2.0)
+    assert ends == 5
+
+    def bands(t: Trajectory) -> np.ndarray:
+        d = verify(t, P, mesh, points).depth_um
+        q = points.points_mm
+        dist = (q[:, 0] - q[:, 1] * tan) * np.cos(np.radians(30.0))          # from the edge [mm]
+        mid = np.abs(q[:, 1]) < 30.0
+        inside = d[mid & (dist > 20.0) & (dist < 40.0)].mean()
+        near = [d[mid & (dist >= a) & (dist < b)].mean() for a, b in ((0, 1), (1, 2), (2, 4), (4, 8))]
+        return np.array(near) / inside
+    assert bands(ended)[0] < 0.5
+    on = bands(run_on)
+    assert on[0] >= 0.7 and on.max() <= 1.25
+
+
 def test_overrun_stops_where_the_tool_would_strike(plate):
     """A clearance that reports a strike from 2 mm past the edge on: each run keeps the 1 mm waypoint only."""
     class StrikesPast2:
