@@ -268,12 +268,16 @@ class _NoStrike:
         return np.zeros(len(contact), bool)
 
 
-def _edge_profile(traj: Trajectory, plate, points) -> tuple[np.ndarray, float]:
-    """The verified mean depth [um] in the bands 0-1, 1-2, 2-4, 4-8 mm from the edge, and inside (20-40 mm)."""
-    v = verify(traj, P, plate.mesh, points)
-    x, d = points.points_mm[:, 0], v.depth_um
-    bands = np.array([d[(x >= a) & (x < b)].mean() for a, b in ((0, 1), (1, 2), (2, 4), (4, 8))])
-    return bands, float(d[(x >= 20) & (x < 40)].mean())
+def _edge_profile(traj: Trajectory, mesh: trimesh.Trimesh, points, dist_mm: np.ndarray | None = None,
+                  keep: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """The verified mean depth [um] in the bands 0-1, 1-2, 2-4, 4-8 mm from the edge, and inside (20-40 mm).
+    dist_mm (k,) [mm]: each point's distance from the edge (default its x, the edge x = 0); keep (k,) bool: the
+    points counted (default all)."""
+    d = verify(traj, P, mesh, points).depth_um
+    x = points.points_mm[:, 0] if dist_mm is None else np.asarray(dist_mm, float)
+    k = np.ones(len(x), bool) if keep is None else np.asarray(keep, bool)
+    bands = np.array([d[k & (x >= a) & (x < b)].mean() for a, b in ((0, 1), (1, 2), (2, 4), (4, 8))])
+    return bands, float(d[k & (x >= 20) & (x < 40)].mean())
 
 
 def test_runs_that_leave_the_face_at_its_edge_run_on_past_it(plate, edge_points):
@@ -284,7 +288,7 @@ def test_runs_that_leave_the_face_at_its_edge_run_on_past_it(plate, edge_points)
     waypoints in the run's line past the edge, the ramps off moved with them; runs that start at the edge
     (the body over the void) are not continued."""
     ended, _ = _edge_runs(-1.0, False, plate)
-    bands0, inside0 = _edge_profile(ended, plate, edge_points)
+    bands0, inside0 = _edge_profile(ended, plate.mesh, edge_points)
     assert bands0[0] < 0.1 * inside0
     run_on, ends = _edge_runs(-1.0, True, plate)
     assert ends == 5 and len(run_on) == len(ended) + 5 * 4           # 1, 2, 3 and 3.375 mm past the edge
@@ -293,7 +297,7 @@ def test_runs_that_leave_the_face_at_its_edge_run_on_past_it(plate, edge_points)
     assert np.allclose(run_on.points_mm[past & run_on.contact, 1:] % 20.0, 0.0)
     lifts = run_on.points_mm[~run_on.contact & (run_on.points_mm[:, 0] < -5)]
     assert np.allclose(lifts[:, 0], -10.0 - plane_footprint_length_mm(P) / 2.0)
-    bands, inside = _edge_profile(run_on, plate, edge_points)
+    bands, inside = _edge_profile(run_on, plate.mesh, edge_points)
     assert inside == pytest.approx(inside0, rel=0.02)
     assert bands[0] >= 0.7 * inside and bands.max() <= 1.25 * inside
     entering, _ = _edge_runs(1.0, False, plate)
@@ -324,17 +328,13 @@ def test_runs_that_leave_an_oblique_edge_run_on_past_it():
     run_on, ends = overrun_edges(ended, region, MeshSurface(mesh), _NoStrike(), P, plane_footprint_length_mm(P) / 2.0)
     assert ends == 5
 
-    def bands(t: Trajectory) -> np.ndarray:
-        d = verify(t, P, mesh, points).depth_um
-        q = points.points_mm
-        dist = (q[:, 0] - q[:, 1] * tan) * np.cos(np.radians(30.0))          # from the edge [mm]
-        mid = np.abs(q[:, 1]) < 30.0
-        inside = d[mid & (dist > 20.0) & (dist < 40.0)].mean()
-        near = [d[mid & (dist >= a) & (dist < b)].mean() for a, b in ((0, 1), (1, 2), (2, 4), (4, 8))]
-        return np.array(near) / inside
-    assert bands(ended)[0] < 0.5
-    on = bands(run_on)
-    assert on[0] >= 0.7 and on.max() <= 1.25
+    q = points.points_mm
+    dist = (q[:, 0] - q[:, 1] * tan) * np.cos(np.radians(30.0))              # from the edge [mm]
+    mid = np.abs(q[:, 1]) < 30.0
+    bands0, inside0 = _edge_profile(ended, mesh, points, dist, mid)
+    assert bands0[0] < 0.5 * inside0
+    bands, inside = _edge_profile(run_on, mesh, points, dist, mid)
+    assert bands[0] >= 0.7 * inside and bands.max() <= 1.25 * inside
 
 
 def test_overrun_stops_where_the_tool_would_strike(plate):
